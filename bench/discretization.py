@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import time
 
-from fadi_mj.run import run_summary
+from fadi_mj.runner import run_summary
 from fadi_mj.scenario import load
 
 

@@ -1,5 +1,11 @@
 """fadi-mj: FTDO-based approximate dynamic inversion (Yang & Pei 2020) on MuJoCo physics.
 
+The Python API (docs/api.md)::
+
+    import fadi_mj
+    r = fadi_mj.run(fadi_mj.load("numerical", overrides={"controller.eps": 0.002}))
+    r.to_pandas()      # labelled columns (pandas installed)
+
 The control core (:mod:`fadi_mj.core`) imports numpy and math only (numba, where installed,
 compiles its functions); MuJoCo is imported by the MuJoCo plant code
 (:mod:`fadi_mj.plants.mujoco_common`, the domains' ``mujoco_plant``) and Rerun by
@@ -7,6 +13,17 @@ compiles its functions); MuJoCo is imported by the MuJoCo plant code
 """
 
 from ._version import __version__
+from .api import (  # noqa: E402
+    Diverged,
+    Interrupted,
+    RunError,
+    RunFailed,
+    compare,
+    load,
+    load_result,
+    run,
+    sweep,
+)
 from .core import (  # noqa: E402
     ADIController,
     AntiWindup,
@@ -24,10 +41,22 @@ from .domains.arm.model import ArmParameters, arm_system  # noqa: E402
 from .domains.numerical.model import NumericalParameters, numerical_system  # noqa: E402
 from .plants.analytic import AnalyticPlant  # noqa: E402
 from .results import SimulationResult, summary_metrics  # noqa: E402
+from .scenario import Scenario, ScenarioError  # noqa: E402
 from .simulation import simulate  # noqa: E402
 
 __all__ = [
     "ADIController",
+    "Diverged",
+    "Interrupted",
+    "RunError",
+    "RunFailed",
+    "Scenario",
+    "ScenarioError",
+    "compare",
+    "load",
+    "load_result",
+    "run",
+    "sweep",
     "AnalyticPlant",
     "AntiWindup",
     "ArmParameters",

@@ -20,7 +20,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from .run import _prepare
+from .runner import _prepare
 from .scenario import load
 from .simulation import Loop, MemorySink, run_loop, run_meta
 

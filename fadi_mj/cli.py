@@ -15,6 +15,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+from .progress import Progress
+
 EXIT_OK, EXIT_INTERNAL, EXIT_INPUT, EXIT_DIVERGED, EXIT_FAILED = 0, 1, 2, 3, 4
 EXIT_INTERRUPTED, EXIT_TERMINATED = 130, 143  # 128 + SIGINT, 128 + SIGTERM
 DEFAULT_SCENARIO = "arm_as_printed"
@@ -76,10 +78,7 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--no-progress", action="store_true", help="no progress bar")
     r.add_argument("--no-record", action="store_true",
                    help="do not write DIR/recording.rrd (written by default)")
-    r.add_argument("--spawn", action="store_true",
-                   help="also stream the recording to a newly spawned Rerun viewer")
-    r.add_argument("--connect", metavar="URL",
-                   help="also stream the recording to a running viewer at this gRPC URL")
+    _viewer(r, save=True)
     _trust(r)
 
     ls = sub.add_parser("list", help="list the built-in scenarios and sweeps")
@@ -112,6 +111,7 @@ def _parser() -> argparse.ArgumentParser:
     c.add_argument("--out", type=Path, help="output folder (default: runs/<scenario>-compare)")
     c.add_argument("--overwrite", action="store_true", help="replace an existing output folder")
     c.add_argument("--no-record", action="store_true", help="do not write the recording")
+    _viewer(c)
     _trust(c)
 
     b = sub.add_parser("bench", help="time the closed loops against MuJoCo's bare mj_step",
@@ -129,11 +129,17 @@ def _parser() -> argparse.ArgumentParser:
                         description="Run the paper's cases (examples 1 and 2, FADI and ABB, with "
                                     "and without noise, both constant sets) and write a Markdown "
                                     "report with a claim / measurement / verdict table for "
-                                    "Section V and PNG figures mirroring the paper's figures "
-                                    "1-16 (needs matplotlib: pip install -e '.[plots]').")
+                                    "Section V and figures (PNG, SVG or PDF) mirroring the "
+                                    "paper's figures 1-16 (needs matplotlib: pip install -e "
+                                    "'.[plots]').")
     rp.add_argument("--out", type=Path, default=Path("docs/REPRODUCTION.md"),
                     help="report file (default: %(default)s); figures go to its figures/")
     rp.add_argument("--no-figures", action="store_true", help="tables only, no matplotlib")
+    rp.add_argument("--format", choices=("png", "svg", "pdf"), default="png",
+                    help="figure format (default: %(default)s)")
+    rp.add_argument("--dpi", type=int, default=100,
+                    help="figure resolution in dots per inch (default: %(default)s)")
+    rp.add_argument("--no-progress", action="store_true", help="no progress bar")
 
     sw = sub.add_parser(
         "sweep", help="run a grid or Monte Carlo sweep of a scenario in parallel processes",
@@ -198,36 +204,7 @@ def _load(name: str, sets: list[str], trust: bool = False):
         raise InputError(str(exc)) from None
 
 
-class _Progress:
-    """A one-line progress bar on stderr, only when stderr is a terminal; it appears after
-    ``delay`` seconds, so short runs print nothing."""
-
-    def __init__(self, enabled: bool, label: str = "", unit: str = "", delay: float = 2.0
-                 ) -> None:
-        self.enabled = enabled and sys.stderr.isatty()
-        self.label, self.unit, self.delay = label, unit, delay
-        self.t0 = time.perf_counter()
-        self.shown = False
-
-    def __call__(self, k: int, total: int, note: str = "") -> None:
-        if not self.enabled:
-            return
-        el = time.perf_counter() - self.t0
-        if el < self.delay and not self.shown:
-            return
-        self.shown = True
-        frac = k / max(total, 1)
-        bar = "#" * int(30 * frac)
-        eta = el / frac - el if frac > 0 else 0.0
-        count = f" {k}/{total} {self.unit}" if self.unit else f" {100 * frac:5.1f}%"
-        sys.stderr.write(f"\r{self.label}[{bar:<30}]{count}{note}  {el:6.1f} s  "
-                         f"eta {eta:6.1f} s ")
-        sys.stderr.flush()
-
-    def close(self) -> None:
-        if self.shown:
-            sys.stderr.write("\r" + " " * 90 + "\r")
-            sys.stderr.flush()
+_Progress = Progress  # the package's one bar (fadi_mj/progress.py)
 
 
 def _fmt(v: Any) -> str:
@@ -268,11 +245,52 @@ def print_summary(summary: dict[str, Any], unit_u: str, unit_y: str) -> None:
 
 def _output_folder(out: Path, overwrite: bool) -> Path:
     """``out`` if it may be written: absent, empty, or ``--overwrite`` given."""
-    if out.exists() and not out.is_dir():
-        raise InputError(f"--out {out}: exists and is not a folder")
-    if out.exists() and any(out.iterdir()) and not overwrite:
-        raise InputError(f"--out {out}: folder exists and is not empty (use --overwrite)")
-    return out
+    from .runner import output_folder
+
+    try:
+        return output_folder(out, overwrite, flag="--out ")
+    except (FileExistsError, NotADirectoryError) as exc:
+        raise InputError(str(exc)) from None
+
+
+def _viewer(p: argparse.ArgumentParser, save: bool = False) -> None:
+    """The live-viewer flags, after Rerun's ``script_add_args`` where they map."""
+    from .live import DEFAULT_URL
+
+    g = p.add_argument_group("Rerun viewer (live streaming never blocks the run or its end)")
+    g.add_argument("--headless", action="store_true",
+                   help="no viewer (the default; accepted as in Rerun's scripts)")
+    g.add_argument("--spawn", action="store_true",
+                   help="also stream the recording to a newly spawned Rerun viewer")
+    g.add_argument("--connect", metavar="URL", nargs="?", const=DEFAULT_URL,
+                   help=f"also stream the recording to a running viewer (default URL "
+                        f"{DEFAULT_URL}); an absent viewer costs a warning")
+    g.add_argument("--url", metavar="URL", help="the viewer's URL for --connect (as Rerun's "
+                                                "--url)")
+    if save:
+        g.add_argument("--save", metavar="PATH", type=Path,
+                       help="write the recording to PATH instead of DIR/recording.rrd")
+
+
+def _live(args: argparse.Namespace) -> tuple[bool, str | None]:
+    """(spawn, URL to connect to) of the viewer flags, the URL checked (bad input: exit 2)."""
+    from .live import DEFAULT_URL, parse_url
+
+    if args.headless and (args.spawn or args.connect or args.url):
+        raise InputError("--headless: cannot be combined with --spawn, --connect or --url")
+    url = args.url or args.connect
+    if args.url and args.connect not in (None, DEFAULT_URL, args.url):
+        raise InputError(f"--url {args.url} and --connect {args.connect}: give one URL")
+    if url is not None:
+        try:
+            parse_url(url)
+        except ValueError as exc:
+            raise InputError(f"--{'url' if args.url else 'connect'}: {exc}") from None
+    return bool(args.spawn), url
+
+
+def _warn(text: str) -> None:
+    print(f"fadi-mj: warning: {text}", file=sys.stderr, flush=True)
 
 
 def cmd_run(args: argparse.Namespace) -> int:
@@ -283,9 +301,12 @@ def cmd_run(args: argparse.Namespace) -> int:
         sets.append(f"plant.kind={args.plant}")
     if args.inversion:
         sets.append(f"controller.reading={args.inversion}")
+    spawn, url = _live(args)
     sc = _load(args.scenario, sets, args.trust_code)
     out = _output_folder(args.out or Path("runs") / sc.name, args.overwrite)
-    from .run import run_to_files
+    if args.save is not None and args.no_record:
+        raise InputError("--save: cannot be combined with --no-record")
+    from .runner import run_to_files
 
     print(f"fadi-mj run: {sc.name} | plant {sc.plant.kind} | controller "
           f"{sc.controller.kind} ({sc.controller.reading}) | horizon {sc.horizon:g} s, "
@@ -293,8 +314,9 @@ def cmd_run(args: argparse.Namespace) -> int:
     prog = _Progress(not args.no_progress)
     try:
         with _signals_interrupt():
-            out_info = run_to_files(sc, out, record=not args.no_record, spawn=args.spawn,
-                                    connect=args.connect, progress=prog)
+            out_info = run_to_files(sc, out, record=not args.no_record, spawn=spawn,
+                                    connect=url, progress=prog, warn=_warn,
+                                    recording_path=args.save)
     except ValueError as exc:  # the plant could not be built (model file, options)
         raise InputError(str(exc)) from None
     finally:
@@ -304,8 +326,9 @@ def cmd_run(args: argparse.Namespace) -> int:
     print(f"  results: {out}/trajectory.npz, {out}/summary.json")
     info = out_info["recording"]
     if info:
-        print(f"  recording: {out}/recording.rrd ({info['bytes'] / 1e6:.1f} MB, written in "
-              f"{info['write_time_s']:.2f} s); view with: rerun {out}/recording.rrd")
+        rrd = args.save or out / "recording.rrd"
+        print(f"  recording: {rrd} ({info['bytes'] / 1e6:.1f} MB, written in "
+              f"{info['write_time_s']:.2f} s); view with: rerun {rrd}")
     status = meta["status"]
     if status == "diverged":
         print(f"fadi-mj: diverged: {meta['message']}", file=sys.stderr)
@@ -358,7 +381,7 @@ def cmd_list(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(dict(items), indent=2))
         return EXIT_OK
-    from .sweep import SweepError, load_sweep, sweep_dir
+    from .sweeps import SweepError, load_sweep, sweep_dir
 
     sweeps = []
     for path in sorted(sweep_dir().glob("*.toml")):
@@ -425,13 +448,27 @@ def cmd_report(args: argparse.Namespace) -> int:
         except ImportError:
             raise InputError("report: the figures need matplotlib (pip install -e '.[plots]'), "
                              "or use --no-figures") from None
+    if args.dpi < 10 or args.dpi > 2000:
+        raise InputError(f"--dpi: expected 10..2000, got {args.dpi}")
     from .report import claims, write_report
 
-    numbers = write_report(args.out, with_figures=not args.no_figures)
+    bar = Progress(not args.no_progress, unit="runs", delay=0.0)
+    try:
+        with _signals_interrupt():
+            numbers = write_report(args.out, with_figures=not args.no_figures, fmt=args.format,
+                                   dpi=args.dpi, progress=lambda label, k, n: bar(
+                                       k, n, f" ({label})"))
+    except KeyboardInterrupt:
+        bar.close()
+        print(f"fadi-mj: report interrupted ({_LAST_SIGNAL[0]}); {args.out} not written",
+              file=sys.stderr)
+        return EXIT_TERMINATED if _LAST_SIGNAL[0] == "SIGTERM" else EXIT_INTERRUPTED
+    bar.close()
     for claim, measured, verdict in claims(numbers):
         print(f"- {claim}\n    measured: {measured}\n    verdict: {verdict}")
     print(f"written: {args.out}" + ("" if args.no_figures else
-                                     f" and {args.out.parent / 'figures'}/fig01-16.png"))
+                                     f" and {args.out.parent / 'figures'}/fig01-16."
+                                     f"{args.format}"))
     return EXIT_OK
 
 
@@ -454,93 +491,51 @@ def cmd_keys(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
-def _pair_diff(a, b) -> dict[str, Any]:
-    import numpy as np
-
-    n = min(a.t.shape[0], b.t.shape[0])
-    out: dict[str, Any] = {}
-    labels = a.meta.get("state_labels") or [f"x{i + 1}" for i in range(a.n)]
-    for i, lab in enumerate(labels):
-        d = a.x[:n, i] - b.x[:n, i]
-        out[f"x{i + 1}_{lab}"] = {"max": float(np.max(np.abs(d))),
-                                  "rms": float(np.sqrt(np.mean(d * d)))}
-    for name, arr_a, arr_b in (("u", a.u, b.u),
-                               ("tracking_error", a.x[:, :1] - a.y_ref, b.x[:, :1] - b.y_ref)):
-        d = arr_a[:n, 0] - arr_b[:n, 0]
-        out[name] = {"max": float(np.max(np.abs(d))), "rms": float(np.sqrt(np.mean(d * d)))}
-    return out
-
-
 def cmd_compare(args: argparse.Namespace) -> int:
-    from .run import run_scenario
-    from .scenario import CONTROLLERS
+    from .comparison import compare, differences
 
     base = _load(args.scenario, args.sets, args.trust_code)
-    own = base.domain.plants
-    plants = [p.strip() for p in (args.plants or ",".join(reversed(own))).split(",")
-              if p.strip()]
+    spawn, url = _live(args)
+    plants = ([p.strip() for p in args.plants.split(",") if p.strip()]
+              if args.plants else None)
     ctrls = [c.strip() for c in args.controllers.split(",") if c.strip()]
-    for name, vals, allowed in (("--plants", plants, own), ("--controllers", ctrls,
-                                                             CONTROLLERS)):
-        bad = [v for v in vals if v not in allowed]
-        if bad or not vals:
-            raise InputError(f"{name}: {', '.join(bad) or 'empty'} not in {', '.join(allowed)}"
-                             + (f" (the plants of system {base.system.kind!r})"
-                                if name == "--plants" else ""))
+    for flag, vals in (("--plants", plants), ("--controllers", ctrls)):
+        if vals is not None and not vals:
+            raise InputError(f"{flag}: empty")
     out = _output_folder(args.out or Path("runs") / f"{base.name}-compare", args.overwrite)
-    runs = {}
-    for ctrl in ctrls:
-        sc = _load(args.scenario, [*args.sets, f"controller.kind={ctrl}"], args.trust_code)
-        for plant in plants:
-            try:
-                runs[f"run/{plant}/{ctrl}"] = run_scenario(sc, plant)
-            except ValueError as exc:
-                raise InputError(str(exc)) from None
-            print(f"ran {plant}/{ctrl}: {runs[f'run/{plant}/{ctrl}'].meta['status']}")
-    from .results import summary_metrics
-
-    keys = list(runs)
-    pairs = {f"{a} vs {b}": _pair_diff(runs[a], runs[b])
-             for i, a in enumerate(keys) for b in keys[i + 1:]}
-    result: dict[str, Any] = {"scenario": base.name,
-                              "runs": {k: summary_metrics(r) for k, r in runs.items()},
-                              "pairs": pairs}
-    analysis = base.domain.analysis(base)
-    if analysis:
-        result.update({k: v for k, v in analysis.items() if k != "summary"})
+    try:
+        cmp = compare(base, plants, ctrls, said=print)
+    except ValueError as exc:
+        raise InputError(f"--{exc}" if str(exc).startswith(("plants", "controllers"))
+                         else str(exc)) from None
+    result = cmp.to_json()
     out.mkdir(parents=True, exist_ok=True)
     (out / "comparison.json").write_text(json.dumps(result, indent=2) + "\n")
+    keys = list(cmp.runs)
     w = max(len(k) for k in keys)
     print(f"  {'run':<{w}}  {'status':>9} {'rms error':>10} {'max|u| raw':>11} {'saturated':>9}")
-    for k, s in result["runs"].items():
+    for k, s in cmp.summaries.items():
         print(f"  {k:<{w}}  {s['status']:>9} {_fmt(s['rms_error']):>10} "
               f"{_fmt(s['max_abs_u']):>11} {_fmt(s['saturated_fraction']):>9}")
-    for pair, d in pairs.items():
+    for pair, d in cmp.pairs.items():
         first = next(iter(d))
         print(f"  {pair}: max |d {first}| = {d[first]['max']:.3g}, "
               f"max |d u| = {d['u']['max']:.3g}")
-    if analysis and analysis.get("summary"):
-        print(f"  {analysis['summary']}")
+    if cmp.analysis.get("summary"):
+        print(f"  {cmp.analysis['summary']}")
     if not args.no_record:
-        import numpy as np
-
         from .recording import write_recording
 
-        diffs = {}
-        for ctrl in ctrls:
-            a, b = runs.get(f"run/mujoco/{ctrl}"), runs.get(f"run/analytic/{ctrl}")
-            if a is not None and b is not None:
-                n = min(a.t.shape[0], b.t.shape[0])
-                diffs[f"mujoco_minus_analytic/{ctrl}"] = np.asarray(a.x[:n] - b.x[:n])
-        write_recording(runs, out / "recording.rrd", base.toml(), diffs=diffs,
-                        rate=base.output.record_rate)
+        write_recording(cmp.runs, out / "recording.rrd", base.toml(), diffs=differences(cmp),
+                        rate=base.output.record_rate, spawn=spawn, connect=url, warn=_warn,
+                        name=f"{base.name} compare {time.strftime('%Y-%m-%d %H:%M:%S')}")
     print(f"  written: {out}/comparison.json" + ("" if args.no_record else
                                                   f", {out}/recording.rrd"))
     return EXIT_OK
 
 
 def _sweep_from_args(args: argparse.Namespace):
-    from .sweep import Sweep, SweepError, load_sweep, parse_grid, parse_range
+    from .sweeps import Sweep, SweepError, load_sweep, parse_grid, parse_range
 
     try:
         sweep = load_sweep(args.target)
@@ -580,7 +575,7 @@ class _SweepProgress(_Progress):
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
-    from .sweep import (
+    from .sweeps import (
         PLOTTABLE,
         SweepError,
         default_jobs,

@@ -17,7 +17,14 @@ from typing import Any
 
 import numpy as np
 
-from .results import ARRAY_FIELDS, MetricsAccumulator, SimulationResult
+from .results import (
+    ARRAY_FIELDS,
+    MetricsAccumulator,
+    SimulationResult,
+    column_labels,
+    column_units,
+    jsonable,
+)
 
 _BLOCK = 1 << 20  # bytes copied at a time when the npz is assembled
 
@@ -56,7 +63,10 @@ class NpzSink:
 
     Each array goes to a raw part file as chunks arrive; :meth:`close` writes the ``.npy``
     headers for the rows actually written and copies the parts into the archive (stored,
-    zip64), which ``numpy.load`` reads like any ``np.savez`` file.
+    zip64), which ``numpy.load`` reads like any ``np.savez`` file. Beside the arrays: ``labels``
+    and ``units`` (JSON text: array name -> one name / SI unit per column) and ``meta`` (JSON
+    text: the run's metadata and resolved scenario), read back by
+    :func:`fadi_mj.load_result`.
     """
 
     def __init__(self, path: Path) -> None:
@@ -78,6 +88,7 @@ class NpzSink:
         self.rows = start + chunk.t.shape[0]
 
     def close(self, meta: dict[str, Any]) -> None:
+        labels, units = column_labels(meta), column_units(meta)
         try:
             for fh, _ in self._parts.values():
                 fh.close()
@@ -95,6 +106,13 @@ class NpzSink:
                                       "shape": (self.rows, cols)})
                             with open(os.path.join(self._dir, name), "rb") as src:
                                 shutil.copyfileobj(src, out, _BLOCK)
+                    # What the columns are and the run that made them (load_result reads
+                    # them back): text arrays, which numpy.load reads without pickle.
+                    for name, text in (("labels", json.dumps(labels)),
+                                       ("units", json.dumps(units)),
+                                       ("meta", json.dumps(jsonable(meta), default=str))):
+                        with zf.open(f"{name}.npy", "w") as out:
+                            np.lib.format.write_array(out, np.array(text))
 
             atomic_write(self.path, write)
         finally:

@@ -13,6 +13,7 @@ import platform
 import re
 import tempfile
 import time
+import uuid
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -32,6 +33,9 @@ APPLICATION_ID = "fadi-mj"
 TIMELINE = "sim_time"
 #: Rate of the 3D animation [frames per simulated second].
 POSE_RATE = 60.0
+#: The spike-dominated panels (alpha_i, omega; the errors) open on t >= this [s] (or a tenth
+#: of the run, if shorter).
+SPIKE_SKIP = 0.5
 
 
 def mujoco_to_rerun_quat(q_wxyz: np.ndarray) -> np.ndarray:
@@ -268,9 +272,21 @@ def blueprint(meta: Mapping[str, Any], roots: list[str] | None = None,
     def paths(sub: str) -> list[str]:
         return [f"/{r}/{sub}" if r else f"/{sub}" for r in roots]
 
-    def view(name: str, subs: list[str]) -> rrb.TimeSeriesView:
-        return rrb.TimeSeriesView(name=name, origin="/",
-                                  contents=[p for s in subs for p in paths(s)])
+    # Legends at the right, clear of the start-up transients at t = 0.
+    legend = rrb.PlotLegend(corner=rrb.components.Corner2D.RightTop)
+
+    def view(name: str, subs: list[str], **kw: Any) -> rrb.TimeSeriesView:
+        return rrb.TimeSeriesView(name=name, origin="/", plot_legend=legend,
+                                  contents=[p for s in subs for p in paths(s)], **kw)
+
+    # The controller's states and the errors start with a spike (omega about 1300 on example
+    # 1) that flattens the rest: these panels open on t >= SPIKE_SKIP, where the y axis fits
+    # what follows; widening the time range in the panel's selection shows the spike.
+    horizon = float(meta.get("horizon", 0.0))
+    skip = min(SPIKE_SKIP, 0.1 * horizon)
+    after = {"time_ranges": rrb.VisibleTimeRange(
+        TIMELINE, start=rrb.TimeRangeBoundary.absolute(seconds=skip),
+        end=rrb.TimeRangeBoundary.infinite())} if skip > 0 else {}
 
     out = view(f"Output: {labels[0]} and y_r (Figs. 1, 10)", ["states/x1/**", "output/y_ref"])
     states = [view(f"{labels[i]} and its estimate (Figs. 2, 11, 12)",
@@ -279,13 +295,14 @@ def blueprint(meta: Mapping[str, Any], roots: list[str] | None = None,
     # units differ and they dwarf d_i): one click on their eye icon shows them.
     dists = [rrb.TimeSeriesView(
         name=f"d{i + 1} and its estimate (Figs. 3, 4, 13-15)", origin="/",
-        contents=paths(f"disturbances/d{i + 1}/**"),
+        contents=paths(f"disturbances/d{i + 1}/**"), plot_legend=legend,
         overrides={p: rrb.EntityBehavior(visible=False) for k in range(1, n - i)
                    for p in paths(f"disturbances/d{i + 1}/derivative_{k}")})
         for i in range(n)]
     inputs = view("Input: raw u, applied u, +-M (Figs. 5, 6, 9, 16)", ["input/**"])
-    ctrl = view("alpha_i, omega", ["controller/**"])
-    errs = view("Tracking errors e_i", ["errors/**"])
+    tail = f" (from t = {skip:g} s)" if skip > 0 else ""
+    ctrl = view(f"alpha_i, omega{tail}", ["controller/**"], **after)
+    errs = view(f"Tracking errors e_i{tail}", ["errors/**"], **after)
     dv = domain_view(meta)
     panels = [view(title, list(subs)) for title, subs in dv.panels]
     diff = ([rrb.TimeSeriesView(name="MuJoCo - analytic", origin="/diff")] if has_diff else [])
@@ -320,8 +337,42 @@ def decimation(dt: float, rate: float) -> int:
     return max(1, int(round(1.0 / (rate * dt))))
 
 
+#: How long a live viewer gets at the end of a run to take the rest of the stream [s].
+LIVE_FLUSH_TIMEOUT = 2.0
+
+
+class _Tee:
+    """Calls every logging method on each of several recording streams (file and live)."""
+
+    def __init__(self, *streams: rr.RecordingStream) -> None:
+        self.streams = streams
+
+    def __getattr__(self, name: str) -> Callable[..., None]:
+        methods = [getattr(s, name) for s in self.streams]
+
+        def call(*args: Any, **kwargs: Any) -> None:
+            for m in methods:
+                m(*args, **kwargs)
+        return call
+
+
+def application_id(scenario: str) -> str:
+    """The viewer's application of a scenario's recordings (one per scenario):
+    ``fadi-mj arm_as_printed`` (Rerun migrates ids holding ``/`` or ``.`` to hashed names)."""
+    return f"{APPLICATION_ID} {re.sub(r'[^A-Za-z0-9_ -]', '_', scenario)}"
+
+
 class Recording:
     """One ``.rrd`` being written under a temporary name (and optionally streamed live).
+
+    Every recording gets a recording id of its own (a UUID), under the scenario's application
+    id, and a name (``arm_as_printed mujoco/fadi 2026-12-14 20:33:10``): two runs opened
+    together in the viewer stay apart.
+
+    Live streaming never blocks the run or its end: the viewer is probed first (an absent one
+    costs a warning and nothing else), it gets its own stream beside the file's, and at the
+    end the file is complete and in place before the viewer is given
+    :data:`LIVE_FLUSH_TIMEOUT` seconds to take the rest.
 
     Parameters
     ----------
@@ -335,10 +386,17 @@ class Recording:
         Whether ``diff/...`` streams follow (adds a panel).
     spawn, connect : optional
         Also send to a newly spawned viewer, or to a viewer at the gRPC URL ``connect``.
+    warn : callable, optional
+        Receives a one-line warning when live streaming is dropped (default: ignore).
+    name : str, optional
+        The recording's name (default: scenario, plant/controller, local time).
     """
 
     def __init__(self, path: Path, meta: Mapping[str, Any], roots: list[str],
-                 has_diff: bool = False, spawn: bool = False, connect: str | None = None) -> None:
+                 has_diff: bool = False, spawn: bool = False, connect: str | None = None,
+                 warn: Callable[[str], None] | None = None, name: str | None = None) -> None:
+        from . import live
+
         self.t0 = time.perf_counter()
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
@@ -346,16 +404,41 @@ class Recording:
                                         suffix=".tmp")
         os.fchmod(fd, FILE_MODE)
         os.close(fd)
+        self.warn = warn or (lambda text: None)
+        self.warnings: list[str] = []
         self.name = str(meta.get("scenario", "run"))
-        self.rec = rr.RecordingStream(APPLICATION_ID, recording_id=self.name)
-        sinks: list[Any] = [rr.sinks.FileSink(self.tmp)]
+        self.recording_id = str(uuid.uuid4())
+        self.title = name or (f"{self.name} {meta.get('plant', '')}/{meta.get('controller', '')}"
+                              f" {time.strftime('%Y-%m-%d %H:%M:%S')}")
+        bp = blueprint(meta, roots, has_diff)
+        self.file = rr.RecordingStream(application_id(self.name),
+                                       recording_id=self.recording_id)
+        self.file.set_sinks(rr.sinks.FileSink(self.tmp), default_blueprint=bp)
+        self.live: rr.RecordingStream | None = None
+        self.live_url = ""
+        url = connect
         if spawn:
-            self.rec.spawn(connect=False)
-            sinks.append(rr.sinks.GrpcSink())
-        if connect:
-            sinks.append(rr.sinks.GrpcSink(connect))
-        self.rec.set_sinks(*sinks, default_blueprint=blueprint(meta, roots, has_diff))
+            problem = live.display_problem()
+            if not problem:
+                url = url or live.DEFAULT_URL
+                self.file.spawn(connect=False)
+            else:
+                self._warn(f"{problem}; recording to {self.path.name} only")
+        if url:
+            problem = live.viewer_problem(url)
+            if problem:
+                self._warn(f"{problem}; recording to {self.path.name} only")
+            else:
+                self.live = rr.RecordingStream(application_id(self.name),
+                                               recording_id=self.recording_id)
+                self.live.set_sinks(rr.sinks.GrpcSink(url), default_blueprint=bp)
+                self.live_url = url
+        self.rec: Any = _Tee(self.file, self.live) if self.live is not None else self.file
         self.paths: list[str] = []
+
+    def _warn(self, text: str) -> None:
+        self.warnings.append(text)
+        self.warn(text)
 
     def diff(self, name: str, t: np.ndarray, arr: np.ndarray) -> None:
         """Streams ``diff/<name>/x<i>`` of an (N, k) difference sampled at ``t`` [s]."""
@@ -368,22 +451,41 @@ class Recording:
             self.paths.append(path)
 
     def finish(self, scenario_toml: str, summary: Mapping[str, Any]) -> dict[str, Any]:
-        """Properties (scenario, versions, summary), then close and rename into place."""
+        """Properties (scenario, versions, summary), then close and rename into place; then
+        the live viewer, if any, gets what is left of the stream (within
+        :data:`LIVE_FLUSH_TIMEOUT`)."""
         rec = self.rec
         rec.send_property("scenario", rr.AnyValues(name=self.name, toml=scenario_toml))
         rec.send_property("versions", rr.AnyValues(**_versions()))
         rec.send_property("summary", rr.AnyValues(json=json.dumps(summary)))
-        rec.send_recording_name(self.name)
-        rec.flush()
-        rec.disconnect()
+        rec.send_recording_name(self.title)
+        self.file.flush()
+        self.file.disconnect()
         os.replace(self.tmp, self.path)
-        return {"entity_paths": self.paths, "bytes": self.path.stat().st_size,
-                "write_time_s": time.perf_counter() - self.t0}
+        info = {"entity_paths": self.paths, "bytes": self.path.stat().st_size,
+                "recording_id": self.recording_id, "name": self.title}
+        self._close_live()
+        info["warnings"] = list(self.warnings)
+        info["write_time_s"] = time.perf_counter() - self.t0
+        return info
+
+    def _close_live(self) -> None:
+        if self.live is None:
+            return
+        try:
+            self.live.flush(timeout_sec=LIVE_FLUSH_TIMEOUT)
+        except RuntimeError:
+            self._warn(f"the viewer at {self.live_url} stopped taking the stream; "
+                       f"{self.path.name} is complete")
+        self.live.disconnect()
+        self.live = None
 
     def abort(self) -> None:
         """Drop the temporary file (a failed run leaves nothing under the final name)."""
         try:
-            self.rec.disconnect()
+            self.file.disconnect()
+            if self.live is not None:
+                self.live.disconnect()
         finally:
             if os.path.exists(self.tmp):
                 os.unlink(self.tmp)
@@ -397,15 +499,16 @@ class RecordingSink:
     """
 
     def __init__(self, path: Path, scenario_toml: str, summary: Any, rate: float = 1000.0,
-                 spawn: bool = False, connect: str | None = None) -> None:
+                 spawn: bool = False, connect: str | None = None,
+                 warn: Callable[[str], None] | None = None) -> None:
         self.path, self.scenario_toml, self.summary = Path(path), scenario_toml, summary
-        self.rate, self.spawn, self.connect = rate, spawn, connect
+        self.rate, self.spawn, self.connect, self.warn = rate, spawn, connect, warn
         self.info: dict[str, Any] = {}
 
     def open(self, meta: dict[str, Any]) -> None:
         t0 = time.perf_counter()
         self.recording = Recording(self.path, meta, [""], spawn=self.spawn,
-                                   connect=self.connect)
+                                   connect=self.connect, warn=self.warn)
         self.logger = RunLogger(self.recording.rec, "", decimation(float(meta["dt"]), self.rate))
         self.logger.open(meta)
         self.busy_s = time.perf_counter() - t0
@@ -431,7 +534,8 @@ class RecordingSink:
 def write_recording(runs: Mapping[str, SimulationResult], path: Path, scenario_toml: str,
                     spawn: bool = False, connect: str | None = None,
                     diffs: Mapping[str, np.ndarray] | None = None,
-                    rate: float = 1000.0) -> dict[str, Any]:
+                    rate: float = 1000.0, warn: Callable[[str], None] | None = None,
+                    name: str | None = None) -> dict[str, Any]:
     """Write ``path`` (.rrd) holding in-memory runs under their roots (``fadi-mj compare``).
 
     Parameters
@@ -459,7 +563,7 @@ def write_recording(runs: Mapping[str, SimulationResult], path: Path, scenario_t
     first = next(iter(runs.values()))
     every = decimation(float(first.meta.get("dt", 0.0)), rate)
     recording = Recording(path, first.meta, list(runs), has_diff=bool(diffs), spawn=spawn,
-                          connect=connect)
+                          connect=connect, warn=warn, name=name)
     try:
         for root, res in runs.items():
             recording.paths += log_result(recording.rec, res, root, every)
@@ -484,7 +588,8 @@ def write_sweep_recording(path: Path, rows: Sequence[Mapping[str, Any]], keys: S
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     os.fchmod(fd, FILE_MODE)
     os.close(fd)
-    rec = rr.RecordingStream(APPLICATION_ID, recording_id=f"sweep-{spec.get('name', '')}")
+    rec = rr.RecordingStream(application_id(f"sweep {spec.get('name', '')}"),
+                             recording_id=str(uuid.uuid4()))
     views = [rrb.TimeSeriesView(name=m, origin=f"metrics/{m}") for m in metrics]
     num_keys = [k for k in keys if all(
         isinstance(r.get(k), (int, float)) and not isinstance(r.get(k), bool) for r in rows)]

@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import json
 import math
+import re
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -17,7 +19,7 @@ import numpy as np
 
 from .domains.arm.analysis import voltage_summary
 from .results import SimulationResult, summary_metrics
-from .run import run_scenario
+from .runner import run_scenario
 from .scenario import load
 
 #: The runs of the report: key -> (scenario, overrides).
@@ -114,18 +116,35 @@ def _decimate(res: SimulationResult) -> dict[str, np.ndarray]:
     return out
 
 
-def measure(keep_traces: bool = False) -> tuple[dict[str, Any], dict[str, dict[str, Any]]]:
-    """Run every case of :data:`RUNS`; returns (numbers, decimated traces for the figures)."""
+def _run(name: str, sets: list[str]) -> SimulationResult:
+    """One case; an interrupt inside it (the runner keeps the partial run) ends the report."""
+    res = run_scenario(load(name, sets))
+    if res.meta.get("status") == "interrupted":
+        raise KeyboardInterrupt
+    return res
+
+
+def measure(keep_traces: bool = False,
+            progress: Callable[[str, int, int], None] | None = None
+            ) -> tuple[dict[str, Any], dict[str, dict[str, Any]]]:
+    """Run every case of :data:`RUNS` and :data:`TRANSIENTS`; returns (numbers, decimated
+    traces for the figures). ``progress(label, done, total)`` is called before each run."""
     numbers: dict[str, Any] = {"runs": {}}
     traces: dict[str, dict[str, Any]] = {}
-    for key, (name, sets) in RUNS.items():
-        res = run_scenario(load(name, sets))
+    total = len(RUNS) + len(TRANSIENTS) + 1
+    say = progress or (lambda label, k, n: None)
+    for k, (key, (name, sets)) in enumerate(RUNS.items()):
+        say(key, k, total)
+        res = _run(name, sets)
         numbers["runs"][key] = {"scenario": name, "overrides": sets, **_metrics(res)}
         if keep_traces:
             traces[key] = _decimate(res)
         del res
-    numbers["transients"] = {key: _transient(run_scenario(load(name, sets)))
-                             for key, (name, sets) in TRANSIENTS.items()}
+    numbers["transients"] = {}
+    for k, (key, (name, sets)) in enumerate(TRANSIENTS.items()):
+        say(f"{key} (converged step)", len(RUNS) + k, total)
+        numbers["transients"][key] = _transient(_run(name, sets))
+    say("ex2_d3 (d3 at dt/4)", total - 1, total)
     numbers["discretization"] = {"observer": load("numerical").observer.discretization,
                                  "controller": load("numerical").controller.discretization}
     numbers["voltage"] = {n: voltage_summary(load(n)) for n in ("arm_as_printed", "arm_dawson")}
@@ -321,13 +340,35 @@ def _z(tr: dict[str, Any], name: str) -> np.ndarray:
     return tr["z"][:, labels.index(name)]
 
 
-def figures(traces: dict[str, dict[str, Any]], folder: Path) -> list[Path]:
-    """PNG figures mirroring the paper's figures 1-16."""
+#: Formats ``fadi-mj report --format`` writes the figures in.
+FIGURE_FORMATS = ("png", "svg", "pdf")
+
+
+def mathtext(text: str) -> str:
+    """A figure label in matplotlib's mathtext: ``z^1_0`` -> $z^{1}_{0}$, ``x1`` -> $x_{1}$,
+    ``d3`` -> $d_{3}$, ``y_r`` -> $y_r$, ``sat(u)`` -> sat($u$), ``u`` alone -> $u$."""
+    text = re.sub(r"\bz\^(\d+)_(\d+)", r"$z^{\1}_{\2}$", text)
+    text = re.sub(r"\b([xd])(\d+)\b", r"$\1_{\2}$", text)
+    text = re.sub(r"\by_r\b", r"$y_r$", text)
+    text = re.sub(r"(?<![\w$])u(?![\w$])", r"$u$", text)
+    text = text.replace("dtheta/dt", r"$\dot\theta$").replace("theta", r"$\theta$")
+    return text.replace("$$", "")
+
+
+def figures(traces: dict[str, dict[str, Any]], folder: Path, fmt: str = "png",
+            dpi: int = 100) -> list[Path]:
+    """Figures mirroring the paper's figures 1-16, as ``fig01.<fmt>`` ... in ``folder``.
+
+    Labels are mathtext; legends sit beside the axes, clear of the data and its start-up
+    transients; fig. 15 (d3 = 0.5 cos 35t, 5.6 Hz, over 20 s: a solid band at this scale) has
+    an inset of one half second."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    if fmt not in FIGURE_FORMATS:
+        raise ValueError(f"format: expected one of {', '.join(FIGURE_FORMATS)}, got {fmt!r}")
     folder.mkdir(parents=True, exist_ok=True)
     paths = []
     F, A = traces["ex1_fadi"], traces["ex1_abb"]
@@ -338,40 +379,52 @@ def figures(traces: dict[str, dict[str, Any]], folder: Path) -> list[Path]:
         return tr["t"][:, 0]
 
     def plot(num: int, series: list[tuple[np.ndarray, np.ndarray, str, str]], ylabel: str,
-             ylim: tuple[float, float] | None = None) -> None:
-        fig, ax = plt.subplots(figsize=(6.4, 3.2), dpi=100)
+             ylim: tuple[float, float] | None = None,
+             inset: tuple[float, float] | None = None) -> None:
+        fig, ax = plt.subplots(figsize=(7.6, 3.2), dpi=dpi)
         for x, y, label, style in series:
-            ax.plot(x, y, style, label=label, linewidth=1.2)
-        ax.set_xlabel("t [s]")
-        ax.set_ylabel(ylabel)
-        ax.set_title(FIGURES[num][0], fontsize=10)
+            ax.plot(x, y, style, label=mathtext(label), linewidth=1.2)
+        ax.set_xlabel("$t$ [s]")
+        ax.set_ylabel(mathtext(ylabel))
+        ax.set_title(mathtext(FIGURES[num][0]), fontsize=10)
         if ylim:
             ax.set_ylim(*ylim)
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=8)
+        ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0)
+        if inset is not None:
+            sub = ax.inset_axes((0.55, 0.08, 0.42, 0.4))
+            for x, y, _, style in series:
+                w = (x >= inset[0]) & (x <= inset[1])
+                sub.plot(x[w], y[w], style, linewidth=1.0)
+            sub.set_xlim(*inset)
+            sub.tick_params(labelsize=7)
+            sub.set_title(f"{inset[0]:g}-{inset[1]:g} s", fontsize=7)
+            ax.indicate_inset_zoom(sub, edgecolor="0.4")
         fig.tight_layout()
-        path = folder / f"fig{num:02d}.png"
-        fig.savefig(path, metadata={"Software": None})
+        path = folder / f"fig{num:02d}.{fmt}"
+        meta = {"Software": None} if fmt == "png" else ({"Creator": None} if fmt == "pdf"
+                                                        else {"Date": None})
+        fig.savefig(path, metadata=meta)
         plt.close(fig)
         paths.append(path)
 
     plot(1, [(t(F), F["x"][:, 0], "x1 (FADI)", "-"), (t(F), _z(F, "z1_0"), "z^1_0", "--"),
-             (t(A), A["x"][:, 0], "x1 (ABB)", ":")], "x1 [-]")
+             (t(A), A["x"][:, 0], "x1 (ABB)", ":")], "x1")
     plot(2, [(t(F), F["x"][:, 1], "x2 (FADI)", "-"), (t(F), _z(F, "z2_0"), "z^2_0", "--")],
-         "x2 [-]")
-    plot(3, [(t(F), F["d"][:, 0], "d1", "-"), (t(F), _z(F, "z1_1"), "z^1_1", "--")], "d1 [-]")
-    plot(4, [(t(F), F["d"][:, 1], "d2", "-"), (t(F), _z(F, "z2_1"), "z^2_1", "--")], "d2 [-]")
-    plot(5, [(t(A), A["u"][:, 0], "u (ABB)", "-")], "u [-]")
+         "x2")
+    plot(3, [(t(F), F["d"][:, 0], "d1", "-"), (t(F), _z(F, "z1_1"), "z^1_1", "--")], "d1")
+    plot(4, [(t(F), F["d"][:, 1], "d2", "-"), (t(F), _z(F, "z2_1"), "z^2_1", "--")], "d2")
+    plot(5, [(t(A), A["u"][:, 0], "u (ABB)", "-")], "u")
     plot(6, [(t(F), F["u"][:, 0], "raw u (FADI)", "-"),
-             (t(F), F["u_applied"][:, 0], "sat(u)", "-")], "u [-]", (-30, 30))
+             (t(F), F["u_applied"][:, 0], "sat(u)", "-")], "u", (-30, 30))
     plot(7, [(t(F), F["x"][:, 0], "FADI", "-"), (t(FN), FN["x"][:, 0], "FADI with MN", "--"),
              (t(A), A["x"][:, 0], "ABB", ":"), (t(AN), AN["x"][:, 0], "ABB with MN", "-.")],
-         "x1 [-]")
+         "x1")
     plot(8, [(t(F), F["x"][:, 1], "FADI", "-"), (t(FN), FN["x"][:, 1], "FADI with MN", "--"),
              (t(A), A["x"][:, 1], "ABB", ":"), (t(AN), AN["x"][:, 1], "ABB with MN", "-.")],
-         "x2 [-]")
+         "x2")
     plot(9, [(t(FN), FN["u"][:, 0], "raw u", "-"), (t(FN), FN["u_applied"][:, 0], "sat(u)", "-")],
-         "u [-]", (-30, 30))
+         "u", (-30, 30))
     plot(10, [(t(F2), F2["y_ref"][:, 0], "y_r", "k-"), (t(F2), F2["x"][:, 0], "x1 (FADI)", "-"),
               (t(F2), _z(F2, "z1_0"), "z^1_0", "--"),
               (t(A2), A2["x"][:, 0], "x1 (ABB, leaves the axis)", ":")],
@@ -380,9 +433,10 @@ def figures(traces: dict[str, dict[str, Any]], folder: Path) -> list[Path]:
          "dtheta/dt [rad/s]")
     plot(12, [(t(F2), F2["x"][:, 2], "x3 (FADI)", "-"), (t(F2), _z(F2, "z3_0"), "z^3_0", "--")],
          "I [A]")
-    for num, i, unit in ((13, 0, "rad/s"), (14, 1, "rad/s^2"), (15, 2, "A/s")):
+    for num, i, unit in ((13, 0, "rad/s"), (14, 1, "rad/s$^2$"), (15, 2, "A/s")):
         plot(num, [(t(F2), F2["d"][:, i], f"d{i + 1}", "-"),
-                   (t(F2), _z(F2, f"z{i + 1}_1"), f"z^{i + 1}_1", "--")], f"d{i + 1} [{unit}]")
+                   (t(F2), _z(F2, f"z{i + 1}_1"), f"z^{i + 1}_1", "--")], f"d{i + 1} [{unit}]",
+             inset=(10.0, 10.5) if num == 15 else None)
     plot(16, [(t(F2), F2["u_applied"][:, 0], "FADI sat(u)", "-"),
               (t(F2), np.clip(F2["u"][:, 0], -60, 60), "FADI raw u (clipped to +-60)", "--"),
               (t(A2), A2["u"][:, 0], "ABB u", ":")], "V [V]")
@@ -430,10 +484,12 @@ def read_numbers(path: Path) -> dict[str, Any]:
     return json.loads(text.split(DATA_START, 1)[1].split(DATA_END, 1)[0])
 
 
-def write_report(out: Path, with_figures: bool = True) -> dict[str, Any]:
-    """Measure, draw and write ``out``; returns the numbers."""
-    numbers, traces = measure(keep_traces=with_figures)
-    paths = figures(traces, out.parent / "figures") if with_figures else []
+def write_report(out: Path, with_figures: bool = True, fmt: str = "png", dpi: int = 100,
+                 progress: Callable[[str, int, int], None] | None = None) -> dict[str, Any]:
+    """Measure, draw (``fmt``: png, svg or pdf at ``dpi``) and write ``out``; returns the
+    numbers. ``progress(label, done, total)`` is called before each run."""
+    numbers, traces = measure(keep_traces=with_figures, progress=progress)
+    paths = figures(traces, out.parent / "figures", fmt, dpi) if with_figures else []
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(render(numbers, paths, out))
     return numbers

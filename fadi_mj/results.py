@@ -77,6 +77,137 @@ class SimulationResult:
                 out[:, i] = self.z[:, labels.index(name)]
         return out
 
+    # ---------------------------------------------------------------- labels and units
+    def labels(self) -> dict[str, list[str]]:
+        """Name of every column of every array (``x``: the state labels, ``z``: ``z1_0``...,
+        extras under ``extra_<name>``), the keys of :meth:`arrays`."""
+        return column_labels(self.meta)
+
+    def units(self) -> dict[str, list[str]]:
+        """SI unit of every column (``1`` for a pure number), keyed like :meth:`labels`."""
+        return column_units(self.meta)
+
+    # python-control's TimeResponseData names (signals first, time last, as there)
+    @property
+    def time(self) -> np.ndarray:
+        """Sample times [s], shape (N,)."""
+        return self.t[:, 0]
+
+    @property
+    def states(self) -> np.ndarray:
+        """True states, shape (n, N) (python-control's orientation: a view of ``x.T``)."""
+        return self.x.T
+
+    @property
+    def inputs(self) -> np.ndarray:
+        """Applied inputs, shape (m, N) (``u_applied.T``)."""
+        return self.u_applied.T
+
+    @property
+    def outputs(self) -> np.ndarray:
+        """Outputs y = x_1 of each chain, shape (m, N)."""
+        return self.x[:, self.output_columns].T
+
+    @property
+    def output_columns(self) -> list[int]:
+        """Columns of ``x`` that are outputs (the first state of each chain)."""
+        return list(self.meta.get("chain_starts", [0]))
+
+    @property
+    def state_labels(self) -> list[str]:
+        return list(self.meta.get("state_labels") or [f"x{i + 1}" for i in range(self.n)])
+
+    @property
+    def input_labels(self) -> list[str]:
+        return column_labels(self.meta)["u_applied"]
+
+    @property
+    def output_labels(self) -> list[str]:
+        return [self.state_labels[i] for i in self.output_columns]
+
+    def to_pandas(self) -> Any:
+        """Every column as a ``pandas.DataFrame`` indexed by time [s]; columns
+        ``<array>.<label>`` (``x.theta``, ``u.u``, ``z.z1_1``, ``extra_motor.voltage``), units in
+        ``df.attrs["units"]`` and the run's meta in ``df.attrs["meta"]``. Needs pandas
+        (``pip install "fadi-mj[dataframes]"``)."""
+        pd = _optional("pandas", "to_pandas()", '"fadi-mj[dataframes]"')
+        labels, units = self.labels(), self.units()
+        cols: dict[str, np.ndarray] = {}
+        unit_of: dict[str, str] = {}
+        for name, arr in self.arrays().items():
+            if name == "t":
+                continue
+            for j, lab in enumerate(labels[name]):
+                key = f"{name}.{lab}"
+                cols[key] = arr[:, j]
+                unit_of[key] = units[name][j]
+        df = pd.DataFrame(cols, index=pd.Index(self.time, name="t"))
+        df.attrs["units"] = unit_of
+        df.attrs["meta"] = jsonable(self.meta)
+        return df
+
+    def to_xarray(self) -> Any:
+        """The arrays as an ``xarray.Dataset`` on dimension ``t`` [s], one variable per array
+        with its own column dimension (``x`` over ``state``, ``z`` over ``z_state`` ...) labelled
+        by name; units in each variable's ``attrs["units"]``. Needs xarray
+        (``pip install "fadi-mj[dataframes]"``)."""
+        xr = _optional("xarray", "to_xarray()", '"fadi-mj[dataframes]"')
+        labels, units = self.labels(), self.units()
+        dims = {"x": "state", "x_meas": "state", "d": "state", "e": "state", "z": "z_state",
+                "alpha": "alpha_index", "u": "input", "u_applied": "input", "omega": "input",
+                "y_ref": "output", "dy_ref": "output"}
+        data = {}
+        for name, arr in self.arrays().items():
+            if name == "t":
+                continue
+            dim = dims.get(name, f"{name}_column")
+            data[name] = xr.DataArray(arr, dims=("t", dim),
+                                      coords={dim: labels[name]},
+                                      attrs={"units": units[name]})
+        return xr.Dataset(data, coords={"t": ("t", self.time, {"units": "s"})},
+                          attrs={"scenario": str(self.meta.get("scenario", "")),
+                                 "status": str(self.meta.get("status", ""))})
+
+    def plot(self, *, figsize: tuple[float, float] = (9.0, 7.0)) -> Any:
+        """A matplotlib figure of the run: output and reference, the states with their
+        estimates z^i_0, the disturbances with their estimates z^i_1, the input (raw and
+        applied, with the limits). Needs matplotlib (``pip install "fadi-mj[plots]"``)."""
+        _optional("matplotlib", "plot()", '"fadi-mj[plots]"')
+        import matplotlib.pyplot as plt
+
+        units = self.units()
+        n = self.n
+        fig, axes = plt.subplots(3, 1, figsize=figsize, sharex=True, layout="constrained")
+        t = self.time
+        ax = axes[0]
+        for j, c in enumerate(self.output_columns):
+            ax.plot(t, self.x[:, c], label=f"${_tex(self.output_labels[j])}$")
+            ax.plot(t, self.y_ref[:, j], "--", label=r"$y_r$")
+        ax.set_ylabel(f"output [{units['x'][self.output_columns[0]]}]")
+        ax.legend(loc="best", fontsize="small")
+        ax = axes[1]
+        dh = self.d_hat
+        for i in range(n):
+            line, = ax.plot(t, self.d[:, i], label=f"$d_{{{i + 1}}}$")
+            if not np.all(np.isnan(dh[:, i])):
+                ax.plot(t, dh[:, i], ":", color=line.get_color(),
+                        label=rf"$\hat d_{{{i + 1}}} = z^{{{i + 1}}}_1$")
+        ax.set_ylabel("disturbances")
+        ax.legend(loc="best", fontsize="small", ncol=2)
+        ax = axes[2]
+        M = float(self.meta.get("M", math.inf))
+        ax.plot(t, self.u[:, 0], label="$u$ (raw)")
+        ax.plot(t, self.u_applied[:, 0], label="applied")
+        if math.isfinite(M):
+            ax.axhline(M, color="0.5", lw=0.8, ls="--")
+            ax.axhline(-M, color="0.5", lw=0.8, ls="--")
+        ax.set_ylabel(f"input [{units['u'][0]}]")
+        ax.set_xlabel("$t$ [s]")
+        ax.legend(loc="best", fontsize="small")
+        fig.suptitle(f"{self.meta.get('scenario', '')} ({self.meta.get('plant', '')}, "
+                     f"{self.meta.get('controller', '')}): {self.meta.get('status', '')}")
+        return fig
+
     def arrays(self) -> dict[str, np.ndarray]:
         """The arrays of ``trajectory.npz`` (plus the plant's extras)."""
         out = {name: getattr(self, name) for name in ARRAY_FIELDS}
@@ -90,6 +221,120 @@ class SimulationResult:
             extras={k: v[:n_rows] for k, v in self.extras.items()},
             meta=self.meta,
         )
+
+
+def _optional(module: str, what: str, extra: str) -> Any:
+    """Import an optional dependency, or say in one line what to install."""
+    import importlib
+
+    try:
+        return importlib.import_module(module)
+    except ImportError:
+        raise ImportError(f"{what} needs {module}, which is not installed: "
+                          f"pip install {extra}") from None
+
+
+def _tex(label: str) -> str:
+    """A label as mathtext: ``z1_0`` -> ``z^{1}_{0}``, ``alpha2`` -> ``\\alpha_{2}``."""
+    import re
+
+    m = re.fullmatch(r"z(\d+)_(\d+)", label)
+    if m:
+        return f"z^{{{m.group(1)}}}_{{{m.group(2)}}}"
+    m = re.fullmatch(r"(alpha|omega|theta|phi)(\d*)", label)
+    if m:
+        return f"\\{m.group(1)}" + (f"_{{{m.group(2)}}}" if m.group(2) else "")
+    m = re.fullmatch(r"([a-zA-Z]+)(\d+)", label)
+    if m:
+        return f"{m.group(1)}_{{{m.group(2)}}}"
+    return label.replace("_", r"\_")
+
+
+def jsonable(v: Any) -> Any:
+    """``v`` with numpy scalars and arrays turned into Python numbers and lists."""
+    if isinstance(v, dict):
+        return {str(k): jsonable(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [jsonable(x) for x in v]
+    if isinstance(v, np.ndarray):
+        return v.tolist()
+    if isinstance(v, np.generic):
+        return v.item()
+    return v
+
+
+def _per(unit: str, power: int = 1) -> str:
+    """``unit`` divided by s^power (``rad`` -> ``rad/s``, ``rad/s`` -> ``rad/s^2``)."""
+    if power == 0:
+        return unit
+    if unit in ("1", ""):
+        return "1/s" if power == 1 else f"1/s^{power}"
+    for k in range(1, 5):  # rad/s^k -> rad/s^(k+power)
+        tail = "/s" if k == 1 else f"/s^{k}"
+        if unit.endswith(tail) and "/" not in unit[:-len(tail)]:
+            return f"{unit[:-len(tail)]}/s^{k + power}"
+    return f"{unit}/s" if power == 1 else f"{unit}/s^{power}"
+
+
+def column_labels(meta: dict[str, Any]) -> dict[str, list[str]]:
+    """Label of every column of every result array of a run with this ``meta``."""
+    n, m = int(meta["n"]), int(meta.get("m", 1))
+    x = list(meta.get("state_labels") or [f"x{i + 1}" for i in range(n)])
+    inp = meta.get("input_labels") or ([meta.get("input_label", "u")] if m == 1 else
+                                       [f"u{c + 1}" for c in range(m)])
+    outs = [f"y_ref{c + 1}" if m > 1 else "y_ref" for c in range(m)]
+    out = {
+        "t": ["t"],
+        "x": x,
+        "x_meas": [f"{lab}_meas" for lab in x],
+        "y_ref": outs,
+        "dy_ref": [f"d{o}" for o in outs],
+        "u": list(inp),
+        "u_applied": [f"{lab}_applied" for lab in inp],
+        "d": [f"d{i + 1}" for i in range(n)],
+        "d_hat": [f"d{i + 1}_hat" for i in range(n)],
+        "z": list(meta.get("z_labels", [])),
+        "alpha": [f"alpha{a + 1}" for a in range(n - m)],
+        "omega": [f"omega{c + 1}" if m > 1 else "omega" for c in range(m)],
+        "e": [f"e{i + 1}" for i in range(n)],
+    }
+    for name, labels in meta.get("extra_labels", {}).items():
+        out[f"extra_{name}"] = [lab.split(" [")[0] for lab in labels]
+    return out
+
+
+def column_units(meta: dict[str, Any]) -> dict[str, list[str]]:
+    """SI unit of every column of every result array (keys as :func:`column_labels`)."""
+    n, m = int(meta["n"]), int(meta.get("m", 1))
+    su = list(meta.get("state_units") or ["1"] * n)
+    starts = list(meta.get("chain_starts", [0]))
+    lens = [(starts[c + 1] if c + 1 < m else n) - starts[c] for c in range(m)]
+    iu = meta.get("input_units") or [meta.get("input_unit", "1")] * m
+    # alpha_i of chain c stands for x_{i+1}: the units of the states after each chain's first
+    alpha_u = [su[starts[c] + k + 1] for c in range(m) for k in range(lens[c] - 1)]
+    z_u = []
+    for lab in meta.get("z_labels", []):
+        i, j = (int(v) for v in lab[1:].split("_"))
+        z_u.append(su[i - 1] if j == 0 else _per(su[i - 1], j))
+    out = {
+        "t": ["s"],
+        "x": su,
+        "x_meas": su,
+        "y_ref": [su[s0] for s0 in starts],
+        "dy_ref": [_per(su[s0]) for s0 in starts],
+        "u": list(iu),
+        "u_applied": list(iu),
+        "d": [_per(u) for u in su],
+        "d_hat": [_per(u) for u in su],
+        "z": z_u,
+        "alpha": alpha_u,
+        "omega": [_per(su[starts[c] + lens[c] - 1]) for c in range(m)],
+        "e": su,
+    }
+    for name, labels in meta.get("extra_labels", {}).items():
+        out[f"extra_{name}"] = [lab.split(" [", 1)[1].rstrip("]") if " [" in lab else "1"
+                                for lab in labels]
+    return out
 
 
 def _finite_or_none(v: float) -> float | None:

@@ -7,7 +7,7 @@ import pytest
 
 from fadi_mj.core import AntiWindup, ControllerGains, FTDOBank, fadi_controller
 from fadi_mj.domains.numerical import NumericalParameters, numerical_system
-from fadi_mj.run import run_scenario
+from fadi_mj.runner import run_scenario
 from fadi_mj.scenario import ScenarioError, load
 
 

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from fadi_mj.results import summary_metrics
-from fadi_mj.run import run_scenario
+from fadi_mj.runner import run_scenario
 from fadi_mj.scenario import load
 
 pytestmark = pytest.mark.slow

@@ -8,7 +8,7 @@ import pytest
 
 from fadi_mj.core import ControllerGains, abb_controller
 from fadi_mj.domains.numerical import numerical_system
-from fadi_mj.run import run_scenario, run_summary
+from fadi_mj.runner import run_scenario, run_summary
 from fadi_mj.scenario import load
 
 #: Example 1 converged: `fadi-mj run numerical --set plant.dt=1e-6`. |e| at 1, 2, 5 s and the

@@ -14,7 +14,7 @@ import rerun.chunk as rrc
 
 import tests.toy_domain as toy
 from fadi_mj import cli, domains
-from fadi_mj.run import run_scenario, run_to_files
+from fadi_mj.runner import run_scenario, run_to_files
 from fadi_mj.scenario import ScenarioError, load, scenario_dir
 from tests.conftest import ROOT
 
@@ -51,7 +51,7 @@ def test_a_domain_from_the_tests_runs_everywhere(heater, tmp_path, capsys):
                      "--no-record"]) == 0
     cmp = json.loads((tmp_path / "cmp" / "comparison.json").read_text())
     assert set(cmp["runs"]) == {"run/analytic/fadi", "run/analytic/abb"}
-    from fadi_mj.sweep import Sweep, parse_grid, run_sweep
+    from fadi_mj.sweeps import Sweep, parse_grid, run_sweep
 
     res = run_sweep(Sweep(str(heater), [parse_grid("controller.k[0]=1,4")], sets=[
         "horizon=1"]), jobs=2)

@@ -9,8 +9,8 @@ CODE = """
 import sys
 sys.modules['mujoco'] = None   # any import of mujoco now raises ImportError
 sys.modules['rerun'] = None
-import fadi_mj, fadi_mj.core, fadi_mj.domains, fadi_mj.simulation, fadi_mj.scenario, fadi_mj.run
-from fadi_mj.run import run_scenario
+import fadi_mj, fadi_mj.core, fadi_mj.domains, fadi_mj.simulation, fadi_mj.scenario, fadi_mj.runner
+from fadi_mj.runner import run_scenario
 from fadi_mj.scenario import load
 res = run_scenario(load('numerical', ['horizon=0.01']))
 assert res.meta['status'] == 'ok', res.meta

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from fadi_mj.domains.arm.mujoco_plant import MODEL_PATH
-from fadi_mj.run import run_scenario
+from fadi_mj.runner import run_scenario
 from fadi_mj.scenario import ScenarioError, load
 
 

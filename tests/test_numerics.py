@@ -21,7 +21,7 @@ import pytest
 
 from fadi_mj import expr
 from fadi_mj.core.jit import available, pure
-from fadi_mj.run import run_scenario
+from fadi_mj.runner import run_scenario
 from fadi_mj.scenario import builtin_names, load
 from tests.conftest import ROOT
 from tests.golden_cases import cases, digest
@@ -234,7 +234,7 @@ def test_an_uncompilable_python_system_runs_uncompiled_and_says_why(tmp_path):
 
 
 def test_without_numba_everything_runs_uncompiled(tmp_path):
-    code = ("from fadi_mj.scenario import load; from fadi_mj.run import run_scenario; "
+    code = ("from fadi_mj.scenario import load; from fadi_mj.runner import run_scenario; "
             "r = run_scenario(load('numerical', ['horizon=0.002'])); "
             "import sys; print(r.meta['kernel'], '|', r.meta['kernel_note'], '|', "
             "'numba' in sys.modules)")
@@ -251,7 +251,7 @@ def test_without_numba_everything_runs_uncompiled(tmp_path):
 def test_a_second_process_loads_the_compiled_loops_from_disk(tmp_path):
     # The MuJoCo loop as much as the analytic one: nothing is compiled again in a new process
     # (numba's cache hits on the generated module's closed_loop).
-    code = ("from fadi_mj.scenario import load; from fadi_mj.run import _prepare, _loop; "
+    code = ("from fadi_mj.scenario import load; from fadi_mj.runner import _prepare, _loop; "
             "from fadi_mj.simulation import MemorySink; import sys; "
             "sc = load('arm_as_printed', ['horizon=0.01']); p, c, m = _prepare(sc, None); "
             "_loop(sc, p, c, [MemorySink()], m); "

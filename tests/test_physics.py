@@ -15,7 +15,7 @@ from fadi_mj.domains.arm import arm_constants
 from fadi_mj.domains.arm.analysis import perfect_tracking_trees, voltage_summary
 from fadi_mj.domains.arm.mujoco_plant import ExtraPhysics, MujocoArmPlant, compile_model
 from fadi_mj.plants import AnalyticPlant
-from fadi_mj.run import run_scenario
+from fadi_mj.runner import run_scenario
 from fadi_mj.scenario import load
 
 DT = 1e-4

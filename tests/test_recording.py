@@ -148,3 +148,104 @@ def test_blueprint_shows_every_panel_at_once(arm_run):
     assert sorted(p.split("/overrides/")[1] for p in hidden) == [
         "disturbances/d1/derivative_1/visualizers", "disturbances/d1/derivative_2/visualizers",
         "disturbances/d2/derivative_1/visualizers"]
+
+
+def _store(path):
+    reader = rrc.RrdReader(str(path))
+    (entry,) = reader.recordings()
+    return entry
+
+
+def test_every_run_records_under_its_own_id_and_the_scenario_as_application(cli, tmp_path):
+    # Two runs of one scenario opened together in the viewer must not merge their streams.
+    for name in ("a", "b"):
+        p = cli("run", "numerical", "--set", "horizon=0.01", "--no-progress", "--out",
+                str(tmp_path / name))
+        assert p.returncode == 0, p.stderr
+    a, b = _store(tmp_path / "a" / "recording.rrd"), _store(tmp_path / "b" / "recording.rrd")
+    assert a.application_id == b.application_id == "fadi-mj numerical"
+    assert a.recording_id != b.recording_id
+    import uuid
+
+    uuid.UUID(a.recording_id)  # a UUID, not the scenario's name
+
+
+def test_a_malformed_viewer_url_is_bad_input_before_anything_runs(cli, tmp_path):
+    out = tmp_path / "x"
+    p = cli("run", "numerical", "--connect", "notaurl", "--out", str(out))
+    assert p.returncode == 2
+    assert "--connect: 'notaurl' is not a Rerun viewer URL" in p.stderr
+    assert not out.exists()
+    p = cli("run", "numerical", "--url", "rerun+http://host:99999/proxy", "--out", str(out))
+    assert p.returncode == 2 and "--url:" in p.stderr and not out.exists()
+
+
+def _free_port():
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_an_absent_viewer_costs_a_warning_not_the_run(cli, tmp_path):
+    # Nothing listens at the port: the run completes at once, recording.rrd is written, one
+    # line says why nothing was streamed (before: a hang, or an internal error after 6 s).
+    import time
+
+    url = f"rerun+http://127.0.0.1:{_free_port()}/proxy"
+    t0 = time.monotonic()
+    p = cli("run", "numerical", "--set", "horizon=0.05", "--no-progress", "--connect", url,
+            "--out", str(tmp_path / "r"), timeout=60)
+    assert p.returncode == 0, p.stderr
+    assert f"warning: no Rerun viewer answers at {url}" in p.stderr
+    assert (tmp_path / "r" / "recording.rrd").stat().st_size > 0
+    assert not [q for q in (tmp_path / "r").iterdir() if q.name.startswith(".")]
+    assert time.monotonic() - t0 < 60  # it returned (the subprocess timeout is the bound)
+
+
+def test_spawn_without_a_display_warns_and_records(cli, tmp_path, monkeypatch):
+    import os
+
+    env_display = {k: os.environ.get(k) for k in ("DISPLAY", "WAYLAND_DISPLAY")}
+    for k in env_display:
+        monkeypatch.delenv(k, raising=False)
+    p = cli("run", "numerical", "--set", "horizon=0.01", "--no-progress", "--spawn",
+            "--out", str(tmp_path / "s"))
+    assert p.returncode == 0, p.stderr
+    assert "warning: no display to spawn a viewer on" in p.stderr
+    assert (tmp_path / "s" / "recording.rrd").exists()
+
+
+def test_a_live_viewer_gets_the_stream_and_the_file_is_complete(tmp_path):
+    # A real gRPC server of the pinned rerun (what `rerun --serve-grpc` runs) takes the stream.
+    import shutil
+    import socket
+    import subprocess
+    import time
+
+    exe = shutil.which("rerun")
+    if exe is None:
+        pytest.skip("the rerun program is not on PATH")
+    port = _free_port()
+    srv = subprocess.Popen([exe, "--serve-grpc", "--port", str(port)],
+                           stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        for _ in range(100):
+            with socket.socket() as s:
+                if s.connect_ex(("127.0.0.1", port)) == 0:
+                    break
+            time.sleep(0.1)
+        from tests.conftest import run_cli
+
+        p = run_cli("run", "numerical", "--set", "horizon=0.05", "--no-progress",
+                    "--connect", f"rerun+http://127.0.0.1:{port}/proxy", "--out",
+                    str(tmp_path / "l"))
+        assert p.returncode == 0, p.stderr
+        assert "warning" not in p.stderr
+        assert srv.poll() is None  # the server is still up: nothing was refused
+    finally:
+        srv.terminate()
+        srv.wait(timeout=10)
+    _, data = _chunks(tmp_path / "l" / "recording.rrd")
+    assert "/errors/e1" in data

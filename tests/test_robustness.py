@@ -20,7 +20,7 @@ from hypothesis import strategies as st
 
 from fadi_mj import cli
 from fadi_mj.outputs import atomic_write
-from fadi_mj.run import run_scenario
+from fadi_mj.runner import run_scenario
 from fadi_mj.scenario import load, load_raw, to_toml
 from tests.conftest import ROOT
 

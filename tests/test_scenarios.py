@@ -7,7 +7,7 @@ import textwrap
 import pytest
 
 from fadi_mj.results import summary_metrics
-from fadi_mj.run import run_scenario
+from fadi_mj.runner import run_scenario
 from fadi_mj.scenario import builtin_names, check, load, load_raw, scenario_dir, to_toml
 
 SCENARIO_DIR = scenario_dir()

@@ -11,9 +11,9 @@ import pytest
 
 from fadi_mj.cli import main
 from fadi_mj.results import summary_metrics
-from fadi_mj.run import run_scenario
+from fadi_mj.runner import run_scenario
 from fadi_mj.scenario import ScenarioError, apply_overrides, load, load_raw
-from fadi_mj.sweep import (
+from fadi_mj.sweeps import (
     Sweep,
     SweepError,
     draw,

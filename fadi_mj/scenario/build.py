@@ -252,6 +252,17 @@ class Scenario:
         """Every constant the models use: ``{"model": ..., "plant": ...}`` (SI)."""
         return {"model": dict(self.nominal.used), "plant": dict(self.true.used)}
 
+    def with_overrides(self, overrides: Mapping[str, Any] | Sequence[str]) -> Scenario:
+        """A new scenario: this one with ``overrides`` applied (as :func:`fadi_mj.load`'s),
+        checked and built again."""
+        from . import DEFAULTS
+        from .files import apply_overrides
+
+        if not overrides:
+            return self
+        raw = apply_overrides(self.table(), overrides, defaults=DEFAULTS)
+        return build(raw, source=self.source, trusted=self.trusted)
+
     def make_plant(self, kind: str | None = None) -> Any:
         """The plant (``analytic``, or a kind the domain offers) at its initial state."""
         from ..plants.analytic import AnalyticPlant

@@ -37,10 +37,11 @@ class ExpressionSystemKeys:
                                         "Names of x1..xn; empty: x1..xn.",
                                         applies="expressions")
     state_units: tuple[str, ...] = key("list[str]", [], "-",
-                                       "Units of x1..xn; empty: - each.",
+                                       "SI units of x1..xn; empty: 1 (a pure number) each.",
                                        applies="expressions")
     input_label: str = key("str", "u", "-", "Name of the input.", applies="expressions")
-    input_unit: str = key("str", "-", "-", "Unit of the input.", applies="expressions")
+    input_unit: str = key("str", "1", "-", "SI unit of the input (1: a pure number).",
+                          applies="expressions")
 
 
 def _names(consts: dict[str, Any]) -> list[str]:
@@ -179,7 +180,7 @@ class ExpressionDomain(Domain):
                     n=n, f=_python_f(kern, n), sigma=sigma, M=values["M"],
                     state_labels=tuple(sk.state_labels) or tuple(f"x{i + 1}"
                                                                  for i in range(n)),
-                    state_units=tuple(sk.state_units) or ("-",) * n,
+                    state_units=tuple(sk.state_units) or ("1",) * n,
                     input_label=sk.input_label, input_unit=sk.input_unit,
                     name="expressions", kernel=kern)
             except ValueError as exc:

@@ -60,9 +60,9 @@ def numerical_system(p: NumericalParameters = NumericalParameters()) -> PureFeed
         sigma=(1, 1),
         M=p.M,
         state_labels=("x1", "x2"),
-        state_units=("-", "-"),
+        state_units=("1", "1"),
         input_label="u",
-        input_unit="-",
+        input_unit="1",
         name="numerical",
         kernel=SystemKernel("from fadi_mj.domains.numerical.model import numerical_f as sys_f, "
                             "numerical_dfds as sys_dfds", params),

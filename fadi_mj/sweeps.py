@@ -377,7 +377,7 @@ def run_point(task: dict[str, Any]) -> dict[str, Any]:
     """
     import importlib
 
-    from .run import run_summary
+    from .runner import run_summary
     from .scenario import build
 
     for mod in task.get("domain_modules", ()):  # domains registered outside the package

@@ -14,6 +14,25 @@ from .scenario import Scenario
 from .simulation import MemorySink, run_loop
 
 
+def output_folder(out: Path, overwrite: bool = False, flag: str = "") -> Path:
+    """``out`` if a run may write there: absent, empty, or ``overwrite``.
+
+    Raises
+    ------
+    NotADirectoryError
+        ``out`` exists and is not a folder.
+    FileExistsError
+        ``out`` is a non-empty folder and ``overwrite`` is False.
+    """
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise NotADirectoryError(f"{flag}{out}: exists and is not a folder")
+    if out.exists() and any(out.iterdir()) and not overwrite:
+        raise FileExistsError(f"{flag}{out}: folder exists and is not empty (use "
+                              f"{'--overwrite' if flag else 'overwrite=True'})")
+    return out
+
+
 def _prepare(sc: Scenario, plant_kind: str | None) -> tuple[Plant, Any, dict[str, Any]]:
     """The scenario's plant (``plant_kind`` or its own), controller and run meta."""
     plant_kind = plant_kind or sc.plant.kind
@@ -74,26 +93,39 @@ def run_summary(sc: Scenario) -> tuple[dict[str, Any], dict[str, Any]]:
 
 def run_to_files(sc: Scenario, out: Path, plant_kind: str | None = None, record: bool = True,
                  spawn: bool = False, connect: str | None = None,
-                 progress: Callable[[int, int], None] | None = None) -> dict[str, Any]:
+                 progress: Callable[[int, int], None] | None = None,
+                 keep: bool = False, kernel: str | None = None,
+                 warn: Callable[[str], None] | None = None,
+                 recording_path: Path | None = None) -> dict[str, Any]:
     """Run one scenario streaming ``trajectory.npz``, ``summary.json`` and ``recording.rrd``
     to ``out`` chunk by chunk (memory flat in the horizon; every file renamed into place).
+
+    ``keep`` also keeps every sample in memory (``result`` in the returned dict); ``warn``
+    receives the recording's warnings (a live viewer that cannot be reached);
+    ``recording_path`` puts the recording elsewhere than ``out/recording.rrd``.
 
     Returns
     -------
     dict
-        ``meta`` (status, message, wall time), ``summary`` and ``recording`` (size, write time;
-        empty without a recording).
+        ``meta`` (status, message, wall time), ``summary``, ``recording`` (size, write time;
+        empty without a recording) and ``result`` (the SimulationResult with ``keep``, else
+        None).
     """
     plant, ctrl, meta = _prepare(sc, plant_kind)
     out.mkdir(parents=True, exist_ok=True)
     summary = SummarySink(out / "summary.json")
     sinks: list[Any] = [summary, NpzSink(out / "trajectory.npz")]
+    mem = MemorySink() if keep else None
+    if mem is not None:
+        sinks.append(mem)
     rec = None
     if record:
         from .recording import RecordingSink  # lazy: only recording.py imports rerun
 
-        rec = RecordingSink(out / "recording.rrd", sc.toml(), summary,
-                            rate=sc.output.record_rate, spawn=spawn, connect=connect)
+        rec = RecordingSink(Path(recording_path) if recording_path else out / "recording.rrd",
+                            sc.toml(), summary, rate=sc.output.record_rate, spawn=spawn,
+                            connect=connect, warn=warn)
         sinks.append(rec)
-    final = _loop(sc, plant, ctrl, sinks, meta, progress)
-    return {"meta": final, "summary": summary.summary, "recording": rec.info if rec else {}}
+    final = _loop(sc, plant, ctrl, sinks, meta, progress, kernel)
+    return {"meta": final, "summary": summary.summary, "recording": rec.info if rec else {},
+            "result": mem.result() if mem is not None else None}

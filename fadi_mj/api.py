@@ -1,0 +1,368 @@
+"""The Python API: what ``fadi-mj`` does, as functions that return objects and raise exceptions.
+
+    import fadi_mj
+    sc = fadi_mj.load("numerical", overrides={"controller.eps": 0.002})
+    r = fadi_mj.run(sc)                      # a SimulationResult, labelled
+    r.to_pandas()                            # pandas, if installed
+    cmp = fadi_mj.compare("arm_as_printed")  # MuJoCo vs analytic, FADI vs ABB
+    sw = fadi_mj.sweep("antiwindup")         # many runs in parallel processes
+    r2 = fadi_mj.load_result("runs/numerical")
+
+Every failure is an exception: a :class:`~fadi_mj.scenario.ScenarioError` (one line naming
+the key) for bad input, :class:`Diverged` / :class:`RunFailed` carrying the partial result, and
+:class:`Interrupted` (a ``KeyboardInterrupt``) on Ctrl-C. docs/api.md describes it all.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from collections.abc import Callable, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .results import ARRAY_FIELDS, SimulationResult
+from .scenario import Scenario, ScenarioError
+from .scenario import load as _load_scenario
+
+__all__ = ["Diverged", "Interrupted", "RunError", "RunFailed", "compare", "load",
+           "load_result", "run", "sweep"]
+
+Overrides = Mapping[str, Any] | Sequence[str] | None
+
+
+class RunError(RuntimeError):
+    """A run that did not end well: ``result`` holds every sample up to the stop, ``message``
+    says what happened (the CLI's message), ``status`` is the run's status."""
+
+    def __init__(self, message: str, result: SimulationResult) -> None:
+        super().__init__(message)
+        self.message = message
+        self.result = result
+        self.status = str(result.meta.get("status", ""))
+
+
+class Diverged(RunError):
+    """The run diverged (a state, u, alpha or observer beyond ``output.divergence_bound`` or
+    non-finite, or a disturbance left its domain); ``result`` ends at that step."""
+
+
+class RunFailed(RunError):
+    """Code inside the run raised (a user's system function); ``result`` ends before it and
+    ``traceback`` holds the traceback text."""
+
+    @property
+    def traceback(self) -> str:
+        return str(self.result.meta.get("traceback", ""))
+
+
+class Interrupted(KeyboardInterrupt):
+    """Ctrl-C (or SIGTERM under the CLI) ended the run; ``result`` holds every sample computed
+    before it."""
+
+    def __init__(self, message: str, result: SimulationResult) -> None:
+        super().__init__(message)
+        self.message = message
+        self.result = result
+
+
+def load(name_or_path: str | os.PathLike[str], overrides: Overrides = None, *,
+         trust_code: bool = False) -> Scenario:
+    """Load, override, check and build a scenario.
+
+    Parameters
+    ----------
+    name_or_path : str or path
+        A built-in name (``fadi-mj list``) or a TOML file.
+    overrides : mapping or sequence of str, optional
+        ``{"controller.eps": 0.02, "controller.k[0]": 2.0, "horizon": 5}``: dotted keys with
+        Python values (checked exactly as the CLI's ``--set``, which ``["controller.eps=0.02"]``
+        also accepts, values as TOML).
+    trust_code : bool
+        Allow a system given as Python code (``system.kind = "module:function"``).
+
+    Raises
+    ------
+    ScenarioError
+        One line naming the key and what is wrong.
+    """
+    return _load_scenario(name_or_path, overrides or (), trust_code=trust_code)
+
+
+def _scenario(scenario: Scenario | str | os.PathLike[str], overrides: Overrides,
+              trust_code: bool = False) -> Scenario:
+    if isinstance(scenario, Scenario):
+        return scenario.with_overrides(overrides or ())
+    if isinstance(scenario, (str, os.PathLike)):
+        return load(scenario, overrides, trust_code=trust_code)
+    raise TypeError(f"scenario: expected a Scenario (fadi_mj.load) or a name or path, got "
+                    f"{type(scenario).__name__}")
+
+
+def _progress(progress: bool | Callable[[int, int], None] | None, label: str = ""
+              ) -> tuple[Callable[[int, int], None] | None, Callable[[], None]]:
+    """A progress callback and its close: True gives the package's bar (on stderr, also in a
+    notebook), a callable is used as is."""
+    if progress is True:
+        from .progress import Progress
+
+        bar = Progress(True, label, force=True, delay=0.0)
+        return bar, bar.close
+    if callable(progress):
+        return progress, lambda: None
+    return None, lambda: None
+
+
+def run(scenario: Scenario | str | os.PathLike[str], overrides: Overrides = None, *,
+        plant: str | None = None, controller: str | None = None, reading: str | None = None,
+        out: str | os.PathLike[str] | None = None, record: bool | None = None,
+        overwrite: bool = False, progress: bool | Callable[[int, int], None] | None = None,
+        kernel: str | None = None, raise_on_divergence: bool = True,
+        trust_code: bool = False) -> SimulationResult:
+    """Run one scenario and return its result (every sample, in memory).
+
+    Parameters
+    ----------
+    scenario : Scenario, str or path
+        A built scenario (:func:`load`) or a name or file to load.
+    overrides : mapping or sequence of str, optional
+        Applied before the run, as :func:`load`'s.
+    plant, controller, reading : str, optional
+        Shorthands for ``plant.kind``, ``controller.kind`` (``fadi``/``abb``) and
+        ``controller.reading`` (``measured``/``virtual``).
+    out : path, optional
+        Also write ``trajectory.npz``, ``summary.json`` (and ``recording.rrd``) there, as
+        ``fadi-mj run --out`` does; an existing non-empty folder is refused unless
+        ``overwrite``.
+    record : bool, optional
+        Write ``recording.rrd`` (default: when ``out`` is given).
+    progress : bool or callable, optional
+        True: a progress bar on stderr (in a notebook too); a callable gets (step, total).
+    kernel : str, optional
+        ``auto``, ``python`` or ``compiled``: overrides ``output.kernel``.
+    raise_on_divergence : bool
+        True (default): a diverged run raises :class:`Diverged`; False returns its result
+        (``result.meta["status"] == "diverged"``).
+    trust_code : bool
+        As :func:`load`'s, when ``scenario`` is a name or path.
+
+    Returns
+    -------
+    SimulationResult
+        Arrays (N, k) with labels and units (:meth:`~SimulationResult.labels`,
+        :meth:`~SimulationResult.units`), ``meta`` with the status and the resolved scenario.
+
+    Raises
+    ------
+    ScenarioError
+        Bad input (before anything runs).
+    Diverged, RunFailed
+        The run stopped; the exception's ``result`` holds every sample before the stop.
+    Interrupted
+        Ctrl-C; ``result`` holds every sample computed.
+    FileExistsError
+        ``out`` exists, is not empty, and ``overwrite`` is False.
+    """
+    extra: dict[str, Any] = {}
+    for key, value in (("plant.kind", plant), ("controller.kind", controller),
+                       ("controller.reading", reading)):
+        if value is not None:
+            extra[key] = value
+    sc = _scenario(scenario, overrides, trust_code)
+    if extra:
+        sc = sc.with_overrides(extra)
+    if kernel is not None and kernel not in ("auto", "python", "compiled"):
+        raise ScenarioError(f"kernel: expected auto, python or compiled, got {kernel!r}")
+    cb, close = _progress(progress)
+    try:
+        if out is None:
+            from .runner import run_scenario
+
+            if record:
+                raise ScenarioError("record: a recording is written to a folder: give out=")
+            try:
+                res = run_scenario(sc, progress=cb, kernel=kernel)
+            except ValueError as exc:  # the plant could not be built
+                raise ScenarioError(str(exc)) from None
+        else:
+            from .runner import output_folder, run_to_files
+
+            folder = output_folder(Path(out), overwrite)
+            try:
+                info = run_to_files(sc, folder, record=True if record is None else record,
+                                    progress=cb, keep=True, kernel=kernel)
+            except ValueError as exc:
+                raise ScenarioError(str(exc)) from None
+            res = info["result"]
+    finally:
+        close()
+    status = res.meta.get("status", "ok")
+    message = str(res.meta.get("message", ""))
+    if status == "interrupted":
+        raise Interrupted(message, res)
+    if status == "failed":
+        raise RunFailed(message, res)
+    if status == "diverged" and raise_on_divergence:
+        raise Diverged(message, res)
+    return res
+
+
+def compare(scenario: Scenario | str | os.PathLike[str], overrides: Overrides = None, *,
+            plants: Sequence[str] | None = None, controllers: Sequence[str] = ("fadi", "abb"),
+            trust_code: bool = False) -> Any:
+    """Run a scenario on several plants under several controllers (``fadi-mj compare``).
+
+    Returns a :class:`fadi_mj.comparison.Comparison`: ``runs`` (``"run/<plant>/<controller>"``
+    -> result), ``summaries``, ``pairs`` (max and RMS differences between runs), ``analysis``;
+    ``to_pandas()``. Diverged runs are kept (their ``meta["status"]`` says so), not raised.
+
+    Raises
+    ------
+    ScenarioError
+        Bad input, an unknown plant or controller among them.
+    """
+    from .comparison import compare as _compare
+
+    sc = _scenario(scenario, overrides, trust_code)
+    try:
+        return _compare(sc, plants, controllers)
+    except ValueError as exc:
+        raise ScenarioError(str(exc)) from None
+
+
+def sweep(target: Any, *, grid: Mapping[str, Any] | None = None,
+          ranges: Mapping[str, Any] | None = None, samples: int | None = None,
+          seed: int | None = None, sets: Overrides = None, metrics: Sequence[str] | None = None,
+          jobs: int | None = None, out: str | os.PathLike[str] | None = None,
+          overwrite: bool = False, progress: bool | Callable[..., None] | None = None,
+          **engine: Any) -> Any:
+    """Run one scenario at many points in parallel processes (``fadi-mj sweep``).
+
+    Parameters
+    ----------
+    target : str, path or Sweep
+        A sweep file or built-in sweep name (``antiwindup``), a scenario name or file, or a
+        :class:`fadi_mj.sweeps.Sweep`.
+    grid : mapping, optional
+        ``{"controller.eps": [0.01, 0.03], "plant.constants.M0": "0.2:0.8:7"}``: values as a
+        list or the CLI's ``lo:hi:n[:log]`` text; axes are crossed.
+    ranges : mapping, optional
+        ``{"plant.constants.M0": (0.2, 1.0)}`` or ``"0.2:1:log"``: random axes, drawn
+        ``samples`` times from ``seed``.
+    sets : mapping or sequence of str, optional
+        Values fixed for every point.
+    metrics : sequence of str, optional
+        What the sweep's plot shows.
+    jobs : int, optional
+        Worker processes (default: every core).
+    out : path, optional
+        Also write ``sweep.csv``, ``sweep.json`` (and ``sweep.parquet``, ``sweep.png``,
+        ``sweep.rrd`` where their packages are installed) there.
+    progress : bool or callable, optional
+        True: a progress bar; a callable gets (done, total, row).
+    **engine
+        Passed to :func:`fadi_mj.sweeps.run_sweep` (``engine="dask"``, ``scheduler=...``
+        where the engine is installed).
+
+    Returns
+    -------
+    fadi_mj.sweeps.SweepResult
+        ``rows`` (one dict per point: the swept keys, ``status``, the metrics), ``to_pandas()``.
+
+    Raises
+    ------
+    ScenarioError
+        A bad target, key or value (the sweep's own checks: ``SweepError``, a ScenarioError).
+    """
+    from . import sweeps as S
+
+    sw = target if isinstance(target, S.Sweep) else None
+    if sw is None:
+        sw = S.load_sweep(str(target))
+        if sw is None:
+            _load_scenario(str(target))  # a scenario? (raises ScenarioError if not)
+            sw = S.Sweep(str(target), name=Path(str(target)).stem)
+    for key, values in (grid or {}).items():
+        sw.grid.append(S.parse_grid(f"{key}={_axis_text(values)}", "grid"))
+    for key, values in (ranges or {}).items():
+        if not isinstance(values, str):
+            lo, hi = values
+            values = f"{lo}:{hi}"
+        sw.ranges.append(S.parse_range(f"{key}={values}", "ranges"))
+    if samples is not None:
+        sw.samples = samples
+    if seed is not None:
+        sw.seed = seed
+    if sets:
+        sw.sets += ([f"{k}={S.toml_value(v)}" for k, v in sets.items()]
+                    if isinstance(sets, Mapping) else list(sets))
+    if metrics:
+        sw.metrics = list(metrics)
+    sw.check()
+    folder = None
+    if out is not None:
+        from .runner import output_folder
+
+        folder = output_folder(Path(out), overwrite)
+    cb, close = None, (lambda: None)
+    if progress is True:
+        from .progress import Progress
+
+        bar = Progress(True, unit="points", force=True, delay=0.0)
+        cb, close = (lambda done, total, row: bar(done, total)), bar.close
+    elif callable(progress):
+        cb = progress
+    try:
+        res = S.run_sweep(sw, jobs, cb, **engine)
+    finally:
+        close()
+    if folder is not None:
+        folder.mkdir(parents=True, exist_ok=True)
+        S.write_table(res, folder)
+    return res
+
+
+def _axis_text(values: Any) -> str:
+    """A grid axis's values as the CLI's text (a list: TOML values joined by commas)."""
+    from .sweeps import toml_value
+
+    if isinstance(values, str):
+        return values
+    return ",".join(toml_value(v) for v in values)
+
+
+def load_result(folder: str | os.PathLike[str]) -> SimulationResult:
+    """The result a run wrote to ``folder`` (``trajectory.npz`` with its labels and meta,
+    and ``summary.json``), as :func:`run` returns it.
+
+    Raises
+    ------
+    FileNotFoundError
+        No ``trajectory.npz`` in ``folder``.
+    ValueError
+        A file that is not a fadi-mj trajectory (names the missing array).
+    """
+    folder = Path(folder)
+    path = folder / "trajectory.npz"
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: no trajectory.npz (run fadi-mj run --out {folder})")
+    with np.load(path, allow_pickle=False) as data:
+        names = set(data.files)
+        missing = [k for k in ARRAY_FIELDS if k not in names and k != "d_hat"]
+        if missing:
+            raise ValueError(f"{path}: not a fadi-mj trajectory (no {', '.join(missing)})")
+        arrays = {k: data[k] for k in ARRAY_FIELDS if k != "d_hat"}
+        extras = {k[6:]: data[k] for k in sorted(names) if k.startswith("extra_")}
+        meta = json.loads(str(data["meta"])) if "meta" in names else {}
+    summary = folder / "summary.json"
+    if summary.is_file():
+        meta.setdefault("summary", json.loads(summary.read_text()))
+        for key in ("status", "message"):
+            meta.setdefault(key, meta["summary"].get(key))
+    if not meta:  # a trajectory from before the labels were stored: what the arrays say
+        n, m = arrays["x"].shape[1], arrays["u"].shape[1]
+        meta = {"n": n, "m": m, "z_labels": [], "extra_labels": {}, "M": math.inf}
+    return SimulationResult(**arrays, extras=extras, meta=meta)

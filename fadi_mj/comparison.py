@@ -1,0 +1,141 @@
+"""One scenario on several plants and controllers: MuJoCo against the analytic model, FADI
+against ABB (``fadi-mj compare`` and :func:`fadi_mj.comparison`)."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from .results import SimulationResult, summary_metrics
+from .scenario import CONTROLLERS, Scenario
+
+
+@dataclass
+class Comparison:
+    """The runs of one scenario on several plants and controllers.
+
+    Attributes
+    ----------
+    scenario : Scenario
+        The scenario as given (each run overrides ``controller.kind`` and the plant).
+    runs : dict
+        ``"run/<plant>/<controller>"`` -> :class:`~fadi_mj.results.SimulationResult`.
+    summaries : dict
+        The same keys -> the summary metrics (``summary.json``'s fields).
+    pairs : dict
+        ``"<run a> vs <run b>"`` -> per signal (each state, ``u``, ``tracking_error``) the max
+        and RMS of the difference over the samples both have.
+    analysis : dict
+        The system's own numbers (the arm: what a perfect tracker needs), or empty.
+    """
+
+    scenario: Scenario
+    runs: dict[str, SimulationResult] = field(default_factory=dict)
+    summaries: dict[str, dict[str, Any]] = field(default_factory=dict)
+    pairs: dict[str, dict[str, dict[str, float]]] = field(default_factory=dict)
+    analysis: dict[str, Any] = field(default_factory=dict)
+
+    def to_json(self) -> dict[str, Any]:
+        """What ``comparison.json`` holds."""
+        out: dict[str, Any] = {"scenario": self.scenario.name, "runs": self.summaries,
+                               "pairs": self.pairs}
+        out.update({k: v for k, v in self.analysis.items() if k != "summary"})
+        return out
+
+    def to_pandas(self) -> Any:
+        """The summaries as a ``pandas.DataFrame``, one row per run (needs pandas)."""
+        from .results import _optional
+
+        pd = _optional("pandas", "to_pandas()", '"fadi-mj[dataframes]"')
+        rows = []
+        for key, s in self.summaries.items():
+            _, plant, ctrl = key.split("/")
+            rows.append({"plant": plant, "controller": ctrl,
+                         **{k: v for k, v in s.items() if not isinstance(v, (dict, list))}})
+        return pd.DataFrame(rows).set_index(["plant", "controller"])
+
+
+def pair_difference(a: SimulationResult, b: SimulationResult) -> dict[str, dict[str, float]]:
+    """Max and RMS of ``a - b`` per state, for u and for the tracking error, over the
+    samples both runs have."""
+    n = min(a.t.shape[0], b.t.shape[0])
+    out: dict[str, Any] = {}
+    labels = a.meta.get("state_labels") or [f"x{i + 1}" for i in range(a.n)]
+    for i, lab in enumerate(labels):
+        d = a.x[:n, i] - b.x[:n, i]
+        out[f"x{i + 1}_{lab}"] = {"max": float(np.max(np.abs(d))),
+                                  "rms": float(np.sqrt(np.mean(d * d)))}
+    for name, arr_a, arr_b in (("u", a.u, b.u),
+                               ("tracking_error", a.x[:, :1] - a.y_ref, b.x[:, :1] - b.y_ref)):
+        d = arr_a[:n, 0] - arr_b[:n, 0]
+        out[name] = {"max": float(np.max(np.abs(d))), "rms": float(np.sqrt(np.mean(d * d)))}
+    return out
+
+
+def compare(scenario: Scenario, plants: Sequence[str] | None = None,
+            controllers: Sequence[str] = ("fadi", "abb"),
+            run: Callable[[Scenario, str], SimulationResult] | None = None,
+            said: Callable[[str], None] | None = None) -> Comparison:
+    """Run ``scenario`` under every controller on every plant.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        Built scenario (:func:`fadi_mj.load`).
+    plants : sequence of str, optional
+        Plant kinds; default every plant the system runs on (MuJoCo first where it has one).
+    controllers : sequence of str
+        ``fadi`` and/or ``abb``.
+    run : callable, optional
+        ``run(scenario, plant) -> SimulationResult`` (default :func:`fadi_mj.runner.run_scenario`).
+    said : callable, optional
+        Called with a line after each run (``ran mujoco/fadi: ok``).
+
+    Raises
+    ------
+    ValueError
+        An unknown plant or controller, naming it.
+    """
+    from .runner import run_scenario
+
+    run = run or run_scenario
+    own = scenario.domain.plants
+    plants = list(plants) if plants is not None else list(reversed(own))
+    ctrls = list(controllers)
+    for name, vals, allowed in (("plants", plants, own), ("controllers", ctrls, CONTROLLERS)):
+        bad = [v for v in vals if v not in allowed]
+        if bad or not vals:
+            raise ValueError(f"{name}: {', '.join(bad) or 'empty'} not in {', '.join(allowed)}"
+                             + (f" (the plants of system {scenario.system.kind!r})"
+                                if name == "plants" else ""))
+    cmp = Comparison(scenario)
+    for ctrl in ctrls:
+        sc = scenario.with_overrides({"controller.kind": ctrl})
+        for plant in plants:
+            key = f"run/{plant}/{ctrl}"
+            cmp.runs[key] = run(sc, plant)
+            if said is not None:
+                said(f"ran {plant}/{ctrl}: {cmp.runs[key].meta['status']}")
+    keys = list(cmp.runs)
+    cmp.summaries = {k: summary_metrics(r) for k, r in cmp.runs.items()}
+    cmp.pairs = {f"{a} vs {b}": pair_difference(cmp.runs[a], cmp.runs[b])
+                 for i, a in enumerate(keys) for b in keys[i + 1:]}
+    cmp.analysis = dict(scenario.domain.analysis(scenario) or {})
+    return cmp
+
+
+def differences(cmp: Comparison) -> Mapping[str, np.ndarray]:
+    """MuJoCo minus analytic states per controller, for the recording."""
+    out = {}
+    for key in cmp.runs:
+        _, plant, ctrl = key.split("/")
+        if plant != "mujoco":
+            continue
+        a, b = cmp.runs[key], cmp.runs.get(f"run/analytic/{ctrl}")
+        if b is not None:
+            n = min(a.t.shape[0], b.t.shape[0])
+            out[f"mujoco_minus_analytic/{ctrl}"] = np.asarray(a.x[:n] - b.x[:n])
+    return out

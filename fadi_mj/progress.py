@@ -1,0 +1,65 @@
+"""The one progress bar of the package: runs, sweeps, ``report`` and ``bench`` (CLI and API)."""
+
+from __future__ import annotations
+
+import sys
+import time
+from typing import TextIO
+
+
+class Progress:
+    """A one-line progress bar, redrawn in place with a carriage return (which terminals and
+    Jupyter's output areas both honour).
+
+    Parameters
+    ----------
+    enabled : bool
+        False: draw nothing.
+    label : str
+        Printed before the bar.
+    unit : str
+        With a unit the bar shows ``k/total unit``, else a percentage.
+    delay : float
+        Seconds before the first draw, so that short tasks print nothing.
+    force : bool
+        Draw even when the stream is not a terminal (the Python API in a notebook); the
+        CLI draws only on a terminal.
+    stream : file, optional
+        Default ``sys.stderr``.
+    """
+
+    def __init__(self, enabled: bool, label: str = "", unit: str = "", delay: float = 2.0,
+                 force: bool = False, stream: TextIO | None = None) -> None:
+        self.stream = stream or sys.stderr
+        isatty = getattr(self.stream, "isatty", lambda: False)
+        self.enabled = enabled and (force or isatty())
+        self.label, self.unit, self.delay = label, unit, delay
+        self.t0 = time.perf_counter()
+        self.shown = False
+
+    def __call__(self, k: int, total: int, note: str = "") -> None:
+        if not self.enabled:
+            return
+        el = time.perf_counter() - self.t0
+        if el < self.delay and not self.shown:
+            return
+        self.shown = True
+        frac = k / max(total, 1)
+        bar = "#" * int(30 * frac)
+        eta = el / frac - el if frac > 0 else 0.0
+        count = f" {k}/{total} {self.unit}" if self.unit else f" {100 * frac:5.1f}%"
+        self.stream.write(f"\r{self.label}[{bar:<30}]{count}{note}  {el:6.1f} s  "
+                          f"eta {eta:6.1f} s ")
+        self.stream.flush()
+
+    def step(self, label: str, k: int, total: int) -> None:
+        """Show task ``k`` of ``total`` by name (``report``: one line per run)."""
+        self.label = f"{label} "
+        self(k, total)
+
+    def close(self) -> None:
+        """Erase the bar (the next output starts on a clean line)."""
+        if self.shown:
+            self.stream.write("\r" + " " * 90 + "\r")
+            self.stream.flush()
+            self.shown = False
