@@ -136,20 +136,25 @@ def _parser() -> argparse.ArgumentParser:
     rp.add_argument("--no-figures", action="store_true", help="tables only, no matplotlib")
 
     sw = sub.add_parser(
-        "sweep", help="run a grid or Monte Carlo sweep of a scenario in parallel processes",
+        "sweep", help="run a grid or Monte Carlo sweep of a scenario in parallel processes "
+                      "or on a Dask cluster",
         formatter_class=argparse.RawDescriptionHelpFormatter,
-        description="Run one scenario at many points in parallel worker processes and write "
+        description="Run one scenario at many points in parallel worker processes (or as "
+                    "tasks on a Dask cluster, --engine dask) and write "
                     "DIR/sweep.csv (and sweep.parquet where pyarrow is installed), "
                     "DIR/sweep.json, DIR/sweep.png (with matplotlib) and DIR/sweep.rrd. "
                     "Grid axes are crossed; random axes are drawn --samples times from one "
                     "seeded generator and crossed with every grid point. A point that is "
-                    "invalid, diverges or raises is a row with that status.",
+                    "invalid, diverges or raises is a row with that status; a point whose "
+                    "worker is lost (killed, e.g. by the out-of-memory killer) is run again "
+                    "on another, and is a failed row if that keeps happening.",
         epilog="examples:\n"
                "  fadi-mj sweep arm_as_printed --grid controller.eps=0.01,0.03,0.1 \\\n"
                "      --grid plant.constants.M0=0.2:0.8:7\n"
                "  fadi-mj sweep arm_dawson --range plant.constants.M0=0.2:1 --samples 50 "
                "--seed 1\n"
-               "  fadi-mj sweep antiwindup            # a shipped sweep file (sweeps/)\n\n"
+               "  fadi-mj sweep antiwindup            # a shipped sweep file (sweeps/)\n"
+               "  fadi-mj sweep antiwindup --engine dask --scheduler tcp://host:8786\n\n"
                "KEY is any scenario key (fadi-mj keys), key[i] for one entry of a list "
                "(controller.k[0]),\nor 'scenario' for a grid over scenarios.\n\n"
                "exit codes: 0 the sweep ran (whatever each point's status); 2 bad input; "
@@ -169,7 +174,21 @@ def _parser() -> argparse.ArgumentParser:
     sw.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
                     help="fixed override for every point (repeatable)")
     sw.add_argument("--jobs", type=int, help="worker processes (default: every core this "
-                                             "process may use)")
+                                             "process may use); with --engine dask, those "
+                                             "of the cluster started for the sweep")
+    sw.add_argument("--engine", choices=("local", "dask"), default="local",
+                    help="local: worker processes on this machine (default); dask: one task "
+                         "per point on a dask.distributed cluster (pip install "
+                         "\"fadi-mj[dask]\"): the scheduler at --scheduler, else at "
+                         "$DASK_SCHEDULER_ADDRESS, else a local cluster of --jobs processes "
+                         "started for the sweep and closed after it")
+    sw.add_argument("--scheduler", metavar="ADDRESS",
+                    help="--engine dask: address of a running Dask scheduler, e.g. "
+                         "tcp://host:8786 (each worker needs fadi-mj installed)")
+    sw.add_argument("--keep-trajectories", action="store_true",
+                    help="also write each point's trajectory.npz and summary.json to "
+                         "DIR/points/<point>/ (written by the worker that ran it: on a "
+                         "cluster DIR must be on a filesystem every worker shares)")
     sw.add_argument("--metric", help="comma list of metrics for the summary table and figure: "
                                      "rms_error, max_abs_error, abs_error_end, max_abs_u, "
                                      "max_abs_u_applied, saturated_fraction, t_end, "
@@ -180,7 +199,9 @@ def _parser() -> argparse.ArgumentParser:
     sw.add_argument("--no-record", action="store_true", help="do not write DIR/sweep.rrd")
     sw.add_argument("--timing", action="store_true",
                     help="also run the sweep on 1 worker first and report the parallel "
-                         "speed-up (doubles the time)")
+                         "speed-up (doubles the time); with --engine dask, on the local "
+                         "engine with --jobs workers first, and report both wall times and "
+                         "the overhead per point")
     _trust(sw)
 
     kp = sub.add_parser("keys", help="print the table of scenario keys (Markdown)")
@@ -561,6 +582,7 @@ def _sweep_from_args(args: argparse.Namespace):
         sweep.sets += args.sets
         if args.metric:
             sweep.metrics = [m.strip() for m in args.metric.split(",")]
+        sweep.trust_code = args.trust_code
         sweep.check()
     except SweepError as exc:
         raise InputError(str(exc)) from None
@@ -594,43 +616,75 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     jobs = args.jobs if args.jobs is not None else default_jobs()
     if jobs < 1:
         raise InputError(f"--jobs must be >= 1, got {jobs}")
-    if args.timing and jobs < 2:
+    dask = args.engine == "dask"
+    address = None
+    if dask:
+        from .sweep_dask import require, scheduler_address
+
+        try:
+            require()
+            address = scheduler_address(args.scheduler)
+        except SweepError as exc:
+            raise InputError(str(exc)) from None
+    elif args.scheduler is not None:
+        raise InputError("--scheduler needs --engine dask")
+    if args.timing and jobs < 2 and not dask:
         raise InputError("--timing compares 1 worker with --jobs J: needs J >= 2 (this "
                          "machine gives " + str(default_jobs()) + " cores)")
     name = sweep.name or Path(sweep.scenario).stem
     out = _output_folder(args.out or Path("runs") / f"{name}-sweep", args.overwrite)
+    keep = out if args.keep_trajectories else None
+    if (out / "points").is_dir() and all(p.name.isdigit() for p in (out / "points").iterdir()):
+        # --overwrite: no point folders of an earlier sweep are left beside the new table
+        import shutil
+
+        shutil.rmtree(out / "points")
     n_pts = len(sweep.points())
     shape = " x ".join(str(len(a.values)) for a in sweep.grid) or "1"
     draws = f" x {sweep.samples} draws, seed {sweep.seed}" if sweep.ranges else ""
-    print(f"fadi-mj sweep: {name} | {n_pts} points ({shape} grid{draws}) | {jobs} workers",
+    where = (f"dask scheduler {address}" if address else f"dask, {jobs} local workers"
+             if dask else f"{jobs} workers")
+    print(f"fadi-mj sweep: {name} | {n_pts} points ({shape} grid{draws}) | {where}",
           flush=True)
     timing: dict[str, Any] = {}
     try:
-        if args.timing:
-            prog = _SweepProgress(not args.no_progress, "1 worker: ")
+        if args.timing:  # the baseline: 1 worker, or the local engine for --engine dask
+            base_jobs = jobs if dask else 1
+            label = f"local, {jobs} workers: " if dask else "1 worker: "
+            prog = _SweepProgress(not args.no_progress, label)
             try:
                 with _signals_interrupt():
-                    serial = run_sweep(sweep, 1, prog)
+                    base = run_sweep(sweep, base_jobs, prog, keep_trajectories=keep)
             finally:
                 prog.close()
-            if serial.interrupted:
-                print("fadi-mj: interrupted during the 1-worker timing run", file=sys.stderr)
-                return EXIT_INTERRUPTED
-            timing["wall_1_worker_s"] = serial.wall_time_s
-        prog = _SweepProgress(not args.no_progress)
+            if base.interrupted:
+                print(f"fadi-mj: interrupted during the {label[:-2]} timing run",
+                      file=sys.stderr)
+                return EXIT_TERMINATED if _LAST_SIGNAL[0] == "SIGTERM" else EXIT_INTERRUPTED
+        prog = _SweepProgress(not args.no_progress, "dask: " if args.timing and dask else "")
         try:
             with _signals_interrupt():
-                res = run_sweep(sweep, jobs, prog)
+                res = run_sweep(sweep, jobs, prog, engine=args.engine, scheduler=address,
+                                keep_trajectories=keep)
         finally:
             prog.close()
     except SweepError as exc:
         raise InputError(str(exc)) from None
-    if args.timing:
+    if args.timing and dask:
         timing.update({
+            "engine": "dask", f"wall_local_{jobs}_workers_s": base.wall_time_s,
+            "wall_dask_s": res.wall_time_s, "dask_workers": res.jobs,
+            "dask_over_local": res.wall_time_s / base.wall_time_s,
+            "overhead_per_point_s": (res.wall_time_s - base.wall_time_s) / max(n_pts, 1),
+            "rows_identical": _same_rows(base.rows, res.rows),
+        })
+    elif args.timing:
+        timing.update({
+            "wall_1_worker_s": base.wall_time_s,
             f"wall_{jobs}_workers_s": res.wall_time_s, "jobs": jobs,
-            "speedup": timing["wall_1_worker_s"] / res.wall_time_s,
-            "efficiency": timing["wall_1_worker_s"] / res.wall_time_s / jobs,
-            "rows_identical": _same_rows(serial.rows, res.rows),
+            "speedup": base.wall_time_s / res.wall_time_s,
+            "efficiency": base.wall_time_s / res.wall_time_s / jobs,
+            "rows_identical": _same_rows(base.rows, res.rows),
         })
     out.mkdir(parents=True, exist_ok=True)
     files = write_table(res, out)
@@ -641,9 +695,11 @@ def cmd_sweep(args: argparse.Namespace) -> int:
             "samples": sweep.samples, "seed": sweep.seed, "set": sweep.sets,
             "metrics": sweep.metrics}
     info = {"sweep": spec, "points": n_pts, "done": len(res.rows), "status": res.counts(),
-            "jobs": res.jobs, "wall_time_s": res.wall_time_s,
+            "engine": res.engine, "scheduler": address, "jobs": res.jobs,
+            "wall_time_s": res.wall_time_s,
             "cpu_time_s": sum(r.get("wall_time_s") or 0.0 for r in res.rows),
-            "interrupted": res.interrupted, "timing": timing}
+            "interrupted": res.interrupted, "lost_workers": res.lost,
+            "keep_trajectories": bool(keep), "timing": timing}
     from .outputs import atomic_write
 
     text = json.dumps(info, indent=2) + "\n"
@@ -657,17 +713,31 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
         write_sweep_recording(out / "sweep.rrd", res.rows, sweep.keys(), PLOTTABLE, spec)
         files.append(out / "sweep.rrd")
+    if keep and (out / "points").is_dir():
+        files.append(out / "points")
     for line in summary_lines(res, sweep):
         print(f"  {line}")
-    counts = ", ".join(f"{v} {k}" for k, v in sorted(res.counts().items()))
+    counts = ", ".join(f"{v} {k}" for k, v in sorted(res.counts().items())) or "none finished"
     print(f"  {len(res.rows)}/{n_pts} points ({counts}) in {res.wall_time_s:.1f} s on "
-          f"{res.jobs} workers")
-    if timing:
+          f"{res.jobs} {'dask ' if dask else ''}workers")
+    if timing and dask:
+        print(f"  timing: local engine {jobs} workers {base.wall_time_s:.2f} s, dask "
+              f"{res.jobs} workers {res.wall_time_s:.2f} s: {timing['dask_over_local']:.3f}x "
+              f"({1e3 * timing['overhead_per_point_s']:+.1f} ms per point); rows identical: "
+              f"{'yes' if timing['rows_identical'] else 'NO'}")
+    elif timing:
         print(f"  timing: 1 worker {timing['wall_1_worker_s']:.2f} s, {jobs} workers "
               f"{res.wall_time_s:.2f} s: speed-up {timing['speedup']:.2f}x (efficiency "
               f"{100 * timing['efficiency']:.0f} %); rows identical: "
               f"{'yes' if timing['rows_identical'] else 'NO'}")
     print("  written: " + ", ".join(str(f) for f in files))
+    for ev in res.lost[:10]:
+        print(f"fadi-mj: worker {ev['worker']} was lost ({ev['cause']}) while running point "
+              f"{ev['point']}: " + ("run again on another worker" if ev["rerun"] else
+                                     "a failed row"), file=sys.stderr)
+    if len(res.lost) > 10:
+        print(f"fadi-mj: ... and {len(res.lost) - 10} more lost workers (sweep.json, "
+              f"lost_workers)", file=sys.stderr)
     if res.interrupted:
         print(f"fadi-mj: interrupted ({_LAST_SIGNAL[0]}): {len(res.rows)} of {n_pts} points "
               f"written", file=sys.stderr)
@@ -676,9 +746,9 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
 
 def _same_rows(a: list[dict[str, Any]], b: list[dict[str, Any]]) -> bool:
-    """Rows equal but for the wall times (which differ from run to run)."""
+    """Rows equal but for the wall times (which differ from run to run) and tracebacks."""
     def strip(r: dict[str, Any]) -> dict[str, Any]:
-        return {k: v for k, v in r.items() if k != "wall_time_s"}
+        return {k: v for k, v in r.items() if k not in ("wall_time_s", "traceback")}
 
     return [strip(r) for r in a] == [strip(r) for r in b]
 

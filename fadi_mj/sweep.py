@@ -30,9 +30,8 @@ import signal
 import time
 import tomllib
 import traceback
-from collections import Counter
+from collections import Counter, deque
 from collections.abc import Callable, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -372,16 +371,15 @@ def run_point(task: dict[str, Any]) -> dict[str, Any]:
     """Run one point (in a worker process) and return its row; never raises.
 
     ``task`` holds ``scenario``, ``sets`` (the sweep's fixed overrides), ``point``,
-    ``sample`` and ``values``. Status: ``ok``, ``diverged``, ``failed`` (the run raised) or
-    ``invalid`` (the point's scenario does not validate).
+    ``sample`` and ``values``; with ``out`` (a folder) the run's ``trajectory.npz`` and
+    ``summary.json`` are written there as ``fadi-mj run --no-record`` writes them. Status:
+    ``ok``, ``diverged``, ``failed`` (the run raised) or ``invalid`` (the point's scenario
+    does not validate).
     """
     import importlib
 
-    from .run import run_summary
+    from .run import run_summary, run_to_files
     from .scenario import build
-
-    for mod in task.get("domain_modules", ()):  # domains registered outside the package
-        importlib.import_module(mod)
 
     vals = dict(task["values"])
     row: dict[str, Any] = {"point": task["point"], "sample": task["sample"], **vals}
@@ -390,13 +388,23 @@ def run_point(task: dict[str, Any]) -> dict[str, Any]:
                                   if k != SCENARIO_KEY)]
     t0 = time.perf_counter()
     try:
+        for mod in task.get("domain_modules", ()):  # domains registered outside the package
+            importlib.import_module(mod)
+    except Exception as exc:  # a worker that lacks the module: a row, not a crash
+        return {**row, "status": "failed", "message": f"cannot import domain module: "
+                f"{type(exc).__name__}: {exc}", "wall_time_s": time.perf_counter() - t0}
+    try:
         raw = apply_overrides(load_raw(scen), overrides, flag="point", defaults=DEFAULTS)
         sc = build(raw, source=scen, trusted=bool(task.get("trust_code", False)))
     except ScenarioError as exc:
         return {**row, "status": "invalid", "message": str(exc),
                 "wall_time_s": time.perf_counter() - t0}
     try:
-        final, s = run_summary(sc)
+        if task.get("out"):
+            info = run_to_files(sc, Path(task["out"]), record=False)
+            final, s = info["meta"], info["summary"]
+        else:
+            final, s = run_summary(sc)
     except Exception as exc:  # building the plant or a bug: a row, not a crash
         return {**row, "status": "failed", "message": f"{type(exc).__name__}: {exc}",
                 "traceback": traceback.format_exc(), "wall_time_s": time.perf_counter() - t0}
@@ -413,26 +421,55 @@ def run_point(task: dict[str, Any]) -> dict[str, Any]:
     return row
 
 
-def _worker_init() -> None:
-    """Workers ignore SIGINT: Ctrl-C reaches the whole process group, and the parent alone
-    decides (it keeps the finished rows and terminates the workers)."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
+def lost_row(task: dict[str, Any], message: str) -> dict[str, Any]:
+    """The ``failed`` row of a point that no worker could finish (each one running it was
+    lost); the engines write it in place of the row :func:`run_point` would have returned."""
+    return {"point": task["point"], "sample": task["sample"], **task["values"],
+            "status": "failed", "message": message}
 
 
 # ------------------------------------------------------------------ running ------------------
+#: The engines of :func:`run_sweep`: ``local`` (worker processes on this machine) and
+#: ``dask`` (tasks on a ``dask.distributed`` cluster, :mod:`fadi_mj.sweep_dask`).
+ENGINES = ("local", "dask")
+#: Times a point whose worker was lost (killed, e.g. by the out-of-memory killer, or crashed)
+#: is run again on another worker before it is a ``failed`` row.
+RETRIES = 2
+
+Progress = Callable[[int, int, dict[str, Any]], None]
+
+
 @dataclass
 class SweepResult:
-    """Rows (ordered by point), the columns, and how the sweep ran."""
+    """Rows (ordered by point), the columns, and how the sweep ran.
+
+    ``jobs`` is the number of workers (the cluster's threads for ``engine = "dask"``);
+    ``lost`` lists the workers lost while running a point (``worker``, ``point``, ``cause``,
+    ``rerun``: whether the point was run again).
+    """
 
     rows: list[dict[str, Any]]
     columns: list[str]
     jobs: int
     wall_time_s: float
     interrupted: bool = False
+    engine: str = "local"
+    lost: list[dict[str, Any]] = field(default_factory=list)
 
     def counts(self) -> dict[str, int]:
         """Rows per status."""
         return _status_counts(self.rows)
+
+
+@dataclass
+class EngineRun:
+    """What an engine hands back to :func:`run_sweep`: the finished rows in any order, the
+    number of workers, whether it was interrupted, and the lost workers."""
+
+    rows: list[dict[str, Any]]
+    jobs: int
+    interrupted: bool = False
+    lost: list[dict[str, Any]] = field(default_factory=list)
 
 
 def _status_counts(rows: Sequence[dict[str, Any]]) -> dict[str, int]:
@@ -447,45 +484,257 @@ def default_jobs() -> int:
         return os.cpu_count() or 1
 
 
-def run_sweep(sweep: Sweep, jobs: int | None = None,
-              progress: Callable[[int, int, dict[str, Any]], None] | None = None
+def run_sweep(sweep: Sweep, jobs: int | None = None, progress: Progress | None = None, *,
+              engine: str = "local", scheduler: str | None = None,
+              keep_trajectories: str | Path | None = None, retries: int = RETRIES
               ) -> SweepResult:
-    """Run every point of ``sweep`` on ``jobs`` worker processes (default: all cores).
+    """Run every point of ``sweep`` and return its rows.
 
-    ``progress(done, total, row)`` is called as each point finishes. Ctrl-C stops the sweep
-    and returns the rows finished so far (``interrupted`` True).
+    Parameters
+    ----------
+    sweep
+        What to run (checked first: :class:`SweepError` before any process starts).
+    jobs
+        Worker processes of the ``local`` engine, or of the cluster the ``dask`` engine
+        starts when it has no scheduler (default: every core this process may use).
+    progress
+        ``progress(done, total, row)``, called as each point finishes.
+    engine
+        ``"local"`` (spawned worker processes on this machine) or ``"dask"`` (one task per
+        point on a ``dask.distributed`` cluster; needs ``pip install "fadi-mj[dask]"``).
+    scheduler
+        ``dask``: the address of a running scheduler (``tcp://host:8786``); default the
+        environment variable ``DASK_SCHEDULER_ADDRESS``, and without it a ``LocalCluster``
+        of ``jobs`` processes started for the sweep and closed after it.
+    keep_trajectories
+        A folder (the sweep's): each point's ``trajectory.npz`` and ``summary.json`` are
+        written to ``keep_trajectories/points/<point>/`` by the worker that ran it (on a
+        cluster the folder must be on a filesystem every worker shares).
+    retries
+        Times a point is run again when the worker running it is lost; then it is a
+        ``failed`` row whose message names the lost worker.
+
+    Returns
+    -------
+    SweepResult
+        The rows finished, ordered by point. Ctrl-C (KeyboardInterrupt) stops the sweep and
+        returns the rows finished so far (``interrupted`` True); the points in flight are
+        dropped.
     """
-    sweep.check()
-    jobs = jobs or default_jobs()
-    if jobs < 1:
+    if engine not in ENGINES:
+        raise SweepError(f"--engine {engine!r}: choose from {', '.join(ENGINES)}")
+    if scheduler is not None and engine != "dask":
+        raise SweepError("--scheduler needs --engine dask")
+    if jobs is not None and jobs < 1:
         raise SweepError(f"--jobs must be >= 1, got {jobs}")
-    tasks = sweep.tasks()
-    rows: list[dict[str, Any]] = []
-    interrupted = False
+    if retries < 0:
+        raise SweepError(f"retries must be >= 0, got {retries}")
     t0 = time.perf_counter()
-    ctx = multiprocessing.get_context("spawn")  # no fork of a process holding threads
-    ex = ProcessPoolExecutor(max_workers=min(jobs, len(tasks)), mp_context=ctx,
-                             initializer=_worker_init)
-    futs: list[Any] = []
     try:
-        futs = [ex.submit(run_point, t) for t in tasks]
-        for f in as_completed(futs):
-            row = f.result()
-            rows.append(row)
-            if progress is not None:
-                progress(len(rows), len(tasks), row)
+        sweep.check()
+        tasks = sweep.tasks()
+        if keep_trajectories is not None:
+            # absolute: a worker of a cluster starts in a folder of its own
+            base = Path(keep_trajectories).resolve() / "points"
+            for t in tasks:
+                t["out"] = str(base / str(t["point"]))
+        if engine == "dask":
+            from .sweep_dask import run_dask
+
+            run = run_dask(tasks, jobs, scheduler, progress, retries)
+        else:
+            run = run_local(tasks, jobs or default_jobs(), progress, retries)
+    except KeyboardInterrupt:  # before the engine started: nothing has run
+        run = EngineRun([], 0, interrupted=True)
+    wall = time.perf_counter() - t0
+    rows = sorted(run.rows, key=lambda r: r["point"])
+    return SweepResult(rows, columns(rows, sweep.keys()), run.jobs, wall, run.interrupted,
+                       engine, run.lost)
+
+
+# ------------------------------------------------------------------ the local engine ---------
+def _serve(conn: Any) -> None:
+    """A local worker: run the tasks that come down ``conn``, send each row back; stop at
+    None or when the parent is gone.
+
+    Workers ignore SIGINT: Ctrl-C reaches the whole process group, and the parent alone
+    decides (it keeps the finished rows and terminates the workers).
+    """
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    while True:
+        try:
+            task = conn.recv()
+        except (EOFError, OSError):
+            return
+        if task is None:
+            return
+        try:
+            row = run_point(task)
+        except Exception as exc:  # pragma: no cover - run_point returns rows
+            row = lost_row(task, f"{type(exc).__name__}: {exc}")
+        try:
+            conn.send(row)
+        except (BrokenPipeError, OSError):
+            return
+
+
+def exit_cause(exitcode: int | None) -> str:
+    """How a process ended, in words: ``killed by SIGKILL``, ``exited with code 1``."""
+    if exitcode is None:
+        return "stopped answering"
+    if exitcode < 0:
+        try:
+            name = signal.Signals(-exitcode).name
+        except ValueError:
+            name = f"signal {-exitcode}"
+        return f"killed by {name}" + (" (as the out-of-memory killer does)"
+                                      if -exitcode == signal.SIGKILL else "")
+    return f"exited with code {exitcode}"
+
+
+class _Worker:
+    """One spawned worker process of the local engine and the task it runs."""
+
+    def __init__(self, ctx: Any) -> None:
+        parent, child = ctx.Pipe()
+        self.proc = ctx.Process(target=_serve, args=(child,), daemon=True,
+                                name="fadi-mj-sweep-worker")
+        self.proc.start()
+        child.close()
+        self.conn = parent
+        self.task: dict[str, Any] | None = None
+        self.broken = False  # its end of the pipe closed
+
+    def give(self, task: dict[str, Any]) -> bool:
+        """Send ``task``; False if the worker is gone."""
+        self.task = task
+        try:
+            self.conn.send(task)
+        except (BrokenPipeError, OSError):
+            return False
+        return True
+
+    def take(self) -> dict[str, Any] | None:
+        """The row of the task, if it has come; None if not yet or if the worker died."""
+        try:
+            if self.conn.poll():
+                return self.conn.recv()
+        except (EOFError, OSError):
+            self.broken = True
+        return None
+
+    def dead(self) -> bool:
+        """True (and the process reaped) if the worker is gone."""
+        if self.broken:  # it is exiting
+            self.proc.join(10)
+        if self.proc.is_alive():
+            return False
+        self.proc.join()
+        return True
+
+
+def _stop(workers: Sequence[_Worker], now: bool) -> None:
+    """Stop the workers: at once (SIGTERM), or after the task each one is given (None)."""
+    for w in workers:
+        if not w.proc.is_alive():
+            continue
+        if now:
+            w.proc.terminate()
+        else:
+            try:
+                w.conn.send(None)
+            except (BrokenPipeError, OSError):
+                w.proc.terminate()
+    for w in workers:
+        w.proc.join(10)
+        if w.proc.is_alive():  # pragma: no cover - a worker stuck in C code
+            w.proc.kill()
+            w.proc.join()
+        w.conn.close()
+
+
+def run_local(tasks: Sequence[dict[str, Any]], jobs: int, progress: Progress | None = None,
+              retries: int = RETRIES) -> EngineRun:
+    """Run ``tasks`` on ``jobs`` spawned worker processes, one point at a time each.
+
+    A worker that dies (SIGKILL from the out-of-memory killer, a crash in C) costs only the
+    point it was running: a fresh worker takes its place and the point is run again, up to
+    ``retries`` times, then it is a ``failed`` row naming the lost worker. Ctrl-C
+    (KeyboardInterrupt) terminates the workers and keeps the finished rows.
+    """
+    from multiprocessing.connection import wait
+
+    ctx = multiprocessing.get_context("spawn")  # no fork of a process holding threads
+    todo = deque(tasks)
+    total = len(todo)
+    rows: list[dict[str, Any]] = []
+    lost: list[dict[str, Any]] = []
+    tries: Counter[int] = Counter()
+    workers: list[_Worker] = []
+    interrupted = False
+
+    def finish(row: dict[str, Any]) -> None:
+        rows.append(row)
+        if progress is not None:
+            progress(len(rows), total, row)
+
+    def feed(i: int) -> None:
+        """Give worker ``i`` the next task (replacing it if it is gone)."""
+        while todo:
+            if workers[i].give(todo[0]):
+                todo.popleft()
+                return
+            workers[i].task = None
+            _stop([workers[i]], now=True)
+            workers[i] = _Worker(ctx)  # lost before it took the task: the task waits
+
+    def on_lost(i: int) -> None:
+        w = workers[i]
+        task, w.task = w.task, None
+        assert task is not None
+        tries[task["point"]] += 1
+        cause = exit_cause(w.proc.exitcode)
+        rerun = tries[task["point"]] <= retries
+        lost.append({"worker": f"pid {w.proc.pid}", "point": task["point"], "cause": cause,
+                     "rerun": rerun})
+        _stop([w], now=True)
+        if rerun:
+            todo.appendleft(task)
+        if todo:
+            workers[i] = _Worker(ctx)
+        if not rerun:
+            n = tries[task["point"]]
+            finish(lost_row(task, f"the worker running this point was lost {n} time"
+                                  f"{'s' if n > 1 else ''} (last: worker process "
+                                  f"{w.proc.pid}, {cause}); not run again"))
+
+    try:
+        workers.extend(_Worker(ctx) for _ in range(min(jobs, total)))
+        for i in range(len(workers)):
+            feed(i)
+        while True:
+            busy = [i for i, w in enumerate(workers) if w.task is not None]
+            if not busy:
+                break
+            ready = set(wait([workers[i].conn for i in busy]
+                             + [workers[i].proc.sentinel for i in busy]))
+            for i in busy:
+                w = workers[i]
+                if w.conn not in ready and w.proc.sentinel not in ready:
+                    continue
+                row = w.take()
+                if row is not None:
+                    w.task = None
+                    feed(i)  # the worker goes on while the row is reported
+                    finish(row)
+                elif w.dead():
+                    on_lost(i)
+                    feed(i)
     except KeyboardInterrupt:
         interrupted = True
-        for f in futs:
-            f.cancel()
-        # the points in flight are dropped: stop their processes rather than wait for them
-        for proc in list(getattr(ex, "_processes", {}).values()):
-            proc.terminate()
     finally:
-        ex.shutdown(wait=True, cancel_futures=True)
-    wall = time.perf_counter() - t0
-    rows.sort(key=lambda r: r["point"])
-    return SweepResult(rows, columns(rows, sweep.keys()), jobs, wall, interrupted)
+        _stop(workers, now=interrupted or any(w.task is not None for w in workers))
+    return EngineRun(rows, len(workers), interrupted, lost)
 
 
 def columns(rows: Sequence[dict[str, Any]], keys: Sequence[str]) -> list[str]:
@@ -572,7 +821,7 @@ def summary_lines(res: SweepResult, sweep: Sweep) -> list[str]:
         cells.append(", ".join(f"{v} {k}" for k, v in sorted(st.items())))
         table.append(cells)
     head = [*gkeys, *heads, "max|u| raw", "saturated", "runs"]
-    w = [max(len(head[i]), *(len(c[i]) for c in table)) for i in range(len(head))]
+    w = [max([len(head[i]), *(len(c[i]) for c in table)]) for i in range(len(head))]
     n_left = len(gkeys)
     fmt = [("<" if i < n_left or i == len(head) - 1 else ">") for i in range(len(head))]
     return ["  ".join(f"{c:{fmt[i]}{w[i]}}" for i, c in enumerate(row)).rstrip()
@@ -591,8 +840,10 @@ def plot(res: SweepResult, sweep: Sweep, path: Path) -> Path | None:
     numeric grid axis with more than two values: each metric against it, one line per
     combination of the other grid axes. Otherwise bars, one panel per value of the first grid
     axis (so scenarios of different scales each get their own y axis). Points that are not ok
-    are marked with their status.
+    are marked with their status. None for a sweep without rows (interrupted before its first).
     """
+    if not res.rows:
+        return None
     try:
         import matplotlib
 

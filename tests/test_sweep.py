@@ -271,3 +271,183 @@ def test_a_sweep_file_may_sweep_whole_tables(tmp_path):
     text = toml_value(tasks[1]["values"]["system.constants"])
     sc = load("arm_as_printed", [f"system.constants={text}"])
     assert sc.true.params.m == 2.0
+
+
+# ------------------------------------------------------------------ lost workers, engines ----
+def _sweep_children() -> list[int]:
+    """The pids of this process's spawned sweep workers (from /proc: no psutil)."""
+    import os
+    from pathlib import Path
+
+    me, out = os.getpid(), []
+    for d in Path("/proc").iterdir():
+        if not d.name.isdigit():
+            continue
+        try:
+            ppid = int((d / "stat").read_text().rsplit(")", 1)[1].split()[1])
+            cmd = (d / "cmdline").read_bytes()
+        except (OSError, IndexError, ValueError):
+            continue
+        if ppid == me and b"spawn_main" in cmd:
+            out.append(int(d.name))
+    return out
+
+
+def _strip(rows):
+    return [{k: v for k, v in r.items() if k != "wall_time_s"} for r in rows]
+
+
+def test_a_worker_killed_mid_sweep_costs_only_its_point():
+    # SIGKILL (what the out-of-memory killer sends) to one of the two workers once two rows
+    # are in: the point it was running is run again on a fresh worker, every row is there.
+    import os
+    import signal
+
+    sw = Sweep("numerical", [], [parse_range("initial.u=-1:1")], samples=12, seed=4,
+               sets=["horizon=0.8"])
+    killed: list[int] = []
+
+    def progress(done, total, row):
+        if done == 2 and not killed:
+            pids = _sweep_children()
+            assert len(pids) == 2
+            os.kill(pids[0], signal.SIGKILL)
+            killed.append(pids[0])
+
+    res = run_sweep(sw, jobs=2, progress=progress)
+    assert killed and not res.interrupted
+    assert [r["point"] for r in res.rows] == list(range(12))
+    assert res.counts() == {"ok": 12}
+    # the loss is reported: that worker, that signal, its point run again
+    assert [(ev["worker"], ev["rerun"]) for ev in res.lost] == [(f"pid {killed[0]}", True)]
+    assert res.lost[0]["cause"] == "killed by SIGKILL (as the out-of-memory killer does)"
+    # and the point run again is the same run as on an undisturbed worker
+    p = res.lost[0]["point"]
+    assert _strip([res.rows[p]]) == _strip([run_point(sw.tasks()[p])])
+
+
+KILLER = '''
+import multiprocessing
+import os
+import signal
+
+from fadi_mj.domains.numerical.model import NumericalParameters, numerical_system
+
+
+def make(constants):
+    # die = 1: kill the worker process building the point (never the test's own process)
+    if constants.get("die") and multiprocessing.parent_process() is not None:
+        os.kill(os.getpid(), signal.SIGKILL)
+    return numerical_system(NumericalParameters(
+        **{k: v for k, v in constants.items() if k != "die"}))
+'''
+
+
+def test_a_point_that_keeps_killing_its_worker_is_a_failed_row(tmp_path):
+    (tmp_path / "killer.py").write_text(KILLER)
+    scen = tmp_path / "killer.toml"
+    scen.write_text('extends = "numerical"\nhorizon = 0.05\n[system]\nkind = "killer:make"\n'
+                    'constants = { gamma1 = 2.5, gamma2 = 1.6, M = 10.0, die = 0 }\n')
+    sw = Sweep(str(scen), [parse_grid("system.constants.die=0,1,0")], trust_code=True)
+    res = run_sweep(sw, jobs=2, retries=1)
+    assert [r["status"] for r in res.rows] == ["ok", "failed", "ok"]
+    bad = res.rows[1]
+    assert bad["message"].startswith("the worker running this point was lost 2 times (last: "
+                                     "worker process ")
+    assert "killed by SIGKILL" in bad["message"] and bad["message"].endswith("not run again")
+    assert [(ev["point"], ev["rerun"]) for ev in res.lost] == [(1, True), (1, False)]
+    assert bad["message"].split("worker process ")[1].split(",")[0] == \
+        res.lost[-1]["worker"].removeprefix("pid ")
+
+
+def test_an_interrupt_before_the_first_row_writes_an_empty_table(tmp_path):
+    # SIGTERM while the workers are still starting: no row yet, and still a table, a
+    # sweep.json and exit 143 (it was TypeError: 'int' object is not iterable).
+    import signal
+    import subprocess
+    import sys
+
+    from tests.conftest import ROOT as ROOT_DIR
+
+    out = tmp_path / "s"
+    proc = subprocess.Popen([sys.executable, "-m", "fadi_mj.cli", "sweep", "numerical",
+                             "--set", "horizon=0.3", "--grid", "initial.u=0,1,2,3",
+                             "--jobs", "2", "--out", str(out)],
+                            cwd=ROOT_DIR, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+    assert proc.stdout.readline().startswith("fadi-mj sweep: numerical | 4 points")
+    proc.send_signal(signal.SIGTERM)
+    stdout, stderr = proc.communicate(timeout=60)
+    assert proc.returncode == 143, stderr
+    assert "Traceback" not in stderr and "interrupted (SIGTERM): 0 of 4 points" in stderr
+    assert "0/4 points (none finished)" in stdout
+    info = json.loads((out / "sweep.json").read_text())
+    assert info["interrupted"] and info["done"] == 0
+    with open(out / "sweep.csv") as fh:
+        assert list(csv.DictReader(fh)) == []
+
+
+def test_dask_without_the_extra_says_how_to_install_it(monkeypatch, capsys):
+    import sys
+
+    monkeypatch.setitem(sys.modules, "distributed", None)  # import distributed fails
+    assert main(["sweep", "numerical", "--grid", "horizon=0.01,0.02", "--engine", "dask",
+                 "--no-progress"]) == 2
+    out, err = capsys.readouterr()
+    assert out == "" and err.count("\n") == 1
+    assert 'pip install "fadi-mj[dask]"' in err
+    with pytest.raises(SweepError, match=r'pip install "fadi-mj\[dask\]"'):
+        run_sweep(Sweep("numerical", [parse_grid("horizon=0.01")]), engine="dask")
+
+
+def test_engine_options_are_checked(capsys):
+    sw = Sweep("numerical", [parse_grid("horizon=0.01")])
+    with pytest.raises(SweepError, match="--engine 'ray'"):
+        run_sweep(sw, engine="ray")
+    with pytest.raises(SweepError, match="--scheduler needs --engine dask"):
+        run_sweep(sw, scheduler="tcp://127.0.0.1:8786")
+    assert main(["sweep", "numerical", "--grid", "horizon=0.01", "--scheduler",
+                 "tcp://127.0.0.1:8786"]) == 2
+    assert "--scheduler needs --engine dask" in capsys.readouterr().err
+
+
+def test_the_sweep_module_and_the_cli_import_without_dask():
+    # the extra stays optional: nothing of dask is imported until a sweep runs on it
+    import subprocess
+    import sys
+
+    from tests.conftest import ROOT as ROOT_DIR
+
+    code = ("import sys, fadi_mj.sweep, fadi_mj.cli; "
+            "print(sorted(m for m in sys.modules if m.split('.')[0] in ('dask', 'distributed')))")
+    p = subprocess.run([sys.executable, "-c", code], cwd=ROOT_DIR, capture_output=True,
+                       text=True, timeout=120)
+    assert p.returncode == 0 and p.stdout.strip() == "[]", p.stderr
+
+
+def test_kept_trajectories_are_the_points_runs(tmp_path):
+    # --keep-trajectories: points/<point>/trajectory.npz and summary.json, as fadi-mj run
+    # writes them; the rows are those of a sweep that keeps nothing
+    out = tmp_path / "sw"
+    assert main(["sweep", "numerical", "--set", "horizon=0.05", "--grid",
+                 "controller.eps=0.001,0.5", "--grid", "output.divergence_bound=1e6,100",
+                 "--jobs", "2", "--out", str(out), "--keep-trajectories", "--no-progress",
+                 "--no-record"]) == 0
+    with open(out / "sweep.csv") as fh:
+        rows = list(csv.DictReader(fh))
+    assert [r["status"] for r in rows] == ["ok", "diverged", "invalid", "invalid"]
+    assert sorted(p.name for p in (out / "points").iterdir()) == ["0", "1"]  # runs only
+    for r in rows[:2]:
+        folder = out / "points" / r["point"]
+        summary = json.loads((folder / "summary.json").read_text())
+        assert summary["status"] == r["status"]
+        assert summary["max_abs_u"] == pytest.approx(float(r["max_abs_u"]), rel=1e-15)
+        with np.load(folder / "trajectory.npz") as z:
+            # every step, t = 0 included, up to the end or the divergence
+            assert z["t"].shape == (summary["steps"] + 1, 1)
+            assert z["t"][-1, 0] == pytest.approx(summary["t_end"])
+            assert np.max(np.abs(z["u"])) == summary["max_abs_u"]
+    plain = run_sweep(Sweep("numerical", [parse_grid("controller.eps=0.001,0.5"),
+                                          parse_grid("output.divergence_bound=1e6,100")],
+                            sets=["horizon=0.05"]), jobs=2)
+    assert [r["max_abs_u"] for r in plain.rows[:2]] == [float(r["max_abs_u"]) for r in rows[:2]]

@@ -1,0 +1,175 @@
+"""The ``dask`` engine of :func:`fadi_mj.sweep.run_sweep`: one task per point on a
+``dask.distributed`` cluster.
+
+The cluster is the scheduler at an address (``--scheduler tcp://host:8786`` or the environment
+variable ``DASK_SCHEDULER_ADDRESS``) or, with none, a ``LocalCluster`` of worker processes
+(one thread each) started for the sweep and closed after it. Each point is
+:func:`fadi_mj.sweep.run_point` of its task (a small dict: the scenario and the overrides), so
+a worker needs fadi-mj installed and nothing else: the scenario files are read on the worker
+(a built-in name, or a path it can read). A worker that dies while running points costs only
+those points: the scheduler runs them again on another worker, up to
+``distributed.scheduler.allowed-failures`` times (3 by default), and a point that still cannot
+finish is a ``failed`` row naming the last worker lost.
+
+Dask is an optional extra (``pip install "fadi-mj[dask]"``); this module imports it only
+when a sweep runs on it, so :mod:`fadi_mj.sweep` imports without it.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import signal
+import uuid
+from collections.abc import Sequence
+from typing import Any
+
+from .sweep import EngineRun, Progress, SweepError, default_jobs, lost_row, run_point
+
+#: The one line printed where the extra is missing.
+MISSING = ('--engine dask needs dask.distributed, which is not installed: '
+           'pip install "fadi-mj[dask]"')
+#: The environment variable that names the scheduler when --scheduler is not given (the one
+#: Dask itself reads).
+ADDRESS_VARIABLE = "DASK_SCHEDULER_ADDRESS"
+
+
+def require() -> None:
+    """Raise :class:`~fadi_mj.sweep.SweepError` (:data:`MISSING`) if ``distributed`` cannot
+    be imported."""
+    try:
+        import distributed  # noqa: F401
+    except ImportError:
+        raise SweepError(MISSING) from None
+
+
+def scheduler_address(scheduler: str | None = None) -> str | None:
+    """The scheduler to use: ``scheduler``, else ``$DASK_SCHEDULER_ADDRESS``, else None (an
+    embedded ``LocalCluster``)."""
+    if scheduler is not None:
+        if not scheduler.strip():
+            raise SweepError("--scheduler: empty address (expected e.g. tcp://host:8786)")
+        return scheduler.strip()
+    return os.environ.get(ADDRESS_VARIABLE, "").strip() or None
+
+
+def dask_setup(worker: Any) -> None:
+    """Preload of the embedded cluster's workers: ignore SIGINT.
+
+    Ctrl-C reaches the whole process group, worker processes included; the sweep (the
+    parent) alone decides what it means (keep the finished rows, cancel the rest, close the
+    cluster), as the local engine's workers do.
+    """
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _killed_worker(exc: BaseException) -> str | None:
+    """The address of the last worker lost while running the task, if ``exc`` is Dask's
+    ``KilledWorker`` (the scheduler gave up on the point); None for another error."""
+    if type(exc).__name__ != "KilledWorker":
+        return None
+    last = getattr(exc, "last_worker", None)
+    return str(getattr(last, "address", None) or last or "unknown")
+
+
+def _erred_row(task: dict[str, Any], exc: BaseException) -> dict[str, Any]:
+    """The ``failed`` row of a point whose task erred."""
+    where = _killed_worker(exc)
+    if where is None:
+        return lost_row(task, f"{type(exc).__name__}: {exc}")
+    n = getattr(exc, "allowed_failures", None)
+    times = f"{n + 1} times" if isinstance(n, int) else "every time it ran"
+    return lost_row(task, f"the worker running this point was lost {times} (last: dask "
+                          f"worker {where}); not run again")
+
+
+def _connect(address: str | None, jobs: int) -> tuple[Any, Any, int]:
+    """A client of the scheduler at ``address`` or of a new ``LocalCluster`` of ``jobs``
+    processes; the cluster (None for an address) and the number of worker threads."""
+    from distributed import Client, LocalCluster
+
+    if address is None:
+        cluster = LocalCluster(n_workers=jobs, threads_per_worker=1, processes=True,
+                               host="127.0.0.1", dashboard_address=None,
+                               silence_logs=logging.ERROR, preload=[__name__])
+        try:
+            return Client(cluster), cluster, jobs
+        except BaseException:
+            cluster.close()
+            raise
+    try:
+        client = Client(address)
+    except (OSError, ValueError, TypeError) as exc:
+        raise SweepError(f"--scheduler {address}: cannot connect ({exc})") from None
+    n = sum(client.nthreads().values())
+    return client, None, n
+
+
+def run_dask(tasks: Sequence[dict[str, Any]], jobs: int | None, scheduler: str | None,
+             progress: Progress | None = None, retries: int = 2) -> EngineRun:
+    """Run ``tasks`` as Dask tasks of :func:`~fadi_mj.sweep.run_point`; the rows as they
+    complete.
+
+    Parameters
+    ----------
+    tasks
+        :meth:`Sweep.tasks <fadi_mj.sweep.Sweep.tasks>`.
+    jobs
+        Worker processes of the embedded cluster (default: every core); unused with a
+        scheduler.
+    scheduler
+        The scheduler's address; None: ``$DASK_SCHEDULER_ADDRESS``, or an embedded
+        ``LocalCluster``.
+    progress
+        ``progress(done, total, row)`` as each point completes.
+    retries
+        ``retries`` of each task (a task that raises is run again; :func:`run_point` returns
+        a row instead of raising, so this covers the worker's side, e.g. a failed import).
+        The points of a worker that dies are run again by the scheduler whatever this is.
+
+    Returns
+    -------
+    EngineRun
+        The rows finished; on Ctrl-C (KeyboardInterrupt) the rest are cancelled and the
+        rows finished so far returned (``interrupted``).
+    """
+    require()
+    from distributed import as_completed
+
+    address = scheduler_address(scheduler)
+    client, cluster, n = _connect(address, jobs or default_jobs())
+    token = uuid.uuid4().hex[:8]  # keys of their own on a shared cluster
+    rows: list[dict[str, Any]] = []
+    lost: list[dict[str, Any]] = []
+    interrupted = False
+    futures: list[Any] = []
+    try:
+        futures = client.map(run_point, list(tasks), key=[
+            f"fadi-mj-point-{t['point']}-{token}" for t in tasks], pure=False, retries=retries)
+        task_of = {f.key: t for f, t in zip(futures, tasks, strict=True)}
+        for fut, result in as_completed(futures, with_results=True, raise_errors=False):
+            if fut.status == "finished":
+                row = result
+            else:  # erred: the workers that ran it died, or the task raised
+                exc = fut.exception()
+                task = task_of[fut.key]
+                row = _erred_row(task, exc)
+                where = _killed_worker(exc)
+                if where is not None:
+                    lost.append({"worker": where, "point": task["point"],
+                                 "cause": "died while running it", "rerun": False})
+            fut.release()
+            rows.append(row)
+            if progress is not None:
+                progress(len(rows), len(tasks), row)
+    except KeyboardInterrupt:
+        interrupted = True
+        try:
+            client.cancel(futures)
+        except Exception:  # pragma: no cover - the cluster is going anyway
+            pass
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+    return EngineRun(rows, n, interrupted, lost)
