@@ -126,6 +126,7 @@ def test_python_control_names_and_orientation():
     assert r.state_labels == ["theta", "omega", "current"] and r.output_labels == ["theta"]
 
 
+@pytest.mark.extras
 def test_to_pandas_and_to_xarray_label_and_unit_every_column():
     pd = pytest.importorskip("pandas")
     xr = pytest.importorskip("xarray")
@@ -159,6 +160,7 @@ def test_a_missing_optional_package_says_what_to_install(monkeypatch):
         r.plot()
 
 
+@pytest.mark.extras
 def test_plot_draws_the_output_disturbances_and_input():
     pytest.importorskip("matplotlib")
     import matplotlib
