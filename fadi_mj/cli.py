@@ -240,8 +240,11 @@ def _fmt(v: Any) -> str:
     return str(v)
 
 
-def print_summary(summary: dict[str, Any], unit_u: str, unit_y: str) -> None:
-    """The summary table printed at the end of a run."""
+def print_summary(summary: dict[str, Any], unit_u: Any, unit_y: str) -> None:
+    """The summary table printed at the end of a run (a multi-input run's errors are over
+    every output, with each output's own below)."""
+    if isinstance(unit_u, (list, tuple)):
+        unit_u = "/".join(dict.fromkeys(unit_u))
     rows = [
         ("status", summary["status"], ""),
         ("bounded", summary["bounded"], ""),
@@ -257,6 +260,11 @@ def print_summary(summary: dict[str, Any], unit_u: str, unit_y: str) -> None:
         ("steps", summary["steps"], ""),
         ("wall time", summary["wall_time_s"], "s"),
     ]
+    per = summary.get("per_output")
+    if per:
+        rows[3:3] = [("rms error per output", per["rms_error"], unit_y),
+                     ("max |e| per output", per["max_abs_error"], unit_y)]
+        rows.append(("saturated fraction per input", per["saturated_fraction"], ""))
     if summary["steps"]:
         rows.append(("wall time per step", 1e6 * summary["wall_time_s"] / summary["steps"], "us"))
     w = max(len(r[0]) for r in rows)

@@ -42,8 +42,8 @@ from .core.system import PureFeedbackSystem, SystemKernel
 from .loops import Work
 
 #: Names the generated module defines itself (never imported from a template's module).
-BOUND_NAMES = ("sys_f", "sys_dfds", "plant_f", "plant_dfds", "dist", "noise", "reference",
-               "plant_read", "plant_step", "plant_extras")
+BOUND_NAMES = ("sys_f", "sys_dfds", "sys_dfdsj", "plant_f", "plant_dfds", "dist", "noise",
+               "reference", "plant_read", "plant_step", "plant_extras")
 
 _INJECTED: dict[str, dict[str, Any]] = {}
 _MODULES: dict[str, ModuleType] = {}
@@ -80,16 +80,24 @@ class PlantCode:
     system: PureFeedbackSystem | None = None
 
 
-def _system_source(system: PureFeedbackSystem, prefix: str, inject: dict[str, Any]) -> str:
+def _system_source(system: PureFeedbackSystem, prefix: str, inject: dict[str, Any],
+                   jacobian: bool = False) -> str:
     """Source binding ``{prefix}_f(k, x, s, p)`` and ``{prefix}_dfds`` to the system's f and
-    its slot derivative (``sys_``: the controller's model; ``plant_``: the true plant's)."""
+    its slot derivative (``sys_``: the controller's model; ``plant_``: the true plant's), and
+    with ``jacobian`` ``{prefix}_dfdsj(k, j, x, s, p)``, df_k/ds_j (the system's own, or
+    central differences of its f)."""
     kern = system.kernel
     if kern is not None:
         src = kern.source.strip()
         out = src.replace("sys_", f"{prefix}_") + "\n"
-        if "sys_dfds" not in src:  # a system without its derivative: differences of its f
+        if not re.search(r"\bsys_dfds\b", src):  # no derivative of its own: differences
             out += _difference_dfds(prefix, f"{prefix}_f(k, x, s, p)")
+        if jacobian and not re.search(r"\bsys_dfdsj\b", src):
+            out += _difference_dfdsj(prefix, f"{prefix}_f(k, x, s, p)")
         return out
+    if jacobian:
+        raise ValueError("controller.coupling: 'jacobian' needs a system given as a kernel "
+                         "(a built-in domain or expressions), not a Python function")
     key = f"user_{prefix}"
     inject[key] = system.f
     return (f"{key} = injected(TOKEN, {key!r})\n\n\n@KERNEL\n"
@@ -105,6 +113,15 @@ def _difference_dfds(prefix: str, call: str) -> str:
             f"    s[k] = s0 + h\n    hi = {call}\n"
             f"    s[k] = s0 - h\n    lo = {call}\n"
             f"    s[k] = s0\n    return (hi - lo) / (2.0 * h)\n")
+
+
+def _difference_dfdsj(prefix: str, call: str) -> str:
+    """``{prefix}_dfdsj`` by a central difference of ``call`` in the slot s[j]."""
+    return (f"\n\n@KERNEL\ndef {prefix}_dfdsj(k, j, x, s, p):\n"
+            f"    s0 = s[j]\n    h = 1e-6 * max(1.0, abs(s0))\n"
+            f"    s[j] = s0 + h\n    hi = {call}\n"
+            f"    s[j] = s0 - h\n    lo = {call}\n"
+            f"    s[j] = s0\n    return (hi - lo) / (2.0 * h)\n")
 
 
 def _functions_source(name: str, args: str, items: Sequence[Any], call: str,
@@ -302,20 +319,23 @@ def _first_line(exc: BaseException) -> str:
     return detail[:160]
 
 
-def steps(observers: str, controller: str) -> tuple[Callable[..., Any], ...]:
+def steps(observers: str, controller: str, coupling: str = "none"
+          ) -> tuple[Callable[..., Any], ...]:
     """The templates of the loop's discretization steps: the observers' (``euler``,
-    ``taylor``, ``implicit``, or ``none`` without observers) and the controller's (``euler``,
-    ``implicit``)."""
-    from .core.adi import controller_implicit, newton_slot
+    ``taylor``, ``implicit``, or ``none`` without observers), the controller's (``euler``,
+    ``implicit``) and its coupling's (``none``, ``jacobian``)."""
+    from .core.adi import controller_implicit, coupled_implicit, implicit_input, newton_slot
     from .loops import (
         controller_backward,
         controller_euler,
+        no_jacobian,
         no_observer_after,
         no_observer_before,
         no_observer_sample,
         observer_explicit,
         observer_implicit,
         remember_sample,
+        slot_jacobian,
     )
 
     if observers == "implicit":
@@ -324,17 +344,18 @@ def steps(observers: str, controller: str) -> tuple[Callable[..., Any], ...]:
         obs = (no_observer_before, no_observer_sample, no_observer_after)
     else:
         obs = (no_observer_before, no_observer_sample, observer_explicit)
-    ctrl = ((newton_slot, controller_implicit, controller_backward) if controller == "implicit"
-            else (controller_euler,))
-    return obs + ctrl
+    ctrl = ((newton_slot, implicit_input, coupled_implicit, controller_implicit,
+             controller_backward) if controller == "implicit" else (controller_euler,))
+    return obs + ctrl + ((slot_jacobian,) if coupling == "jacobian" else (no_jacobian,))
 
 
 def build(system: PureFeedbackSystem | None, plant: PlantCode, functions: Functions,
-          with_loop: bool = True, observers: str = "euler", controller: str = "euler"
-          ) -> LoopModule:
+          with_loop: bool = True, observers: str = "euler", controller: str = "euler",
+          coupling: str = "none") -> LoopModule:
     """Generate (or find) the loop module of ``system`` (the controller's nominal model; None
     for a plant-only module) on ``plant`` with ``functions``, with the steps of the
-    ``observers`` and ``controller`` discretizations (:func:`steps`).
+    ``observers`` and ``controller`` discretizations and the controller's ``coupling``
+    (:func:`steps`).
 
     Returns
     -------
@@ -343,7 +364,7 @@ def build(system: PureFeedbackSystem | None, plant: PlantCode, functions: Functi
     inject: dict[str, Any] = {}
     parts = []
     if system is not None:
-        parts.append(_system_source(system, "sys", inject))
+        parts.append(_system_source(system, "sys", inject, jacobian=coupling == "jacobian"))
     if plant.system is not None:
         same = (system is not None and system.kernel is not None and plant.system.kernel
                 is not None and plant.system.kernel.source == system.kernel.source)
@@ -358,7 +379,7 @@ def build(system: PureFeedbackSystem | None, plant: PlantCode, functions: Functi
                                    "{}(t, x)", inject, gens["cn"]))
     from .loops import closed_loop
 
-    templates = list(plant.templates) + ([*steps(observers, controller), closed_loop]
+    templates = list(plant.templates) + ([*steps(observers, controller, coupling), closed_loop]
                                          if with_loop else [])
     parts += [template_source(t) for t in templates]
     body = "\n\n".join(parts)
@@ -371,14 +392,14 @@ def build(system: PureFeedbackSystem | None, plant: PlantCode, functions: Functi
 def controller_function(system: PureFeedbackSystem) -> Fallback:
     """:func:`fadi_mj.core.adi.controller_implicit` bound to ``system`` (for the controller's
     Python-level :meth:`~fadi_mj.core.adi.ADIController.advance`)."""
-    from .core.adi import controller_implicit, newton_slot
+    from .core.adi import controller_implicit, coupled_implicit, implicit_input, newton_slot
 
     inject: dict[str, Any] = {}
+    templates = (newton_slot, implicit_input, coupled_implicit, controller_implicit)
     body = _system_source(system, "sys", inject) + "\n\n" + "\n\n".join(
-        template_source(t) for t in (newton_slot, controller_implicit))
+        template_source(t) for t in templates)
     cacheable = not inject
-    lm = LoopModule(_load(body, (newton_slot, controller_implicit), inject, cacheable), {},
-                    cacheable)
+    lm = LoopModule(_load(body, templates, inject, cacheable), {}, cacheable)
     return lm.function("controller_implicit")
 
 
@@ -431,11 +452,14 @@ def _load(body: str, templates: Sequence[Callable[..., Any]], inject: dict[str, 
     return module
 
 
-def work_arrays(n: int, m: int, nz: int) -> Work:
+def work_arrays(n: int, m: int, nz: int, levels: int = 1) -> Work:
     """Scratch of :func:`fadi_mj.loops.closed_loop` for n channels, m inputs, nz observer
-    states."""
+    states, and the slot Jacobians of ``levels`` levels (the ``jacobian`` coupling's)."""
+    from .core.adi import coupling_scratch
+
     z = np.zeros
+    J, CW = coupling_scratch(m, levels)
     return Work(x=z(n), xm=z(n), nv=z(n), dv=z(n), r=z(2 * m), yr=z(m), dyr=z(m), S=z(n),
                 xh=z(n), s=z(n), so=z(n), fc=z(n), fsat=z(m), fo=z(n), e=z(n),
                 dalpha=z(max(n - m, 0)), du=z(m), domega=z(m), v=z(m), dz=z(n + 1),
-                old=z(n + 1), xp=z(n), dp=z(n))
+                old=z(n + 1), xp=z(n), dp=z(n), J=J, CW=CW)

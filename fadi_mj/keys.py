@@ -20,7 +20,8 @@ REQUIRED: Any = dataclasses.MISSING
 #: ``list[int]``, ``list[list[float]]``, ``str|list[str]`` (a name or a list of names) and
 #: ``table[any]`` (a table of any TOML values: a sweep's axes).
 TYPES = ("float", "int", "bool", "str", "expr", "expr_t", "table", "list[float]", "list[str]",
-         "list[expr]", "list[int]", "list[list[float]]", "str|list[str]", "table[any]")
+         "list[expr]", "list[int]", "list[list[float]]", "str|list[str]", "table[any]",
+         "expr_t|list[expr_t]", "float|list[float]")
 
 
 def key(type: str, default: Any, unit: str, doc: str, *, choices: tuple[str, ...] = (),

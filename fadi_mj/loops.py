@@ -27,7 +27,7 @@ from .core.jit import kernel, template
 # expressions, the plant, and the steps of the discretizations the run uses (below).
 sys_f = dist = noise = reference = plant_read = plant_step = plant_extras = None
 observer_before = observer_sample = observer_after = controller_step = None
-controller_implicit = None
+controller_implicit = controller_jacobian = sys_dfdsj = None
 
 #: Status codes of :func:`closed_loop`.
 ST_OK, ST_END, ST_DIVERGED = 0, 1, 2
@@ -52,7 +52,7 @@ Constants = namedtuple("Constants", ["pc", "pp", "cd", "cr", "cn"])
 #: Scratch of the loop (sizes in :func:`fadi_mj.kernel.work_arrays`).
 Work = namedtuple("Work", ["x", "xm", "nv", "dv", "r", "yr", "dyr", "S", "xh", "s", "so", "fc",
                            "fsat", "fo", "e", "dalpha", "du", "domega", "v", "dz", "old",
-                           "xp", "dp"])
+                           "xp", "dp", "J", "CW"])
 
 
 @kernel
@@ -174,6 +174,7 @@ def closed_loop(k0, k1, R, P, CS, PL, EX, RS, W, out, O, info):
         controller_slots(P, CS.z, CS.alpha, CS.u, xm, W.S, W.xh, W.s)
         for i in range(n):
             W.fc[i] = sys_f(i, xm, W.s, EX.pc)
+        controller_jacobian(P, xm, W, EX)
         applied_input(P, CS.u, W.v)
         if P.has_obs:  # the observers' f: x_{k+1} measured, the applied input at the top
             observer_slots(P, xm, W.v, W.so)
@@ -183,7 +184,7 @@ def closed_loop(k0, k1, R, P, CS, PL, EX, RS, W, out, O, info):
                 W.fsat[c] = W.fo[P.cstart[c] + P.clen[c] - 1]
             observer_sample(CS.obs, W.fo, W.v)
         controller_evaluate(P, CS.alpha, CS.u, CS.omega, W.xh, W.S, W.fc, W.fsat, W.yr, W.dyr,
-                            W.e, W.dalpha, W.du, W.domega)
+                            W.e, W.dalpha, W.du, W.domega, W.J, W.CW)
         dist(t, x, dv, EX.cd, RS)
         record_row(out, j, O, t, x, xm, W.yr, W.dyr, CS.u, W.v, dv, CS.z, CS.alpha, CS.omega,
                    W.e)
@@ -265,7 +266,26 @@ def controller_euler(P, dt, xm, W, CS, EX):
 def controller_backward(P, dt, xm, W, CS, EX):
     """Implicit Euler of the fast states (:func:`fadi_mj.core.adi.controller_implicit`)."""
     controller_implicit(P, dt, xm, W.S, W.xh, W.fc, W.yr, W.dyr, CS.alpha, CS.u, CS.omega,
-                        W.s, EX.pc)
+                        W.s, EX.pc, W.J, W.CW)
+
+
+@template("controller_jacobian")
+def no_jacobian(P, xm, W, EX):
+    """Each channel its own sigma_k: no Jacobian (``controller.coupling = "none"``)."""
+    return 0
+
+
+@template("controller_jacobian")
+def slot_jacobian(P, xm, W, EX):
+    """The slot Jacobian of every level of the chains (``controller.coupling = "jacobian"``,
+    :func:`fadi_mj.core.adi.coupled_evaluate`): ``J[l, c, c2] = df_k/ds_k2`` at the
+    controller's slots, k and k2 the level-l channels of chains c and c2."""
+    m = P.cstart.shape[0]
+    for lv in range(P.clen[0]):
+        for c in range(m):
+            k = P.cstart[c] + lv
+            for c2 in range(m):
+                W.J[lv, c, c2] = sys_dfdsj(k, P.cstart[c2] + lv, xm, W.s, EX.pc)
 
 
 @template("plant_extras")

@@ -132,8 +132,9 @@ class SummarySink:
         self._acc: MetricsAccumulator | None = None
 
     def open(self, meta: dict[str, Any]) -> None:
-        self._acc = MetricsAccumulator(meta["n"], float(meta["M"]),
-                                       bound=float(meta.get("divergence_bound", 1e6)))
+        self._acc = MetricsAccumulator(meta["n"], meta["M"],
+                                       bound=float(meta.get("divergence_bound", 1e6)),
+                                       outputs=meta.get("chain_starts", [0]))
 
     def write(self, chunk: SimulationResult, start: int) -> None:
         self._acc.add(chunk)

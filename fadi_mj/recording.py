@@ -104,6 +104,9 @@ def streams(meta: Mapping[str, Any], root: str = "") -> list[_Stream]:
     zl = list(meta.get("z_labels", []))
     unit_u = meta.get("input_unit", "-")
     blue, light, red = (30, 100, 200), (120, 170, 230), (220, 80, 40)
+    m = int(meta.get("m", 1))
+    if m > 1:  # several outputs and inputs: one of each stream per chain (docs/MIMO.md)
+        return _streams_multi(meta, pre, root, labels, units, zl)
     out = [_Stream(f"{pre}output/y_ref", f"y_r [{units[0]}]", _col("y_ref", 0), (120, 120, 120)),
            _Stream(f"{pre}output/dy_ref", f"dy_r/dt [{_per_s(units[0])}]", _col("dy_ref", 0),
                    (180, 180, 180))]
@@ -149,6 +152,85 @@ def streams(meta: Mapping[str, Any], root: str = "") -> list[_Stream]:
         if st.extra in extra_labels:
             out.append(_Stream(f"{pre}{st.path}", st.name, _extra(st.extra, st.column)))
     if root:  # runs overlaid (fadi-mj compare): say which run a line is, colours per line
+        tag = root.removeprefix("run/")
+        out = [dataclasses.replace(st, name=f"{tag}: {st.name}", color=None) for st in out]
+    return out
+
+
+def _state_streams(meta: Mapping[str, Any], pre: str, labels: list[str], units: list[str],
+                   zl: list[str]) -> list[_Stream]:
+    """States, their estimates, errors, disturbances and their estimates, channel by
+    channel."""
+    blue, light, red = (30, 100, 200), (120, 170, 230), (220, 80, 40)
+    out = []
+    n = meta["n"]
+    for i in range(n):
+        lab, unit = labels[i], units[i]
+        base = f"{pre}states/x{i + 1}"
+        out.append(_Stream(f"{base}/true", f"{lab} [{unit}] true", _col("x", i), blue))
+        out.append(_Stream(f"{base}/measured", f"{lab} [{unit}] measured",
+                           _col("x_meas", i), light))
+        if f"z{i + 1}_0" in zl:
+            out.append(_Stream(f"{base}/estimate_z{i + 1}_0", f"z{i + 1}_0 [{unit}] estimate",
+                               _col("z", zl.index(f"z{i + 1}_0")), red))
+        out.append(_Stream(f"{pre}errors/e{i + 1}", f"e{i + 1} [{unit}]", _col("e", i)))
+        dbase = f"{pre}disturbances/d{i + 1}"
+        out.append(_Stream(f"{dbase}/true", f"d{i + 1} [{_per_s(unit)}] true", _col("d", i),
+                           blue))
+        for j in range(1, n - i + 1):
+            name = f"z{i + 1}_{j}"
+            if name not in zl:
+                continue
+            order = j - 1
+            what = f"d{i + 1}" if order == 0 else f"d{i + 1}^({order})"
+            sub = "estimate" if order == 0 else f"derivative_{order}/estimate"
+            out.append(_Stream(f"{dbase}/{sub}_{name}",
+                               f"{name} ~ {what} [{_per_s(unit, order + 1)}]",
+                               _col("z", zl.index(name)), red))
+    return out
+
+
+def _streams_multi(meta: Mapping[str, Any], pre: str, root: str, labels: list[str],
+                   units: list[str], zl: list[str]) -> list[_Stream]:
+    """:func:`streams` of a multi-input run: per chain c its output ``output/y{c}_ref``, its
+    input ``input/<label>/raw`` and ``applied`` with its limits, its alpha and omega."""
+    from .results import column_labels, column_units
+
+    m = int(meta["m"])
+    starts = list(meta.get("chain_starts", [0]))
+    cl, cu = column_labels(meta), column_units(meta)
+    ins = list(meta.get("input_labels") or [f"u{c + 1}" for c in range(m)])
+    ius = list(meta.get("input_units") or ["1"] * m)
+    Ms = [float(v) for v in np.atleast_1d(np.asarray(meta.get("M", math.nan), float))]
+    out = []
+    for c in range(m):
+        u0 = units[starts[c]]
+        out.append(_Stream(f"{pre}output/y{c + 1}_ref", f"y{c + 1}_r [{u0}]", _col("y_ref", c),
+                           (120, 120, 120)))
+        out.append(_Stream(f"{pre}output/dy{c + 1}_ref", f"dy{c + 1}_r/dt [{_per_s(u0)}]",
+                           _col("dy_ref", c), (180, 180, 180)))
+    out += _state_streams(meta, pre, labels, units, zl)
+    for c in range(m):
+        lab, unit = ins[c], ius[c]
+        out.append(_Stream(f"{pre}input/{lab}/raw", f"{lab} raw [{unit}]", _col("u", c),
+                           (160, 60, 160)))
+        out.append(_Stream(f"{pre}input/{lab}/applied", f"{lab} applied [{unit}]",
+                           _col("u_applied", c), (30, 150, 60)))
+        Mc = Ms[c] if c < len(Ms) else math.nan
+        if math.isfinite(Mc):
+            out.append(_Stream(f"{pre}input/{lab}/limit_upper", f"+M [{unit}]",
+                               lambda r, M=Mc: np.full(r.t.shape[0], M), (200, 0, 0)))
+            out.append(_Stream(f"{pre}input/{lab}/limit_lower", f"-M [{unit}]",
+                               lambda r, M=Mc: np.full(r.t.shape[0], -M), (200, 0, 0)))
+        out.append(_Stream(f"{pre}controller/{cl['omega'][c]}",
+                           f"{cl['omega'][c]} [{cu['omega'][c]}]", _col("omega", c)))
+    for a, (lab, unit) in enumerate(zip(cl["alpha"], cu["alpha"], strict=True)):
+        out.append(_Stream(f"{pre}controller/{lab}", f"{lab} [{unit}]", _col("alpha", a)))
+    extra_labels = meta.get("extra_labels", {})
+    for st in domain_view(meta).streams:
+        if st.extra in extra_labels:
+            out.append(_Stream(f"{pre}{st.path}", st.name, _extra(st.extra, st.column)))
+    if root:
         tag = root.removeprefix("run/")
         out = [dataclasses.replace(st, name=f"{tag}: {st.name}", color=None) for st in out]
     return out
@@ -241,8 +323,8 @@ class RunLogger:
             quats = chunk.extras[body.extra][idx][:, cols]
             kwargs: dict[str, Any] = {"quaternion": mujoco_to_rerun_quat(quats)}
             if body.position_columns is not None:
-                kwargs["translation"] = chunk.extras[body.extra][idx][:, list(
-                    body.position_columns)]
+                kwargs["translation"] = chunk.extras[body.position_extra or body.extra][
+                    idx][:, list(body.position_columns)]
             self.rec.send_columns(f"{self.pre}{body.path}", indexes=times,
                                   columns=rr.Transform3D.columns(**kwargs))
         if self.trace:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -348,9 +349,10 @@ class MetricsAccumulator:
     ----------
     n : int
         System order.
-    M : float
-        Saturation level (``saturated_fraction`` counts samples with |u| >= M: the input is
-        at its limit, whether u winds up past it or an anti-windup holds it there).
+    M : float or sequence of float
+        Saturation level, one per input (``saturated_fraction`` counts samples with some
+        |u_c| >= M_c: an input is at its limit, whether u winds up past it or an anti-windup
+        holds it there).
     rms_from : float
         Start [s] of the window [rms_from, end] for ``rms_error`` (output error y - y_r).
     observer_from : float
@@ -358,12 +360,23 @@ class MetricsAccumulator:
         observers' finite-time transient.
     bound : float
         A run is ``bounded`` if every state stays finite and below this magnitude.
+    outputs : sequence of int
+        Columns of x that are outputs (the first state of each chain; default (0,)). With
+        several, ``rms_error``, ``max_abs_error`` and ``abs_error_at`` are over every output
+        (the RMS over samples and outputs), and ``per_output`` adds each output's own.
     """
 
-    def __init__(self, n: int, M: float, rms_from: float = 2.0, observer_from: float = 1.0,
-                 bound: float = 1e6) -> None:
-        self.n, self.M, self.rms_from, self.observer_from, self.bound = (
-            n, M, rms_from, observer_from, bound)
+    def __init__(self, n: int, M: float | Sequence[float], rms_from: float = 2.0,
+                 observer_from: float = 1.0, bound: float = 1e6,
+                 outputs: Sequence[int] = (0,)) -> None:
+        self.n, self.rms_from, self.observer_from, self.bound = (
+            n, rms_from, observer_from, bound)
+        self.M = np.atleast_1d(np.asarray(M, dtype=np.float64))
+        self.outputs = list(outputs)
+        m = len(self.outputs)
+        self.sq_out = np.zeros(m)
+        self.max_out = np.zeros(m)
+        self.sat_in = np.zeros(m, dtype=np.int64)
         self.samples = 0
         self.sq_err = 0.0
         self.n_err = 0
@@ -385,23 +398,35 @@ class MetricsAccumulator:
         t = res.t[:, 0]
         if t.size == 0:
             return
-        err = res.x[:, 0] - res.y_ref[:, 0]
+        if len(self.outputs) == 1:  # the paper's case, kept to the same arithmetic
+            err = res.x[:, self.outputs[0]] - res.y_ref[:, 0]
+            aerr = np.abs(err)
+            sq = np.square(err)
+        else:  # every output: |e| the largest, e^2 summed over the outputs
+            e2 = res.x[:, self.outputs] - res.y_ref
+            aerr = np.max(np.abs(e2), axis=1)
+            sq = np.sum(np.square(e2), axis=1)
         self.samples += t.size
         w = t >= self.rms_from - 1e-12
-        self.sq_err += float(np.sum(np.square(err[w])))
-        self.n_err += int(np.count_nonzero(w))
+        self.sq_err += float(np.sum(sq[w]))
+        self.n_err += int(np.count_nonzero(w)) * len(self.outputs)
+        if len(self.outputs) > 1:
+            self.sq_out += np.sum(np.square(e2[w]), axis=0)
+            self.max_out = np.maximum(self.max_out, np.max(np.abs(e2), axis=0))
         for ts in ERROR_SAMPLE_TIMES:
             key = f"{ts:g}"
             if self.abs_at[key] is None and t[-1] >= ts - 1e-12:
                 j = int(np.searchsorted(t, ts - 1e-12))
-                self.abs_at[key] = _finite_or_none(float(abs(err[j])))
-        self.last_err = float(abs(err[-1]))
+                self.abs_at[key] = _finite_or_none(float(aerr[j]))
+        self.last_err = float(aerr[-1])
         self.t_end = float(t[-1])
-        self.max_err = max(self.max_err, float(np.max(np.abs(err))))
-        u = res.u[:, 0]
+        self.max_err = max(self.max_err, float(np.max(aerr)))
+        u = res.u
         self.max_u = max(self.max_u, float(np.max(np.abs(u))))
         self.max_ua = max(self.max_ua, float(np.max(np.abs(res.u_applied))))
-        self.n_sat += int(np.count_nonzero(np.abs(u) >= self.M))
+        at = np.abs(u) >= self.M
+        self.n_sat += int(np.count_nonzero(np.any(at, axis=1)))
+        self.sat_in += np.count_nonzero(at, axis=0)
         ow = t >= self.observer_from - 1e-12
         d_hat = res.d_hat
         self.has_obs |= ~np.all(np.isnan(d_hat), axis=0)
@@ -422,6 +447,14 @@ class MetricsAccumulator:
         obs = [rms(float(self.obs_sq[i]), self.obs_n) if self.has_obs[i] else None
                for i in range(self.n)]
         status = meta.get("status", "ok")
+        extra: dict[str, Any] = {}
+        if len(self.outputs) > 1:
+            k = self.n_err // len(self.outputs)
+            extra["per_output"] = {
+                "rms_error": [rms(float(v), k) for v in self.sq_out],
+                "max_abs_error": [_finite_or_none(float(v)) for v in self.max_out],
+                "saturated_fraction": [int(v) / self.samples if self.samples else 0.0
+                                       for v in self.sat_in]}
         return {
             "bounded": self.finite and self.max_x < self.bound and status != "diverged",
             "rms_error": rms(self.sq_err, self.n_err),
@@ -435,6 +468,7 @@ class MetricsAccumulator:
             "t_end": self.t_end,
             "wall_time_s": meta.get("wall_time_s"),
             "status": status,
+            **extra,
         }
 
 
@@ -445,7 +479,7 @@ def summary_metrics(res: SimulationResult, rms_from: float = 2.0,
     See :class:`MetricsAccumulator` for the parameters; this is the same computation on one
     chunk holding every sample.
     """
-    acc = MetricsAccumulator(res.n, float(res.meta.get("M", float("inf"))), rms_from,
-                             observer_from, bound)
+    acc = MetricsAccumulator(res.n, res.meta.get("M", float("inf")), rms_from,
+                             observer_from, bound, res.output_columns)
     acc.add(res)
     return acc.summary(res.meta)

@@ -137,16 +137,21 @@ def run_meta(plant: Plant, controller: ADIController, horizon: float, dt: float,
     out = dict(meta or {})
     out.update(
         n=n,
-        m=1,
+        m=system.m,
         rows=n_steps(horizon, dt) + 1,
         dt=dt,
         horizon=horizon,
-        M=system.M,
+        M=system.M if system.m == 1 else list(system.limits),
         state_labels=list(system.state_labels),
         state_units=list(system.state_units),
-        input_label=system.input_label,
-        input_unit=system.input_unit,
-        z_labels=FTDOBank.labels(n) if controller.observers is not None else [],
+        input_label=system.input_label if system.m == 1 else list(system.input_labels),
+        input_unit=system.input_unit if system.m == 1 else list(system.input_units),
+        input_labels=list(system.input_labels),
+        input_units=list(system.input_units),
+        chains=list(system.chain_lengths),
+        chain_starts=list(system.cstart),
+        z_labels=(FTDOBank.labels(n, system.chain_lengths) if controller.observers is not None
+                  else []),
         extra_labels={k: list(v) for k, v in plant.extra_labels.items()},
     )
     return out
@@ -181,7 +186,7 @@ class Loop:
         obs = controller.observers.discretization if controller.observers is not None \
             else "none"
         self.lm = K.build(controller.system, code, fns, observers=obs,
-                          controller=controller.discretization)
+                          controller=controller.discretization, coupling=controller.coupling)
         note = ""
         if kernel_mode == "python":
             note = "output.kernel = python"
@@ -212,7 +217,8 @@ class Loop:
             Constants(np.array(sysk.params if sysk is not None else (0.0,), dtype=np.float64),
                       np.array(pp, dtype=np.float64), c["cd"], c["cr"], c["cn"]),
             random_state(plant.noise_seed if _uses_random(plant.noise) else None),
-            K.work_arrays(n, 1, controller.z_state.shape[0]),
+            K.work_arrays(n, controller.system.m, controller.z_state.shape[0],
+                          controller.system.chain_lengths[0]),
         )
         self.info = np.zeros(INFO_SIZE)
 

@@ -29,6 +29,11 @@ AW_NONE, AW_CLAMP, AW_BACKCALC = 0, 1, 2
 #: :func:`controller_implicit`).
 CONTROLLER_DISCRETIZATIONS = ("euler", "implicit")
 C_EULER, C_IMPLICIT = 0, 1
+#: How the fast states of a multi-input system see the other inputs (docs/MIMO.md): ``none``
+#: (each chain its own sigma_k, the coupling left to the observers) or ``jacobian`` (the
+#: fast states of one backstepping level move together along U^T Q, U the orthogonal polar
+#: factor of the level's slot Jacobian, :func:`polar_factor`).
+COUPLINGS = ("none", "jacobian")
 #: Newton iterations of an implicit step at most, and their relative tolerance.
 NEWTON_ITERS = 8
 NEWTON_TOL = 1e-13
@@ -125,7 +130,80 @@ class AntiWindup:
 #: input; flags and codes as in :class:`ADIController`.
 ControllerParams = namedtuple("ControllerParams", [
     "cstart", "clen", "zoff", "lam", "k", "sigma", "M", "eps", "eps1", "Tt",
-    "virtual", "has_obs", "omega_on", "saturate", "antiwindup", "disc", "cdisc"])
+    "virtual", "has_obs", "omega_on", "saturate", "antiwindup", "disc", "cdisc", "coupled"])
+
+
+@kernel
+def invert(A, out, w):
+    """``out`` = A^-1 of a small square matrix by Gauss-Jordan elimination with partial
+    pivoting; ``w`` (m, 2m) is scratch. False (``out`` untouched) if A is singular."""
+    m = A.shape[0]
+    for i in range(m):
+        for j in range(m):
+            w[i, j] = A[i, j]
+            w[i, m + j] = 1.0 if i == j else 0.0
+    for col in range(m):
+        piv = col
+        for r in range(col + 1, m):
+            if abs(w[r, col]) > abs(w[piv, col]):
+                piv = r
+        if not abs(w[piv, col]) > 0.0:
+            return False
+        if piv != col:
+            for j in range(2 * m):
+                tmp = w[col, j]
+                w[col, j] = w[piv, j]
+                w[piv, j] = tmp
+        d = w[col, col]
+        for j in range(2 * m):
+            w[col, j] /= d
+        for r in range(m):
+            if r != col:
+                fct = w[r, col]
+                if fct != 0.0:
+                    for j in range(2 * m):
+                        w[r, j] -= fct * w[col, j]
+    for i in range(m):
+        for j in range(m):
+            out[i, j] = w[i, m + j]
+    return True
+
+
+#: Newton iterations of :func:`polar_factor` at most (quadratic convergence: 6-8 suffice
+#: from any well-conditioned start), and their tolerance on the change in Frobenius norm.
+POLAR_ITERS = 30
+POLAR_TOL = 1e-14
+
+
+@kernel
+def polar_factor(A, U, T, w):
+    """The orthogonal polar factor U of a nonsingular A (A = U H, H symmetric positive
+    definite), by Newton's scaled iteration U <- (z U + U^-T / z) / 2 (Higham 1986), in
+    place on ``U``; ``T`` (m, m) and ``w`` (m, 2m) are scratch. For m = 1 it is sign(A).
+    False where A is singular (U then holds the last iterate)."""
+    m = A.shape[0]
+    for i in range(m):
+        for j in range(m):
+            U[i, j] = A[i, j]
+    for _ in range(POLAR_ITERS):
+        if not invert(U, T, w):
+            return False
+        nu = 0.0
+        ni = 0.0
+        for i in range(m):
+            for j in range(m):
+                nu += U[i, j] * U[i, j]
+                ni += T[i, j] * T[i, j]
+        z = math.sqrt(math.sqrt(ni / nu))
+        change = 0.0
+        for i in range(m):
+            for j in range(m):
+                new = 0.5 * (z * U[i, j] + T[j, i] / z)
+                change += (new - U[i, j]) ** 2
+                U[i, j] = new
+        if change <= POLAR_TOL * POLAR_TOL * m:
+            return True
+    return True
 
 
 @kernel
@@ -147,7 +225,8 @@ def controller_slots(P, z, alpha, u, xm, S, xh, s):
 
 
 @kernel
-def controller_evaluate(P, alpha, u, omega, xh, S, fc, fsat, yr, dyr, e, dalpha, du, domega):
+def controller_evaluate(P, alpha, u, omega, xh, S, fc, fsat, yr, dyr, e, dalpha, du, domega,
+                        J, CW):
     """e, Q and every fast derivative (eqs. 14-32) from the f values at the slots.
 
     Parameters
@@ -165,6 +244,9 @@ def controller_evaluate(P, alpha, u, omega, xh, S, fc, fsat, yr, dyr, e, dalpha,
         Reference and its time derivative per chain (Assumption 1).
     e, dalpha, du, domega : float arrays
         Output: tracking errors and the derivatives of alpha, u, omega.
+    J, CW : float arrays
+        ``coupled`` only (:func:`coupled_evaluate`): the slot Jacobian of every level and
+        scratch; unread otherwise.
 
     Notes
     -----
@@ -178,6 +260,10 @@ def controller_evaluate(P, alpha, u, omega, xh, S, fc, fsat, yr, dyr, e, dalpha,
     dalpha_{k-1} is the right-hand side of the previous fast equation (Remark 3), dalpha_0 =
     dy_r/dt. ``backcalc`` anti-windup adds -(u - sat u)/T_t to du/dt.
     """
+    if P.coupled:
+        coupled_evaluate(P, alpha, u, omega, xh, S, fc, fsat, yr, dyr, e, dalpha, du, domega,
+                         J, CW)
+        return
     for c in range(P.cstart.shape[0]):
         s0 = P.cstart[c]
         n = P.clen[c]
@@ -205,6 +291,69 @@ def controller_evaluate(P, alpha, u, omega, xh, S, fc, fsat, yr, dyr, e, dalpha,
             domega[c] = Qw / P.eps1
         else:
             domega[c] = 0.0
+
+
+@kernel
+def coupled_evaluate(P, alpha, u, omega, xh, S, fc, fsat, yr, dyr, e, dalpha, du, domega, J,
+                     CW):
+    """:func:`controller_evaluate` of the ``jacobian`` coupling (docs/MIMO.md): the chains
+    (all of one length n) are taken level by level, and the fast states of level l move
+    together::
+
+        eps dalpha_l/dt = -U_l^T Q_l,   J_l = U_l H_l (polar decomposition)
+
+    with Q_l the vector of the chains' Q at level l (eqs. 15-27, each chain's own), J_l the
+    Jacobian of their f with respect to their slots, ``J[l, c, c'] = df_{k_c}/ds_{k_c'}``
+    (filled by the loop), and U_l its orthogonal polar factor (:func:`polar_factor`). Frozen
+    at the slow states, Q_l then obeys eps dQ_l/dt = -J_l U_l^T Q_l = -U_l H_l U_l^T Q_l, a
+    symmetric positive definite rate: |Q_l| decays at least at lambda_min(H_l)/eps, whatever
+    the coupling, as sigma_k = sign(df_k/ds_k) makes it for m = 1 (where U = sign J). ``CW``:
+    rows 0-2 the chains' Q, alpha_{l-1}, dalpha_{l-1}; the rest scratch of the factor.
+    """
+    m = P.cstart.shape[0]
+    n = P.clen[0]
+    Q = CW[0]
+    a_prev = CW[1]
+    da_prev = CW[2]
+    U = CW[3:3 + m]
+    T = CW[3 + m:3 + 2 * m]
+    w = CW[3 + 2 * m:3 + 3 * m]
+    for c in range(m):
+        a_prev[c] = yr[c]
+        da_prev[c] = dyr[c]
+    for lv in range(n):
+        top = lv == n - 1
+        for c in range(m):
+            k = P.cstart[c] + lv
+            e[k] = xh[k] - a_prev[c]
+            Q[c] = P.k[k] * e[k] + (fc[k] + S[k]) - da_prev[c]
+            if top:
+                Q[c] += omega[c]
+        polar_factor(J[lv], U[:m, :m], T[:m, :m], w[:m, :2 * m])
+        for c in range(m):
+            acc = 0.0
+            for c2 in range(m):
+                acc += U[c2, c] * Q[c2]
+            d = -acc / P.eps
+            k = P.cstart[c] + lv
+            if not top:
+                a = k - c
+                dalpha[a] = d
+                a_prev[c] = alpha[a]
+                da_prev[c] = d
+                continue
+            if P.antiwindup == AW_BACKCALC:
+                d -= (u[c] - sat(u[c], P.M[c])) / P.Tt
+            du[c] = d
+            if P.omega_on:
+                domega[c] = ((fsat[c] + S[k]) - (fc[k] + S[k]) - omega[c]) / P.eps1
+            else:
+                domega[c] = 0.0
+
+
+def coupling_scratch(m: int, n_levels: int) -> tuple[np.ndarray, np.ndarray]:
+    """``J`` (levels, m, m) and ``CW`` (3 + 3m, 2m) of :func:`controller_evaluate`."""
+    return np.zeros((n_levels, m, m)), np.zeros((3 + 3 * m, 2 * m))
 
 
 @kernel
@@ -246,7 +395,7 @@ def newton_slot(k, xm, s, pc, y0, rest, gain, dt):
 
 
 @template()
-def controller_implicit(P, dt, xm, S, xh, fc, yr, dyr, alpha, u, omega, s, pc):
+def controller_implicit(P, dt, xm, S, xh, fc, yr, dyr, alpha, u, omega, s, pc, J, CW):
     """Advance alpha, u and omega by one implicit Euler step of ``dt`` [s] (eqs. 16-30).
 
     Implicit in the fast states themselves, explicit in the slow ones (x, z and y_r held at
@@ -258,7 +407,15 @@ def controller_implicit(P, dt, xm, S, xh, fc, yr, dyr, alpha, u, omega, s, pc):
     against the fast time scales eps/|df/ds| that bound explicit Euler, with the same
     saturation and anti-windup semantics: ``clamp`` projects the new u onto [-M, M],
     ``backcalc``'s term -(u - sat u)/T_t is implicit too.
+
+    With the ``jacobian`` coupling (``measured`` reading: alpha_l does not enter its own Q_l,
+    so its implicit step is the explicit one) each level below the top moves along
+    -U_l^T Q_l (:func:`coupled_evaluate`) and the inputs take their Newton steps as above
+    (the top channels' Jacobian is diagonal: a chain's top f reads its own input only).
     """
+    if P.coupled:
+        coupled_implicit(P, dt, xm, S, xh, fc, yr, dyr, alpha, u, omega, s, pc, J, CW)
+        return
     for c in range(P.cstart.shape[0]):
         s0 = P.cstart[c]
         n = P.clen[c]
@@ -279,35 +436,75 @@ def controller_implicit(P, dt, xm, S, xh, fc, yr, dyr, alpha, u, omega, s, pc):
             da_prev = (new - alpha[a]) / dt
             alpha[a] = new
             a_prev = new
-        k = s0 + n - 1
-        gain = P.sigma[k] / P.eps
-        rest = P.k[k] * (xh[k] - a_prev) + S[k] - da_prev + omega[c]
-        M = P.M[c]
-        y = u[c]
-        for _ in range(NEWTON_ITERS):
-            s[k] = y
-            g = y - u[c] + dt * gain * (sys_f(k, xm, s, pc) + rest)
-            gp = 1.0 + dt * gain * sys_dfds(k, xm, s, pc)
-            if P.antiwindup == AW_BACKCALC:
-                g += dt * (y - sat(y, M)) / P.Tt
-                if y > M or y < -M:
-                    gp += dt / P.Tt
-            if not gp > 0.0:
-                break
-            step = g / gp
-            y -= step
-            if abs(step) <= NEWTON_TOL * (1.0 + abs(y)):
-                break
-        if P.antiwindup == AW_CLAMP:
-            y = sat(y, M)
-        u[c] = y
-        if P.omega_on:  # eps1 domega/dt = fh_n(sat u) - fh_n(u) - omega, implicit in omega
-            s[k] = y
-            fu = sys_f(k, xm, s, pc)
-            s[k] = sat(y, M)
-            fs = sys_f(k, xm, s, pc)
-            r = dt / P.eps1
-            omega[c] = (omega[c] + r * ((fs + S[k]) - (fu + S[k]))) / (1.0 + r)
+        implicit_input(P, c, s0 + n - 1, dt, xm, S, xh, a_prev, da_prev, u, omega, s, pc)
+
+
+@template()
+def implicit_input(P, c, k, dt, xm, S, xh, a_prev, da_prev, u, omega, s, pc):
+    """The implicit step of chain ``c``'s input u_c (its top channel ``k``) and of omega_c
+    (:func:`controller_implicit`): u by Newton on its scalar equation, omega in closed form;
+    ``a_prev``, ``da_prev`` are alpha_{n-1}^+ and its implicit rate."""
+    gain = P.sigma[k] / P.eps
+    rest = P.k[k] * (xh[k] - a_prev) + S[k] - da_prev + omega[c]
+    M = P.M[c]
+    y = u[c]
+    for _ in range(NEWTON_ITERS):
+        s[k] = y
+        g = y - u[c] + dt * gain * (sys_f(k, xm, s, pc) + rest)
+        gp = 1.0 + dt * gain * sys_dfds(k, xm, s, pc)
+        if P.antiwindup == AW_BACKCALC:
+            g += dt * (y - sat(y, M)) / P.Tt
+            if y > M or y < -M:
+                gp += dt / P.Tt
+        if not gp > 0.0:
+            break
+        step = g / gp
+        y -= step
+        if abs(step) <= NEWTON_TOL * (1.0 + abs(y)):
+            break
+    if P.antiwindup == AW_CLAMP:
+        y = sat(y, M)
+    u[c] = y
+    if P.omega_on:  # eps1 domega/dt = fh_n(sat u) - fh_n(u) - omega, implicit in omega
+        s[k] = y
+        fu = sys_f(k, xm, s, pc)
+        s[k] = sat(y, M)
+        fs = sys_f(k, xm, s, pc)
+        r = dt / P.eps1
+        omega[c] = (omega[c] + r * ((fs + S[k]) - (fu + S[k]))) / (1.0 + r)
+
+
+@template()
+def coupled_implicit(P, dt, xm, S, xh, fc, yr, dyr, alpha, u, omega, s, pc, J, CW):
+    """:func:`controller_implicit` of the ``jacobian`` coupling (chains of one length n)."""
+    m = P.cstart.shape[0]
+    n = P.clen[0]
+    Q = CW[0]
+    a_prev = CW[1]
+    da_prev = CW[2]
+    U = CW[3:3 + m]
+    T = CW[3 + m:3 + 2 * m]
+    w = CW[3 + 2 * m:3 + 3 * m]
+    for c in range(m):
+        a_prev[c] = yr[c]
+        da_prev[c] = dyr[c]
+    for lv in range(n - 1):
+        for c in range(m):
+            k = P.cstart[c] + lv
+            Q[c] = P.k[k] * (xh[k] - a_prev[c]) + (fc[k] + S[k]) - da_prev[c]
+        polar_factor(J[lv], U[:m, :m], T[:m, :m], w[:m, :2 * m])
+        for c in range(m):
+            acc = 0.0
+            for c2 in range(m):
+                acc += U[c2, c] * Q[c2]
+            a = P.cstart[c] + lv - c
+            new = alpha[a] - dt * acc / P.eps
+            da_prev[c] = (new - alpha[a]) / dt
+            alpha[a] = new
+            a_prev[c] = new
+    for c in range(m):
+        implicit_input(P, c, P.cstart[c] + n - 1, dt, xm, S, xh, a_prev[c], da_prev[c], u,
+                       omega, s, pc)
 
 
 @kernel
@@ -344,11 +541,11 @@ class ADIController:
     observers : FTDOBank or None
         The FTDOs of eq. (9); ``None`` means z = 0 (xh = x, fh = f).
     alpha0 : sequence of float
-        Initial virtual controls alpha_1..alpha_{n-1}.
-    u0 : float
-        Initial actual control u(0).
-    omega0 : float
-        Initial compensator state omega(0).
+        Initial virtual controls alpha_1..alpha_{n-1} (n - m of them, chain by chain).
+    u0 : float or sequence of float
+        Initial actual control u(0) (one per input).
+    omega0 : float or sequence of float
+        Initial compensator state omega(0) (one per input).
     compensate_saturation : bool
         Run omega (eqs. 28, 30, 32); False fixes omega = 0.
     saturate_output : bool
@@ -358,6 +555,10 @@ class ADIController:
     discretization : str
         Of the fast states: ``"euler"`` (:func:`controller_advance`) or ``"implicit"``
         (:func:`controller_implicit`).
+    coupling : str
+        ``"none"`` (each channel's own sigma_k) or ``"jacobian"`` (the levels of a
+        multi-input system along the polar factor of their slot Jacobian,
+        :func:`coupled_evaluate`; chains of one length, the ``measured`` reading).
     """
 
     def __init__(
@@ -366,25 +567,48 @@ class ADIController:
         gains: ControllerGains,
         observers: FTDOBank | None,
         alpha0: Sequence[float],
-        u0: float,
-        omega0: float = 0.0,
+        u0: float | Sequence[float],
+        omega0: float | Sequence[float] = 0.0,
         compensate_saturation: bool = True,
         saturate_output: bool = True,
         antiwindup: AntiWindup | None = None,
         discretization: str = "euler",
+        coupling: str = "none",
     ) -> None:
-        n = system.n
+        n, m = system.n, system.m
+        if coupling not in COUPLINGS:
+            raise ValueError(f"coupling: must be one of {', '.join(COUPLINGS)}, got "
+                             f"{coupling!r}")
+        if coupling == "jacobian":
+            if len(set(system.chain_lengths)) != 1:
+                raise ValueError(f"coupling: 'jacobian' needs chains of one length, got "
+                                 f"{list(system.chain_lengths)}")
+            if gains.reading != "measured":
+                raise ValueError("coupling: 'jacobian' needs the 'measured' reading (in the "
+                                 "'virtual' one alpha sits in f's slot, and a level's "
+                                 "implicit step would be a system of equations)")
         if discretization not in CONTROLLER_DISCRETIZATIONS:
             raise ValueError(f"discretization: must be one of "
                              f"{', '.join(CONTROLLER_DISCRETIZATIONS)}, got {discretization!r}")
         if len(gains.k) != n:
             raise ValueError(f"k: expected {n} entries (one gain per channel), got "
                              f"{len(gains.k)}")
-        if len(alpha0) != n - 1:
-            raise ValueError(f"alpha: expected {n - 1} entries (alpha_1..alpha_{{n-1}}), got "
-                             f"{len(alpha0)}")
+        if len(alpha0) != n - m:
+            raise ValueError(f"alpha: expected {n - m} entries (alpha_1..alpha_{{n-1}}"
+                             f"{' of every chain' if m > 1 else ''}), got {len(alpha0)}")
         if observers is not None and observers.n != n:
             raise ValueError(f"observer bank has order {observers.n}, system has {n}")
+        if observers is not None and tuple(observers.chains) != system.chain_lengths:
+            raise ValueError(f"observer bank has chains {list(observers.chains)}, system has "
+                             f"{list(system.chain_lengths)}")
+        u0s = [float(v) for v in np.atleast_1d(np.asarray(u0, dtype=np.float64))]
+        w0s = [float(v) for v in np.atleast_1d(np.asarray(omega0, dtype=np.float64))]
+        if len(w0s) == 1 and m > 1:
+            w0s = w0s * m
+        for what, vals in (("u", u0s), ("omega", w0s)):
+            if len(vals) != m:
+                raise ValueError(f"{what}: expected {m} entries (one per input), got "
+                                 f"{len(vals)}")
         antiwindup = antiwindup or AntiWindup()
         if antiwindup.kind != "none" and not saturate_output:
             raise ValueError(f"antiwindup: {antiwindup.kind!r} needs a saturated input; the "
@@ -398,25 +622,29 @@ class ADIController:
         self.saturate_output = saturate_output
         self.antiwindup = antiwindup
         self.alpha_state = np.array([float(a) for a in alpha0], dtype=np.float64)
-        self.u_state = np.array([float(u0)])
-        self.omega_state = np.array([float(omega0)])
+        self.u_state = np.array(u0s)
+        self.omega_state = np.array(w0s)
+        self.coupling = coupling
         self.params = ControllerParams(
-            cstart=np.zeros(1, np.int64), clen=np.full(1, n, np.int64),
+            cstart=np.array(system.cstart, np.int64),
+            clen=np.array(system.chain_lengths, np.int64),
             zoff=observers.zoff if observers is not None else np.zeros(n + 1, np.int64),
             lam=observers.lam_flat if observers is not None else np.zeros(0),
             k=np.array(gains.k, dtype=np.float64), sigma=np.array(system.sigma, np.float64),
-            M=np.array([float(system.M)]), eps=float(gains.eps), eps1=float(gains.eps1),
+            M=np.array(system.limits), eps=float(gains.eps), eps1=float(gains.eps1),
             Tt=float(antiwindup.T_t), virtual=gains.reading == "virtual",
             has_obs=observers is not None, omega_on=bool(compensate_saturation),
             saturate=bool(saturate_output), antiwindup=ANTIWINDUPS.index(antiwindup.kind),
             disc=observers.code if observers is not None else 0,
-            cdisc=CONTROLLER_DISCRETIZATIONS.index(discretization))
+            cdisc=CONTROLLER_DISCRETIZATIONS.index(discretization),
+            coupled=coupling == "jacobian")
         self.discretization = discretization
         # results of the last evaluate()
         self.e = np.zeros(n)
-        self.dalpha_state = np.zeros(n - 1)
-        self.du = np.zeros(1)
-        self.domega = np.zeros(1)
+        self.dalpha_state = np.zeros(n - m)
+        self.du = np.zeros(m)
+        self.domega = np.zeros(m)
+        self.J, self.CW = coupling_scratch(m, system.chain_lengths[0])
         self._xm = np.zeros(n)
         self._no_z = np.zeros(0)
         self._no_memory: Any = None
@@ -428,22 +656,33 @@ class ADIController:
         return self.alpha_state
 
     @property
-    def u(self) -> float:
-        """The actual control u (the controller's state, before saturation)."""
-        return float(self.u_state[0])
-
-    @u.setter
-    def u(self, value: float) -> None:
-        self.u_state[0] = value
+    def m(self) -> int:
+        """Number of inputs."""
+        return self.system.m
 
     @property
-    def omega(self) -> float:
-        """The saturation compensator omega (eq. 30)."""
-        return float(self.omega_state[0])
+    def u(self) -> Any:
+        """The actual control u (the controller's state, before saturation): a float for one
+        input, an array (a copy) for several."""
+        return float(self.u_state[0]) if self.m == 1 else self.u_state.copy()
+
+    @u.setter
+    def u(self, value: Any) -> None:
+        self.u_state[:] = value
+
+    @property
+    def omega(self) -> Any:
+        """The saturation compensator omega (eq. 30): a float for one input, an array for
+        several."""
+        return float(self.omega_state[0]) if self.m == 1 else self.omega_state.copy()
 
     @omega.setter
-    def omega(self, value: float) -> None:
-        self.omega_state[0] = value
+    def omega(self, value: Any) -> None:
+        self.omega_state[:] = value
+
+    def saturated(self) -> bool:
+        """Whether some input's raw u is at or beyond its limit."""
+        return bool(np.any(np.abs(self.u_state) >= np.array(self.system.limits)))
 
     @property
     def z_state(self) -> np.ndarray:
@@ -460,22 +699,28 @@ ObserverMemory`; a stand-in without observers)."""
             self._no_memory = FTDOBank(1, [[1.0, 1.0]], [1.0], [[0.0, 0.0]]).memory
         return self._no_memory
 
-    def applied_input(self) -> float:
-        """Input the plant receives over the next step: sat(u) or u."""
-        v = np.zeros(1)
+    def applied_input(self) -> Any:
+        """Input the plant receives over the next step: sat(u) or u (a float for one input,
+        an array for several)."""
+        v = np.zeros(self.m)
         applied_input(self.params, self.u_state, v)
-        return float(v[0])
+        return float(v[0]) if self.m == 1 else v
 
     def _f(self, xm: np.ndarray, s: np.ndarray) -> np.ndarray:
         f = self.system.f
         return np.array([f(k, xm, float(s[k])) for k in range(self.system.n)])
 
-    def evaluate(self, t: float, xm: Sequence[float], yr: float, dyr: float) -> None:
+    def evaluate(self, t: float, xm: Sequence[float], yr: Any, dyr: Any) -> None:
         """Compute e, Q and every fast derivative from measurement ``xm`` at time ``t`` [s]
         (:func:`controller_slots`, then :func:`controller_evaluate`).
 
-        ``yr`` and ``dyr`` are the reference and its time derivative (Assumption 1).
+        ``yr`` and ``dyr`` are the reference and its time derivative (Assumption 1), one per
+        output. The ``jacobian`` coupling runs in the closed loop only (its Jacobian comes
+        from the system's kernel there).
         """
+        if self.params.coupled:
+            raise NotImplementedError("the 'jacobian' coupling is evaluated in the closed "
+                                      "loop (fadi_mj.run), not step by step from Python")
         P = self.params
         n = self.system.n
         xm = np.asarray(xm, dtype=np.float64)
@@ -483,11 +728,15 @@ ObserverMemory`; a stand-in without observers)."""
         S, xh, s = np.zeros(n), np.zeros(n), np.zeros(n)
         controller_slots(P, self.z_state, self.alpha_state, self.u_state, xm, S, xh, s)
         fc = self._f(xm, s)
-        s[n - 1] = sat(self.u, self.system.M)
-        fsat = np.array([self.system.f(n - 1, xm, float(s[n - 1]))])
-        yra, dyra = np.array([float(yr)]), np.array([float(dyr)])
+        tops = self.system.tops()
+        fsat = np.zeros(self.m)
+        for c, k in enumerate(tops):
+            fsat[c] = self.system.f(k, xm, sat(float(self.u_state[c]), self.system.limits[c]))
+        yra = np.atleast_1d(np.asarray(yr, dtype=np.float64)).copy()
+        dyra = np.atleast_1d(np.asarray(dyr, dtype=np.float64)).copy()
         controller_evaluate(P, self.alpha_state, self.u_state, self.omega_state, xh, S, fc,
-                            fsat, yra, dyra, self.e, self.dalpha_state, self.du, self.domega)
+                            fsat, yra, dyra, self.e, self.dalpha_state, self.du, self.domega,
+                            self.J, self.CW)
         self._last = (S, xh, fc, yra, dyra)
 
     def advance(self, dt: float) -> None:
@@ -496,7 +745,7 @@ ObserverMemory`; a stand-in without observers)."""
         input applied over the step."""
         P = self.params
         if self.observers is not None:
-            v = np.array([self.applied_input()])
+            v = np.atleast_1d(np.asarray(self.applied_input(), dtype=np.float64))
             so = np.zeros(self.system.n)
             observer_slots(P, self._xm, v, so)
             obs = self.observers
@@ -511,7 +760,7 @@ ObserverMemory`; a stand-in without observers)."""
             pc = np.array(kern.params if kern is not None else (0.0,), dtype=np.float64)
             controller_function(self.system)(P, float(dt), self._xm, S, xh, fc, yra, dyra,
                                              self.alpha_state, self.u_state, self.omega_state,
-                                             np.zeros(self.system.n), pc)
+                                             np.zeros(self.system.n), pc, self.J, self.CW)
             return
         controller_advance(P, float(dt), self.alpha_state, self.dalpha_state, self.u_state,
                            self.du, self.omega_state, self.domega)
@@ -526,11 +775,12 @@ def fadi_controller(
     gains: ControllerGains,
     observers: FTDOBank,
     alpha0: Sequence[float],
-    u0: float,
-    omega0: float = 0.0,
+    u0: float | Sequence[float],
+    omega0: float | Sequence[float] = 0.0,
     compensate_saturation: bool = True,
     antiwindup: AntiWindup | None = None,
     discretization: str = "euler",
+    coupling: str = "none",
 ) -> ADIController:
     """The paper's FADI controller: FTDOs, modified ADI and the omega compensator.
 
@@ -539,19 +789,22 @@ def fadi_controller(
     """
     return ADIController(system, gains, observers, alpha0, u0, omega0,
                          compensate_saturation=compensate_saturation, saturate_output=True,
-                         antiwindup=antiwindup, discretization=discretization)
+                         antiwindup=antiwindup, discretization=discretization,
+                         coupling=coupling)
 
 
 def abb_controller(
     system: PureFeedbackSystem,
     gains: ControllerGains,
     alpha0: Sequence[float],
-    u0: float,
+    u0: float | Sequence[float],
     antiwindup: AntiWindup | None = None,
     discretization: str = "euler",
+    coupling: str = "none",
 ) -> ADIController:
     """ABB baseline: the same ADI backstepping, no observers, no omega, unsaturated input
     (an anti-windup other than ``none`` is refused: there is no saturation to wind up)."""
     return ADIController(system, gains, None, alpha0, u0, 0.0,
                          compensate_saturation=False, saturate_output=False,
-                         antiwindup=antiwindup, discretization=discretization)
+                         antiwindup=antiwindup, discretization=discretization,
+                         coupling=coupling)

@@ -302,7 +302,9 @@ def observer_offsets(orders: Sequence[int]) -> np.ndarray:
 
 
 class FTDOBank:
-    """One FTDO per channel of an n-th order system, orders r_i = n - i + 1 (eq. 9).
+    """One FTDO per channel of an n-th order system, orders r_i = n - i + 1 (eq. 9); with
+    several chains (``chains``), r_k = (length of k's chain) - (k's position in it), so that
+    each chain has the observers of a single-input system of its own order.
 
     The states of all observers live in one flat array, :attr:`state` (what the closed loop
     advances in place); :attr:`z` gives each observer's view into it.
@@ -324,6 +326,8 @@ class FTDOBank:
         (:func:`ired_update`: the estimates :attr:`state` are combinations of the observers'
         own states :attr:`memory.zs`, updated on each new sample with the increment of the
         known input over the step).
+    chains : sequence of int, optional
+        Chain lengths summing to n (default: one chain, the paper's case).
     """
 
     def __init__(
@@ -333,7 +337,9 @@ class FTDOBank:
         L: Sequence[float],
         z0: Sequence[Sequence[float]] | None,
         discretization: str = "euler",
+        chains: Sequence[int] | None = None,
     ) -> None:
+        orders = self.orders(n, chains)
         if discretization not in DISCRETIZATIONS:
             raise ValueError(f"discretization must be one of {DISCRETIZATIONS}, "
                              f"got {discretization!r}")
@@ -341,7 +347,7 @@ class FTDOBank:
         self.code = DISCRETIZATIONS.index(discretization)
         self.from_measurement = z0 is None
         if z0 is None:
-            z0 = [[0.0] * (n - i + 1) for i in range(n)]
+            z0 = [[0.0] * (r + 1) for r in orders]
         if len(L) != n:
             raise ValueError(f"L: expected {n} entries (one bound per channel), got {len(L)}")
         if len(c) != n:
@@ -351,8 +357,9 @@ class FTDOBank:
             raise ValueError(f"z0: expected {n} entries (one list per channel), got {len(z0)}")
         self.n = n
         self.lam: list[list[float]] = []
+        self.chains = tuple(chains) if chains else (n,)
         for i in range(n):
-            r = n - i
+            r = orders[i]
             if len(c[i]) != r + 1:
                 raise ValueError(f"c[{i}]: expected {r + 1} entries (c_0..c_{r} for an "
                                  f"order-{r} observer), got {len(c[i])}")
@@ -365,11 +372,11 @@ class FTDOBank:
                 what, _, rest = str(exc).partition(":")
                 where = f"L[{i}]" if what == "L" else f"c[{i}]" + what[1:]
                 raise ValueError(f"{where}:{rest}") from None
-        self.zoff = observer_offsets([n - i for i in range(n)])
+        self.zoff = observer_offsets(orders)
         self.lam_flat = np.array([v for li in self.lam for v in li], dtype=np.float64)
         self.state = np.array([float(v) for zi in z0 for v in zi], dtype=np.float64)
         self._scratch = np.zeros((2, n + 1))
-        self.memory = self._memory(n)
+        self.memory = self._memory(n, len(self.chains))
 
     def _memory(self, n: int, m: int = 1) -> ObserverMemory:
         kg, an, cof, coff = [], [], [], [0]
@@ -416,6 +423,16 @@ class FTDOBank:
         return [float(v) for v in self.state]
 
     @staticmethod
-    def labels(n: int) -> list[str]:
+    def orders(n: int, chains: Sequence[int] | None = None) -> list[int]:
+        """The order r of every channel's observer: n - i (0-based i) on one chain, the rest
+        of its chain's length on several."""
+        chains = tuple(chains) if chains else (n,)
+        if sum(chains) != n or any(c < 1 for c in chains):
+            raise ValueError(f"chains: lengths >= 1 summing to n = {n}, got {list(chains)!r}")
+        return [c - p for c in chains for p in range(c)]
+
+    @staticmethod
+    def labels(n: int, chains: Sequence[int] | None = None) -> list[str]:
         """Labels ``z{i}_{j}`` (1-based channel i, 0-based j) in :meth:`flat` order."""
-        return [f"z{i + 1}_{j}" for i in range(n) for j in range(n - i + 1)]
+        return [f"z{i + 1}_{j}" for i, r in enumerate(FTDOBank.orders(n, chains))
+                for j in range(r + 1)]

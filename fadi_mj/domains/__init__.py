@@ -18,7 +18,7 @@ from .base import Body, Domain, Model, Shape, Stream, View
 __all__ = ["Body", "Domain", "Model", "Shape", "Stream", "View", "all_domains", "get",
            "modules", "names", "register"]
 
-_BUILTIN = ("numerical", "arm", "expressions", "python")
+_BUILTIN = ("numerical", "arm", "two_link", "expressions", "python")
 _REGISTRY: dict[str, Domain] = {}
 _MODULES: list[str] = []
 _LOADED = [False]

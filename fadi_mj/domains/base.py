@@ -67,13 +67,15 @@ class Shape:
 class Body:
     """A rigid body posed at every frame by its world quaternion (w first, MuJoCo's order) in
     columns ``quat_columns`` of the plant's extra ``extra``; its origin stays at the world
-    origin offset by ``translation`` (a chain of links gives each link's own)."""
+    origin, or moves with ``position_columns`` of the extra ``position_extra`` (default
+    ``extra``): the elbow of a two-link arm."""
 
     path: str
     shapes: tuple[Shape, ...]
     extra: str
     quat_columns: tuple[int, int, int, int]
     position_columns: tuple[int, int, int] | None = None
+    position_extra: str = ""  # the extra of position_columns (default: ``extra``)
 
 
 @dataclass(frozen=True)

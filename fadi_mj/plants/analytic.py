@@ -132,7 +132,9 @@ arm_analytic_extras`).
         labels, self._extras_template, consts = extras or ({}, no_extras, ())
         self.extra_labels = dict(labels)
         z = np.zeros
-        self._data = AnalyticData(self.x, np.zeros(1, np.int64), np.full(1, n, np.int64),
+        self.m = system.m
+        self._data = AnalyticData(self.x, np.array(system.cstart, np.int64),
+                                  np.array(system.chain_lengths, np.int64),
                                   np.array(consts or [0.0], dtype=np.float64), z(n), z(n),
                                   z(n), z(n), z(n), z(n), z(n), np.array([-1.0, 0.0]))
         self._standalone: Any = None
@@ -159,9 +161,9 @@ arm_analytic_extras`).
         """True d_i(t, x) at the current state."""
         return self._open_loop().disturbance(t)
 
-    def step(self, t: float, dt: float, v: float) -> None:
-        """Advance from t to t + dt [s] by one RK4 step with input v held (the loop's own
-        :func:`analytic_step`)."""
+    def step(self, t: float, dt: float, v: float | Sequence[float]) -> None:
+        """Advance from t to t + dt [s] by one RK4 step with input v held (one value per
+        input; the loop's own :func:`analytic_step`)."""
         self._open_loop().step(t, dt, v)
 
     def _open_loop(self) -> Any:

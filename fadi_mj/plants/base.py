@@ -68,7 +68,7 @@ class OpenLoop:
         self.EX = Constants(np.zeros(1), np.array(pp, dtype=np.float64),
                             self.lm.constants["cd"], np.zeros(1), np.zeros(1))
         self.RS = random_state(None)
-        self.W = work_arrays(n, 1, 0)
+        self.W = work_arrays(n, getattr(plant, "m", 1), 0)
         self._step = self.lm.function("plant_step")
         self._read = self.lm.function("plant_read")
         self._dist = self.lm.function("dist")

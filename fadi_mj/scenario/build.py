@@ -288,7 +288,7 @@ def make_controller(spec: ScenarioSpec, nominal: Model) -> ADIController:
     """The controller of ``spec`` on the nominal model; a bad value raises ValueError naming
     its key (the core's message with the scenario's prefix)."""
     c, ini, obs = spec.controller, spec.initial, spec.observer
-    n = nominal.system.n
+    n, m = nominal.system.n, nominal.system.m
     try:
         gains = ControllerGains(tuple(c.k), c.eps, c.eps1, c.reading)
         aw = AntiWindup(c.antiwindup, c.tracking_time)
@@ -296,24 +296,30 @@ def make_controller(spec: ScenarioSpec, nominal: Model) -> ADIController:
             aw.check_step(spec.plant.dt)
     except ValueError as exc:
         raise ValueError(f"controller.{exc}") from None
-    alpha0 = list(ini.alpha) or [0.0] * (n - 1)
+    alpha0 = list(ini.alpha) or [0.0] * (n - m)
+    u0 = ini.u if isinstance(ini.u, tuple) else (ini.u,) * m
+    w0 = ini.omega if isinstance(ini.omega, tuple) else (ini.omega,) * m
+    for what, v in (("u", u0), ("omega", w0)):
+        if len(v) != m:
+            raise ValueError(f"initial.{what}: expected {m} entries (one per input) or one "
+                             f"number, got {len(v)}")
     try:
         if c.kind == "abb":
-            return abb_controller(nominal.system, gains, alpha0, ini.u, antiwindup=aw,
-                                  discretization=c.discretization)
+            return abb_controller(nominal.system, gains, alpha0, u0, antiwindup=aw,
+                                  discretization=c.discretization, coupling=c.coupling)
     except ValueError as exc:
         raise ValueError(f"controller.{exc}") from None
     try:
         bank = FTDOBank(n, obs.c, obs.L, [list(z) for z in ini.z] or None,
-                        obs.discretization)
+                        obs.discretization, chains=nominal.system.chain_lengths)
     except ValueError as exc:
         msg = str(exc)
         raise ValueError(f"initial.z{msg[2:]}" if msg.startswith("z0") else
                          f"observer.{msg}") from None
     try:
-        return fadi_controller(nominal.system, gains, bank, alpha0, ini.u, ini.omega,
+        return fadi_controller(nominal.system, gains, bank, alpha0, u0, w0,
                                compensate_saturation=c.omega, antiwindup=aw,
-                               discretization=c.discretization)
+                               discretization=c.discretization, coupling=c.coupling)
     except ValueError as exc:
         raise ValueError(f"controller.{exc}") from None
 
@@ -344,18 +350,17 @@ def build(raw: Mapping[str, Any], source: str = "", trusted: bool = False) -> Sc
         nominal, true = domain.models(spec, source)
     except ValueError as exc:
         raise ScenarioError(str(exc)) from None
-    n = nominal.system.n
+    n, m = nominal.system.n, nominal.system.m
     _need_len("initial.x", spec.initial.x, n, "x_1..x_n")
     if spec.initial.alpha:
-        _need_len("initial.alpha", spec.initial.alpha, n - 1, "alpha_1..alpha_{n-1}")
+        _need_len("initial.alpha", spec.initial.alpha, n - m,
+                  "alpha_1..alpha_{n-1}" + (" of every chain" if m > 1 else ""))
     try:
         make_controller(spec, nominal)
     except ValueError as exc:
         raise ScenarioError(str(exc)) from None
     try:
-        y = expr.parse(spec.reference.y, 0, "reference.y")
-        dy = (expr.parse(spec.reference.dy, 0, "reference.dy")
-              if spec.reference.dy != "" else y.derivative())
+        ys, dys = _references(spec.reference, m)
         _need_len("disturbance.d", spec.disturbance.d, n, "d_1..d_n")
         dists = tuple(expr.parse(e, n, f"disturbance.d[{i}]")
                       for i, e in enumerate(spec.disturbance.d))
@@ -366,9 +371,47 @@ def build(raw: Mapping[str, Any], source: str = "", trusted: bool = False) -> Sc
                           for i, e in enumerate(spec.noise.n))
     except expr.ExpressionError as exc:
         raise ScenarioError(str(exc)) from None
-    yf, dyf = y.compile(), dy.compile()
-    ref = Reference(lambda t: yf(t, ()), lambda t: dyf(t, ()), y.text, (y, dy))
-    return Scenario(spec, domain, nominal, true, ref, dists, noise, (y, dy), source, trusted)
+    if m == 1:
+        y, dy = ys[0], dys[0]
+        yf, dyf = y.compile(), dy.compile()
+        ref = Reference(lambda t: yf(t, ()), lambda t: dyf(t, ()), y.text, (y, dy))
+        return Scenario(spec, domain, nominal, true, ref, dists, noise, (y, dy), source,
+                        trusted)
+    yfs, dyfs = [e.compile() for e in ys], [e.compile() for e in dys]
+    pairs = tuple(e for pair in zip(ys, dys, strict=True) for e in pair)
+    ref = Reference(lambda t: tuple(f(t, ()) for f in yfs),
+                    lambda t: tuple(f(t, ()) for f in dyfs),
+                    "; ".join(e.text for e in ys), pairs)
+    return Scenario(spec, domain, nominal, true, ref, dists, noise, pairs, source, trusted)
+
+
+def _references(sec: Any, m: int) -> tuple[list[expr.Expression], list[expr.Expression]]:
+    """y_r and dy_r/dt of every output: one expression each for m = 1, a list of m each for
+    a multi-input system."""
+    y, dy = sec.y, sec.dy
+    if m == 1:
+        if isinstance(y, tuple):
+            if len(y) != 1:
+                raise ScenarioError(f"reference.y: the system has one output, got a list of "
+                                    f"{len(y)}")
+            y = y[0]
+        if isinstance(dy, tuple):
+            if len(dy) != 1:
+                raise ScenarioError(f"reference.dy: the system has one output, got a list of "
+                                    f"{len(dy)}")
+            dy = dy[0]
+        ye = expr.parse(y, 0, "reference.y")
+        return [ye], [expr.parse(dy, 0, "reference.dy") if dy != "" else ye.derivative()]
+    if not isinstance(y, tuple) or len(y) != m:
+        raise ScenarioError(f"reference.y: expected a list of {m} expressions (one per output "
+                            f"of the {m} chains), got {y!r}")
+    ys = [expr.parse(e, 0, f"reference.y[{c}]") for c, e in enumerate(y)]
+    if dy == "" or dy == ():
+        return ys, [e.derivative() for e in ys]
+    if not isinstance(dy, tuple) or len(dy) != m:
+        raise ScenarioError(f"reference.dy: expected empty or a list of {m} expressions, got "
+                            f"{dy!r}")
+    return ys, [expr.parse(e, 0, f"reference.dy[{c}]") for c, e in enumerate(dy)]
 
 
 def default_table(spec_path: str) -> Any:

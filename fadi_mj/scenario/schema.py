@@ -21,7 +21,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
-from ..core.adi import ANTIWINDUPS, CONTROLLER_DISCRETIZATIONS, READINGS
+from ..core.adi import ANTIWINDUPS, CONTROLLER_DISCRETIZATIONS, COUPLINGS, READINGS
 from ..core.ftdo import DISCRETIZATIONS
 from ..keys import REQUIRED, declared, default_of, key
 
@@ -72,9 +72,13 @@ class PlantSection(_Section):
 
 @dataclass(frozen=True, kw_only=True)
 class ReferenceSection:
-    y: str = key("expr_t", REQUIRED, "unit of x1", "Reference y_r(t).")
-    dy: str = key("expr_t", "", "unit of x1 / s",
-                  "dy_r/dt; empty: the analytic derivative of reference.y.")
+    y: str | tuple[str, ...] = key(
+        "expr_t|list[expr_t]", REQUIRED, "unit of x1",
+        "Reference y_r(t); a list of one per output for a multi-input system (the first state "
+        "of each chain).")
+    dy: str | tuple[str, ...] = key(
+        "expr_t|list[expr_t]", "", "unit of x1 / s",
+        "dy_r/dt (a list as reference.y); empty: the analytic derivative of reference.y.")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -98,11 +102,14 @@ class NoiseSection:
 @dataclass(frozen=True, kw_only=True)
 class InitialSection:
     x: tuple[float, ...] = key("list[float]", REQUIRED, "SI", "True initial state x(0).")
-    u: float = key("float", 0.0, "unit of u", "Initial control u(0).")
+    u: float | tuple[float, ...] = key("float|list[float]", 0.0, "unit of u",
+                                       "Initial control u(0); one per input, or one for all.")
     alpha: tuple[float, ...] = key("list[float]", [], "SI",
                                    "Initial virtual controls alpha_1..alpha_{n-1}; empty: "
                                    "zeros.")
-    omega: float = key("float", 0.0, "unit of dx_n/dt", "Initial compensator state omega(0).")
+    omega: float | tuple[float, ...] = key(
+        "float|list[float]", 0.0, "unit of dx_n/dt",
+        "Initial compensator state omega(0); one per input, or one for all.")
     z: tuple[tuple[float, ...], ...] = key(
         "list[list[float]]", [], "SI", "Initial observer states per channel (r_i + 1 each); "
         "empty: z_0 = measured x_i(0), z_j = 0.")
@@ -134,6 +141,11 @@ class ControllerSection:
                               "dt well below eps/|df/ds|) or `implicit` (implicit Euler, "
                               "Newton where the state sits in f's slot; not in the paper).",
                               choices=CONTROLLER_DISCRETIZATIONS)
+    coupling: str = key("str", "none", "-",
+                        "Multi-input systems: `none` (each chain its own control directions "
+                        "sigma_k; the coupling is left to the observers) or `jacobian` (the "
+                        "fast states of a level move along the polar factor of the slot "
+                        "Jacobian; docs/MIMO.md; not in the paper).", choices=COUPLINGS)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -267,6 +279,18 @@ def check_value(path: str, type_: str, v: Any, choices: tuple[str, ...] = ()) ->
         if not isinstance(v, dict):
             raise fail("a table")
         return dict(v)
+    if type_ == "expr_t|list[expr_t]":  # one per output of a multi-input system
+        if isinstance(v, (list, tuple)):
+            if not v:
+                raise fail("an expression or a non-empty list of them")
+            return check_value(path, "list[expr]", v)
+        return check_value(path, "expr_t", v)
+    if type_ == "float|list[float]":  # one per input of a multi-input system
+        if isinstance(v, (list, tuple)):
+            if not v:
+                raise fail("a number or a non-empty list of numbers")
+            return check_value(path, "list[float]", v)
+        return _number(path, v)
     if type_ == "str|list[str]":
         if isinstance(v, str):
             return v

@@ -1,9 +1,128 @@
-"""Two-link arm in a vertical plane, each joint driven by its own geared brush DC motor.
+"""Domain ``two_link``: a two-link arm in a vertical plane, each joint driven by its own geared
+brush DC motor; the multi-input case the paper leaves open (Remark 6; docs/MIMO.md).
 
-The multi-input example of issue 14: six states in two chains, x = (q1, w1, i1, q2, w2, i2),
-inputs the two terminal voltages. :mod:`.model` holds the physical parameters, the coupled
-model's kernels and a decentralized nominal model; :mod:`.mujoco_plant` steps
-``models/two_link_arm.xml`` with the motors' electrical ODEs in Python, and
-:mod:`.mujoco_loop` the same step as templates of the compiled loop. Not a registered domain
-yet.
+Six states in two chains, x = (q1, w1, i1, q2, w2, i2), inputs the two terminal voltages.
+:mod:`.model` holds the physical parameters, the coupled model's kernels and a decentralized
+nominal model; :mod:`.mujoco_plant` steps ``models/two_link_arm.xml`` with the motors'
+electrical ODEs in Python, and :mod:`.mujoco_loop` the same step as templates of the
+compiled loop.
 """
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+from ...keys import key
+from .. import register
+from ..base import Body, Domain, Model, Shape, Stream, View
+from ..params import parameters_from
+from .model import (
+    NOMINALS,
+    TWO_LINK_EXTRA_LABELS,
+    TwoLinkParameters,
+    two_link_analytic_extras,
+    two_link_extras_constants,
+    two_link_system,
+)
+
+INTEGRATORS = ("euler", "implicitfast", "rk4")
+
+
+@dataclass(frozen=True)
+class TwoLinkSystemKeys:
+    """The keys the two-link arm adds to ``[system]``."""
+
+    nominal: str = key("str", "coupled", "-",
+                       "The controller's model: `coupled` (M(q), Coriolis, gravity of both "
+                       "links) or `decentralized` (each joint a one-link arm of its own, the "
+                       "coupling left to the observers; docs/MIMO.md).", choices=NOMINALS,
+                       applies="two_link")
+
+
+@dataclass(frozen=True)
+class TwoLinkPlantKeys:
+    """The keys the two-link arm adds to ``[plant]`` (its MuJoCo plant's)."""
+
+    integrator: str = key("str", "rk4", "-", "MuJoCo integrator: euler, implicitfast or rk4.",
+                          choices=INTEGRATORS, applies="two_link, mujoco")
+
+
+def _used(p: TwoLinkParameters) -> dict[str, float]:
+    out = dataclasses.asdict(p)
+    out.update(zip(("a1", "a2", "a3"), p.inertia_constants(), strict=True))
+    out.update(zip(("G1", "G2"), p.gravity_constants(), strict=True))
+    return out
+
+
+class TwoLinkDomain(Domain):
+    """The two-link arm of docs/MIMO.md."""
+
+    name = "two_link"
+    description = ("a two-link arm in a vertical plane with two geared DC motors: two inputs, "
+                   "coupled chains (beyond the paper, Remark 6)")
+    plants = ("analytic", "mujoco")
+    system_keys = TwoLinkSystemKeys
+    plant_keys = TwoLinkPlantKeys
+    constants_doc = ("l1, l2, lc1, lc2 [m], m1, m2, mp [kg], I1, I2 [kg m^2], rp [m], "
+                     "B1, B2 [N m s/rad], N1, N2 [1], Jm1, Jm2 [kg m^2], k_t [N m/A], "
+                     "k_b [V s/rad], R_a [Ohm], L_a [H], M [V], G [m/s^2]")
+
+    def models(self, spec: Any, source: str) -> tuple[Model, Model]:
+        nominal = spec.system.nominal
+
+        def build(p: TwoLinkParameters) -> Any:
+            return two_link_system(p, nominal)
+
+        nom = parameters_from(TwoLinkParameters, spec.system.constants, "system.constants",
+                              "the two-link arm", positive=True, build=build)
+        merged = {**spec.system.constants, **spec.plant.constants}
+        true = parameters_from(TwoLinkParameters, merged, "plant.constants",
+                               "the two-link arm", positive=True, build=two_link_system)
+        return (Model(two_link_system(nom, nominal), nom, _used(nom)),
+                Model(two_link_system(true, "coupled"), true, _used(true)))
+
+    def make_plant(self, kind: str, sc: Any) -> Any:
+        if kind != "mujoco":
+            return super().make_plant(kind, sc)
+        from .mujoco_plant import MujocoTwoLinkPlant  # lazy: imports mujoco
+
+        return MujocoTwoLinkPlant(sc.true.params, sc.initial.x, sc.disturbance_exprs, sc.dt,
+                                  sc.plant.integrator, noise=sc.noise_exprs,
+                                  noise_seed=sc.noise.seed, apply=True)
+
+    def analytic_extras(self, true: Model) -> Any:
+        return (TWO_LINK_EXTRA_LABELS, two_link_analytic_extras,
+                two_link_extras_constants(true.params))
+
+    def view(self, meta: Mapping[str, Any]) -> View:
+        g = meta.get("geometry", {})
+        l1, l2 = float(g.get("l1", 0.25)), float(g.get("l2", 0.20))  # link lengths [m]
+        rp = float(g.get("rp", 0.02))  # payload radius [m]
+        labels = TWO_LINK_EXTRA_LABELS["motor"]
+        streams = tuple(Stream(f"motor{j + 1}/{k}", labels[3 * j + q], "motor", 3 * j + q)
+                        for j in range(2) for q, k in enumerate(("voltage", "current",
+                                                                 "torque")))
+        link1 = Body("arm/link1", (Shape("rod1", "capsule", radius=0.01, length=l1,
+                                         translation=(0.0, 0.0, -l1)),),
+                     "orientation", (0, 1, 2, 3))
+        link2 = Body("arm/link2", (Shape("rod2", "capsule", radius=0.008, length=l2,
+                                         translation=(0.0, 0.0, -l2)),
+                                   Shape("payload", "sphere", radius=rp,
+                                         translation=(0.0, 0.0, -l2), color=(220, 90, 50))),
+                     "orientation", (4, 5, 6, 7), position_columns=(0, 1, 2),
+                     position_extra="pose")
+        return View(streams=streams,
+                    panels=(("Motors: voltage, current, torque", ("motor1/**", "motor2/**")),),
+                    bodies=(link1, link2), trace=("pose", (3, 4, 5)),
+                    trace_path="arm/payload_trace",
+                    eye=(0.3, -1.6, 0.1), target=(0.0, 0.0, -0.15))
+
+    def geometry(self, true: Model) -> dict[str, float]:
+        """What the recording's 3D needs: link lengths and payload radius [m]."""
+        return {"l1": true.params.l1, "l2": true.params.l2, "rp": true.params.rp}
+
+
+register(TwoLinkDomain())

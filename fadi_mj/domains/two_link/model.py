@@ -34,6 +34,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ...core.jit import kernel, template
+from ...core.system import PureFeedbackSystem, SystemKernel, kernel_channel_function
 
 STATE_LABELS = ("q1", "w1", "i1", "q2", "w2", "i2")
 STATE_UNITS = ("rad", "rad/s", "A", "rad", "rad/s", "A")
@@ -448,3 +449,47 @@ def required_voltage(t: np.ndarray, q: np.ndarray, dq: np.ndarray, ddq: np.ndarr
     i = tau / k
     di = np.gradient(i, t, axis=0, edge_order=2)
     return params.R_a * i + params.L_a * di + e * dq
+
+
+# ------------------------------------------------------------------ the system of the loop
+#: The nominal models a controller may assume (``system.nominal``): the full coupled arm, or
+#: each joint a one-link arm of its own (:func:`two_link_decoupled_f`).
+NOMINALS = ("coupled", "decentralized")
+
+
+def two_link_system(p: TwoLinkParameters, nominal: str = "coupled") -> PureFeedbackSystem:
+    """The two-link arm as a two-chain pure-feedback system (docs/MIMO.md)::
+
+        chain 1: dq1/dt = w1,  dw1/dt = f_w1(q, w, i1, i2),  di1/dt = (V1 - R i1 - N1 k_b w1)/L
+        chain 2: dq2/dt = w2,  dw2/dt = f_w2(q, w, i1, i2),  di2/dt = (V2 - R i2 - N2 k_b w2)/L
+
+    with ``nominal = "coupled"`` the rates of :func:`two_link_f` (M(q)^-1 of both currents)
+    and with ``"decentralized"`` those of :func:`two_link_decoupled_f`. Every control
+    direction is positive (1, [M^-1]_jj N_j k_t, 1/L > 0: M^-1 is positive definite).
+    """
+    if nominal not in NOMINALS:
+        raise ValueError(f"nominal: must be one of {', '.join(NOMINALS)}, got {nominal!r}")
+    if not p.L_a > 0 or not p.R_a > 0:
+        raise ValueError(f"L_a: the motors need L_a > 0 and R_a > 0, got {p.L_a}, {p.R_a}")
+    params = two_link_params(p)
+    if nominal == "coupled":
+        src = ("from fadi_mj.domains.two_link.model import two_link_f as sys_f, two_link_dfds "
+               "as sys_dfds, two_link_dfdsj as sys_dfdsj")
+        fk = two_link_f
+    else:
+        src = ("from fadi_mj.domains.two_link.model import two_link_decoupled_f as sys_f, "
+               "two_link_decoupled_dfds as sys_dfds")
+        fk = two_link_decoupled_f
+    return PureFeedbackSystem(
+        n=6,
+        f=kernel_channel_function(fk, params, 6),
+        sigma=(1, 1, 1, 1, 1, 1),
+        M=(p.M, p.M),
+        state_labels=STATE_LABELS,
+        state_units=STATE_UNITS,
+        input_label=INPUT_LABELS,
+        input_unit=("V", "V"),
+        name=f"two_link ({nominal})",
+        kernel=SystemKernel(src, params),
+        chains=(3, 3),
+    )

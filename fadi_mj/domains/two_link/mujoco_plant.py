@@ -61,16 +61,48 @@ BODIES = ("link1", "link2", "payload")
 
 
 def compile_model(path: Path | str | None = None, dt: float = 1e-4,
-                  integrator: str = "rk4") -> mujoco.MjModel:
+                  integrator: str = "rk4", params: TwoLinkParameters | None = None
+                  ) -> mujoco.MjModel:
     """The two-link arm's MJCF (default: the shipped one) compiled with the given timestep [s]
     and integrator; a one-line :class:`~fadi_mj.plants.mujoco_common.ModelError` where it
-    lacks an element the plant needs."""
+    lacks an element the plant needs.
+
+    With ``params`` the mechanics are set from them before compiling (the links' and the
+    payload's masses, centres and inertias, the link lengths, armatures, damping and gears),
+    so that a scenario's ``plant.constants`` (a heavier payload) is the physics MuJoCo steps;
+    without, the file's own numbers (the shipped file holds the defaults').
+    """
     path = Path(path) if path else MODEL_PATH
     spec = load_spec(path)
+    el = {}
     for kind, names in (("body", BODIES), ("joint", ("shoulder", "elbow")),
                         ("actuator", ("motor1", "motor2"))):
         for name in names:
-            find(spec, kind, name, path, NEEDS)
+            el[name] = find(spec, kind, name, path, NEEDS)
+    if params is not None:
+        p = params
+        ip = p.payload_inertia()
+        for name, mass, com, inertia in (("link1", p.m1, p.lc1, p.I1), ("link2", p.m2, p.lc2,
+                                                                        p.I2)):
+            b = el[name]
+            b.mass = mass
+            b.ipos = [0.0, 0.0, -com]
+            b.inertia = [inertia, inertia, 1e-7]
+            b.iquat = [1.0, 0.0, 0.0, 0.0]
+            b.explicitinertial = True
+        el["link2"].pos = [0.0, 0.0, -p.l1]
+        el["payload"].pos = [0.0, 0.0, -p.l2]
+        el["payload"].mass = p.mp
+        el["payload"].inertia = [ip, ip, ip]
+        el["payload"].explicitinertial = True
+        ja1, ja2 = p.armatures()
+        k1, k2 = p.torque_gains()
+        for j, arm, damp in (("shoulder", ja1, p.B1), ("elbow", ja2, p.B2)):
+            el[j].armature = arm
+            el[j].damping = [damp, 0.0, 0.0]  # MuJoCo 4: [linear, quadratic, cubic]
+        el["motor1"].gear[0] = k1
+        el["motor2"].gear[0] = k2
+        spec.option.gravity = [0.0, 0.0, -p.G]
     return compile_spec(spec, path, dt, integrator)
 
 
@@ -102,6 +134,9 @@ class MujocoTwoLinkPlant:
         Measurement noise per state (the loop's).
     noise_seed : int
         Seed of the noise's random draws.
+    apply : bool
+        Set the model's mechanics from ``p`` (:func:`compile_model`), so that MuJoCo steps the
+        arm ``p`` describes; False keeps the file's.
 
     Notes
     -----
@@ -113,11 +148,13 @@ class MujocoTwoLinkPlant:
 
     name = "mujoco"
     extra_labels = TWO_LINK_EXTRA_LABELS
+    m = 2  # inputs
 
     def __init__(self, p: TwoLinkParameters | None = None, x0: Sequence[float] | None = None,
                  disturbances: Sequence[Any] | None = None, dt: float = 1e-4,
                  integrator: str = "rk4", model_path: Path | str | None = None,
-                 noise: Sequence[Any] | None = None, noise_seed: int = 0) -> None:
+                 noise: Sequence[Any] | None = None, noise_seed: int = 0,
+                 apply: bool = False) -> None:
         if integrator not in INTEGRATORS:
             raise ValueError(f"integrator must be one of {tuple(INTEGRATORS)}, got {integrator!r}")
         self.p = p if p is not None else TwoLinkParameters()
@@ -128,7 +165,7 @@ class MujocoTwoLinkPlant:
         self.disturbances = tuple(disturbances)
         self.noise = tuple(noise) if noise is not None else None
         self.noise_seed = noise_seed
-        self.model = compile_model(model_path, dt, integrator)
+        self.model = compile_model(model_path, dt, integrator, self.p if apply else None)
         self.data = mujoco.MjData(self.model)
         m, d = self.model, self.data
         idx = np.zeros(9, dtype=np.int64)
