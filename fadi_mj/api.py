@@ -309,10 +309,10 @@ def sweep(target: Any, *, grid: Mapping[str, Any] | None = None,
         folder = output_folder(Path(out), overwrite)
     cb, close = None, (lambda: None)
     if progress is True:
-        from .progress import Progress
+        from .progress import SweepProgress
 
-        bar = Progress(True, unit="points", force=True, delay=0.0)
-        cb, close = (lambda done, total, row: bar(done, total)), bar.close
+        bar = SweepProgress(True, force=True)
+        cb, close = bar, bar.close
     elif callable(progress):
         cb = progress
     try:

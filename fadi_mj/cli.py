@@ -15,7 +15,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from .progress import Progress
+from .progress import Progress, SweepProgress
 
 EXIT_OK, EXIT_INTERNAL, EXIT_INPUT, EXIT_DIVERGED, EXIT_FAILED = 0, 1, 2, 3, 4
 EXIT_INTERRUPTED, EXIT_TERMINATED = 130, 143  # 128 + SIGINT, 128 + SIGTERM
@@ -151,7 +151,10 @@ def _parser() -> argparse.ArgumentParser:
                     "DIR/sweep.json, DIR/sweep.png (with matplotlib) and DIR/sweep.rrd. "
                     "Grid axes are crossed; random axes are drawn --samples times from one "
                     "seeded generator and crossed with every grid point. A point that is "
-                    "invalid, diverges or raises is a row with that status; a point whose "
+                    "invalid, diverges or raises is a row with that status; an ok row's "
+                    "tracking is 'held' if its rms_error (RMS of y - y_r over [2 s, end], in "
+                    "the output's unit) is at most output.tracking_tolerance (default 0.1; "
+                    "--set output.tracking_tolerance=TOL), else 'lost'. A point whose "
                     "worker is lost (killed, e.g. by the out-of-memory killer) is run again "
                     "on another, and is a failed row if that keeps happening.",
         epilog="examples:\n"
@@ -584,18 +587,6 @@ def _sweep_from_args(args: argparse.Namespace):
     return sweep
 
 
-class _SweepProgress(_Progress):
-    """The bar of a sweep: points done, and how many were not ok."""
-
-    def __init__(self, enabled: bool, label: str = "") -> None:
-        super().__init__(enabled, label, unit="points", delay=0.0)
-        self.bad = 0
-
-    def __call__(self, done: int, total: int, row: dict[str, Any]) -> None:  # type: ignore[override]
-        self.bad += row["status"] != "ok"
-        super().__call__(done, total, f", {self.bad} not ok" if self.bad else "")
-
-
 def cmd_sweep(args: argparse.Namespace) -> int:
     from .sweeps import (
         PLOTTABLE,
@@ -646,7 +637,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         if args.timing:  # the baseline: 1 worker, or the local engine for --engine dask
             base_jobs = jobs if dask else 1
             label = f"local, {jobs} workers: " if dask else "1 worker: "
-            prog = _SweepProgress(not args.no_progress, label)
+            prog = SweepProgress(not args.no_progress, label)
             try:
                 with _signals_interrupt():
                     base = run_sweep(sweep, base_jobs, prog, keep_trajectories=keep)
@@ -656,7 +647,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
                 print(f"fadi-mj: interrupted during the {label[:-2]} timing run",
                       file=sys.stderr)
                 return EXIT_TERMINATED if _LAST_SIGNAL[0] == "SIGTERM" else EXIT_INTERRUPTED
-        prog = _SweepProgress(not args.no_progress, "dask: " if args.timing and dask else "")
+        prog = SweepProgress(not args.no_progress, "dask: " if args.timing and dask else "")
         try:
             with _signals_interrupt():
                 res = run_sweep(sweep, jobs, prog, engine=args.engine, scheduler=address,
@@ -691,7 +682,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
             "metrics": sweep.metrics}
     info = {"sweep": spec, "points": n_pts, "done": len(res.rows), "status": res.counts(),
             "engine": res.engine, "scheduler": address, "jobs": res.jobs,
-            "wall_time_s": res.wall_time_s,
+            "tracking": res.tracking_counts(), "wall_time_s": res.wall_time_s,
             "cpu_time_s": sum(r.get("wall_time_s") or 0.0 for r in res.rows),
             "interrupted": res.interrupted, "lost_workers": res.lost,
             "keep_trajectories": bool(keep), "timing": timing}
@@ -712,7 +703,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         files.append(out / "points")
     for line in summary_lines(res, sweep):
         print(f"  {line}")
-    counts = ", ".join(f"{v} {k}" for k, v in sorted(res.counts().items())) or "none finished"
+    counts = res.counts_text() or "none finished"
     print(f"  {len(res.rows)}/{n_pts} points ({counts}) in {res.wall_time_s:.1f} s on "
           f"{res.jobs} {'dask ' if dask else ''}workers")
     if timing and dask:

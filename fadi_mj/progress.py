@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import sys
 import time
-from typing import TextIO
+from typing import Any, TextIO
 
 
 class Progress:
@@ -63,3 +63,23 @@ class Progress:
             self.stream.write("\r" + " " * 90 + "\r")
             self.stream.flush()
             self.shown = False
+
+
+class SweepProgress(Progress):
+    """The bar of a sweep (``fadi-mj sweep`` and ``fadi_mj.sweep(progress=True)``): points
+    done, how many were not ok and how many ok ones lost tracking; called with each finished
+    row as ``(done, total, row)``."""
+
+    def __init__(self, enabled: bool, label: str = "", delay: float = 0.0, force: bool = False,
+                 stream: TextIO | None = None) -> None:
+        super().__init__(enabled, label, unit="points", delay=delay, force=force,
+                         stream=stream)
+        self.bad = self.lost = 0
+
+    def __call__(self, done: int, total: int, row: Any = None) -> None:  # type: ignore[override]
+        if isinstance(row, dict):
+            self.bad += row.get("status") != "ok"
+            self.lost += row.get("tracking") == "lost"
+        note = ", ".join(t for t in (f"{self.bad} not ok" if self.bad else "",
+                                     f"{self.lost} lost tracking" if self.lost else "") if t)
+        super().__call__(done, total, f", {note}" if note else "")

@@ -79,9 +79,12 @@ class SweepSection:
 #: Columns of every row before the parameters.
 HEAD_COLUMNS = ("point", "sample")
 #: Metric columns, in order (from ``summary.json``; ``abs_error_end`` is ``abs_error_at.end``).
-METRIC_COLUMNS = ("status", "bounded", "rms_error", "max_abs_error", "abs_error_end",
-                  "max_abs_u", "max_abs_u_applied", "saturated_fraction", "t_end", "steps",
-                  "wall_time_s", "kernel", "message")
+METRIC_COLUMNS = ("status", "bounded", "tracking", "rms_error", "tracking_tolerance",
+                  "max_abs_error", "abs_error_end", "max_abs_u", "max_abs_u_applied",
+                  "saturated_fraction", "t_end", "steps", "wall_time_s", "kernel", "message")
+#: Values of the ``tracking`` column: ``rms_error`` at most ``output.tracking_tolerance``,
+#: above it, or not judged (a row that is not ok, or a run that ends before the RMS window).
+TRACKING = ("held", "lost", "-")
 #: Metrics a sweep may plot (numbers).
 PLOTTABLE = ("rms_error", "max_abs_error", "abs_error_end", "max_abs_u", "max_abs_u_applied",
              "saturated_fraction", "t_end", "wall_time_s")
@@ -391,13 +394,14 @@ def run_point(task: dict[str, Any]) -> dict[str, Any]:
         for mod in task.get("domain_modules", ()):  # domains registered outside the package
             importlib.import_module(mod)
     except Exception as exc:  # a worker that lacks the module: a row, not a crash
-        return {**row, "status": "failed", "message": f"cannot import domain module: "
-                f"{type(exc).__name__}: {exc}", "wall_time_s": time.perf_counter() - t0}
+        return {**row, "status": "failed", "tracking": "-", "message": f"cannot import "
+                f"domain module: {type(exc).__name__}: {exc}",
+                "wall_time_s": time.perf_counter() - t0}
     try:
         raw = apply_overrides(load_raw(scen), overrides, flag="point", defaults=DEFAULTS)
         sc = build(raw, source=scen, trusted=bool(task.get("trust_code", False)))
     except ScenarioError as exc:
-        return {**row, "status": "invalid", "message": str(exc),
+        return {**row, "status": "invalid", "tracking": "-", "message": str(exc),
                 "wall_time_s": time.perf_counter() - t0}
     try:
         if task.get("out"):
@@ -406,10 +410,13 @@ def run_point(task: dict[str, Any]) -> dict[str, Any]:
         else:
             final, s = run_summary(sc)
     except Exception as exc:  # building the plant or a bug: a row, not a crash
-        return {**row, "status": "failed", "message": f"{type(exc).__name__}: {exc}",
-                "traceback": traceback.format_exc(), "wall_time_s": time.perf_counter() - t0}
+        return {**row, "status": "failed", "tracking": "-",
+                "message": f"{type(exc).__name__}: {exc}", "traceback": traceback.format_exc(),
+                "wall_time_s": time.perf_counter() - t0}
     row.update({
-        "status": final["status"], "bounded": s["bounded"], "rms_error": s["rms_error"],
+        "status": final["status"], "bounded": s["bounded"],
+        "tracking": tracking(final["status"], s["rms_error"], sc.output.tracking_tolerance),
+        "rms_error": s["rms_error"], "tracking_tolerance": sc.output.tracking_tolerance,
         "max_abs_error": s["max_abs_error"], "abs_error_end": s["abs_error_at"]["end"],
         "max_abs_u": s["max_abs_u"], "max_abs_u_applied": s["max_abs_u_applied"],
         "saturated_fraction": s["saturated_fraction"], "t_end": s["t_end"],
@@ -425,7 +432,17 @@ def lost_row(task: dict[str, Any], message: str) -> dict[str, Any]:
     """The ``failed`` row of a point that no worker could finish (each one running it was
     lost); the engines write it in place of the row :func:`run_point` would have returned."""
     return {"point": task["point"], "sample": task["sample"], **task["values"],
-            "status": "failed", "message": message}
+            "status": "failed", "tracking": "-", "message": message}
+
+
+def tracking(status: str, rms_error: float | None, tolerance: float) -> str:
+    """Whether a run tracked its reference: ``"held"`` if it is ``ok`` and its RMS output
+    error over [2 s, end] is at most ``tolerance`` (``output.tracking_tolerance``, in the
+    output's unit), ``"lost"`` if above it (or not finite), ``"-"`` if the run is not ok or
+    ended before the window (no ``rms_error``)."""
+    if status != "ok" or rms_error is None:
+        return "-"
+    return "held" if math.isfinite(rms_error) and rms_error <= tolerance else "lost"
 
 
 # ------------------------------------------------------------------ running ------------------
@@ -460,6 +477,15 @@ class SweepResult:
         """Rows per status."""
         return _status_counts(self.rows)
 
+    def tracking_counts(self) -> dict[str, int]:
+        """Rows per ``tracking`` value (``held``, ``lost``, ``-``)."""
+        return tracking_counts(self.rows)
+
+    def counts_text(self) -> str:
+        """The status counts in words, with the ok rows that lost tracking:
+        ``"64 ok (38 lost tracking)"``."""
+        return counts_text(self.rows)
+
 
 @dataclass
 class EngineRun:
@@ -474,6 +500,20 @@ class EngineRun:
 
 def _status_counts(rows: Sequence[dict[str, Any]]) -> dict[str, int]:
     return dict(Counter(r["status"] for r in rows))
+
+
+def tracking_counts(rows: Sequence[dict[str, Any]]) -> dict[str, int]:
+    """Rows per ``tracking`` value, in the order held, lost, - (absent values left out)."""
+    c = Counter(r.get("tracking", "-") for r in rows)
+    return {k: c[k] for k in TRACKING if c[k]}
+
+
+def counts_text(rows: Sequence[dict[str, Any]]) -> str:
+    """``"60 ok (38 lost tracking), 4 diverged"``: each status, the ok rows whose tracking
+    was lost beside ``ok``."""
+    lost = tracking_counts(rows).get("lost", 0)
+    return ", ".join(f"{v} {k}" + (f" ({lost} lost tracking)" if k == "ok" and lost else "")
+                     for k, v in sorted(_status_counts(rows).items()))
 
 
 def default_jobs() -> int:
@@ -817,8 +857,7 @@ def summary_lines(res: SweepResult, sweep: Sweep) -> list[str]:
         cells.append(f"{max(us):.4g}" if us else "-")
         sat = [r["saturated_fraction"] for r in ok if r.get("saturated_fraction") is not None]
         cells.append(f"{np.mean(sat):.3f}" if sat else "-")
-        st = _status_counts(rs)
-        cells.append(", ".join(f"{v} {k}" for k, v in sorted(st.items())))
+        cells.append(counts_text(rs))
         table.append(cells)
     head = [*gkeys, *heads, "max|u| raw", "saturated", "runs"]
     w = [max([len(head[i]), *(len(c[i]) for c in table)]) for i in range(len(head))]
@@ -922,7 +961,7 @@ def plot(res: SweepResult, sweep: Sweep, path: Path) -> Path | None:
             if facet and mi == 0:
                 ax.set_title(f"{facet} = {fv}", fontsize=9)
             ax.grid(alpha=0.3)
-    counts = ", ".join(f"{v} {k}" for k, v in sorted(res.counts().items()))
+    counts = res.counts_text()
     fig.suptitle(f"sweep {sweep.name or sweep.scenario}: {len(res.rows)} runs ({counts})",
                  fontsize=10)
     from .outputs import atomic_write

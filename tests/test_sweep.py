@@ -451,3 +451,53 @@ def test_kept_trajectories_are_the_points_runs(tmp_path):
                                           parse_grid("output.divergence_bound=1e6,100")],
                             sets=["horizon=0.05"]), jobs=2)
     assert [r["max_abs_u"] for r in plain.rows[:2]] == [float(r["max_abs_u"]) for r in rows[:2]]
+
+
+# ------------------------------------------------------------------ tracking -----------------
+def _point(sets):
+    return run_point({"scenario": "numerical", "sets": sets, "point": 0, "sample": None,
+                      "values": {}})
+
+
+def test_a_row_says_whether_tracking_held():
+    # Example 1 regulates x1 to 0: its RMS error over [2 s, end] is 0.148 over [2, 2.5] s (x1
+    # still settling) and 0.0398 over [2, 10] s (tests/test_numerical_example.py). The runs
+    # are deterministic; 1e-3 relative leaves room for another libm. The default tolerance
+    # (0.1) lies between the two: the short run lost tracking, the whole one held it.
+    short, whole = _point(["horizon=2.5"]), _point(["horizon=10"])
+    assert short["rms_error"] == pytest.approx(0.14825, rel=1e-3)
+    assert whole["rms_error"] == pytest.approx(0.039807, rel=1e-3)
+    assert short["status"] == whole["status"] == "ok"
+    assert short["bounded"] and whole["bounded"]  # "bounded" alone would call both fine
+    assert (short["tracking"], whole["tracking"]) == ("lost", "held")
+    assert short["tracking_tolerance"] == whole["tracking_tolerance"] == 0.1
+    # the tolerance is a scenario key: at 0.2 the short run holds
+    assert _point(["horizon=2.5", "output.tracking_tolerance=0.2"])["tracking"] == "held"
+    # not judged: a run that ends before the window (no rms_error), a row that is not ok
+    assert _point(["horizon=1"])["tracking"] == "-"
+    bad = _point(["controller.eps=0.5"])
+    assert bad["status"] == "invalid" and bad["tracking"] == "-"
+    with pytest.raises(ScenarioError, match=r"output.tracking_tolerance: must be > 0"):
+        load("numerical", ["output.tracking_tolerance=0"])
+
+
+def test_all_ok_but_tracking_lost_is_said_in_the_table_json_and_csv(tmp_path, capsys):
+    # The same 2.5 s run of example 1 (RMS error 0.148, above) judged at two tolerances: every
+    # row is ok, one lost tracking; the summary, sweep.json and sweep.csv must say so.
+    out = tmp_path / "sw"
+    rc = main(["sweep", "numerical", "--set", "horizon=2.5", "--grid",
+               "output.tracking_tolerance=0.1,0.2", "--jobs", "1", "--out", str(out),
+               "--no-progress", "--no-record"])
+    assert rc == 0
+    text = capsys.readouterr().out
+    lines = {ln.split()[0]: ln for ln in text.splitlines() if ln.startswith("  0.")}
+    assert lines["0.1"].endswith("1 ok (1 lost tracking)") and lines["0.2"].endswith("1 ok")
+    assert "2/2 points (2 ok (1 lost tracking))" in text
+    info = json.loads((out / "sweep.json").read_text())
+    assert info["status"] == {"ok": 2} and info["tracking"] == {"held": 1, "lost": 1}
+    with open(out / "sweep.csv") as fh:
+        rows = list(csv.DictReader(fh))
+    head = list(rows[0])
+    assert head.index("tracking") == head.index("bounded") + 1
+    assert [(r["status"], r["tracking"]) for r in rows] == [("ok", "lost"), ("ok", "held")]
+    assert float(rows[0]["rms_error"]) == pytest.approx(0.14825, rel=1e-3)

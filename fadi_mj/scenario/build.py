@@ -97,6 +97,9 @@ def check(raw: Mapping[str, Any]) -> tuple[ScenarioSpec, Domain]:
     if out.divergence_bound <= 0:
         raise ScenarioError(f"output.divergence_bound: must be > 0, got "
                             f"{out.divergence_bound:g}")
+    if not out.tracking_tolerance > 0:
+        raise ScenarioError(f"output.tracking_tolerance: must be > 0 (unit of x1), got "
+                            f"{out.tracking_tolerance:g}")
     return ScenarioSpec(**top, extends="", **sections), domain
 
 

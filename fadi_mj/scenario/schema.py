@@ -165,6 +165,11 @@ class OutputSection:
     divergence_bound: float = key("float", 1e6, "SI",
                                   "A state, u or observer state beyond this magnitude stops "
                                   "the run as diverged.")
+    tracking_tolerance: float = key(
+        "float", 0.1, "unit of x1",
+        "Tolerance on the RMS output error y - y_r over [2 s, end] (`rms_error`): a sweep "
+        "row's `tracking` is `held` at or below it, `lost` above it (`-` for a row that is "
+        "not ok or ends before 2 s). 0.1 rad is 10 % of the arm's reference amplitude.")
 
 
 @dataclass(frozen=True, kw_only=True)
