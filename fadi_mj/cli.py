@@ -148,7 +148,8 @@ def _parser() -> argparse.ArgumentParser:
         description="Run one scenario at many points in parallel worker processes (or as "
                     "tasks on a Dask cluster, --engine dask) and write "
                     "DIR/sweep.csv (and sweep.parquet where pyarrow is installed), "
-                    "DIR/sweep.json, DIR/sweep.png (with matplotlib) and DIR/sweep.rrd. "
+                    "DIR/sweep.json, DIR/sweep.png (with matplotlib: pip install "
+                    "\"fadi-mj[plots]\"; without it a warning says so) and DIR/sweep.rrd. "
                     "Grid axes are crossed; random axes are drawn --samples times from one "
                     "seeded generator and crossed with every grid point. A point that is "
                     "invalid, diverges or raises is a row with that status; an ok row's "
@@ -691,7 +692,11 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     text = json.dumps(info, indent=2) + "\n"
     atomic_write(out / "sweep.json", lambda fh: fh.write(text), mode="w")
     files.append(out / "sweep.json")
-    png = plot(res, sweep, out / "sweep.png")
+    try:
+        png = plot(res, sweep, out / "sweep.png")
+    except ImportError as exc:  # matplotlib is optional: say so, the rest is written
+        _warn(f"{exc}; no sweep.png")
+        png = None
     if png:
         files.append(png)
     if not args.no_record and res.rows:

@@ -26,6 +26,7 @@ import itertools
 import math
 import multiprocessing
 import os
+import re
 import signal
 import time
 import tomllib
@@ -871,9 +872,67 @@ def _is_number(v: Any) -> bool:
     return isinstance(v, (int, float)) and not isinstance(v, bool)
 
 
+#: Unit of each metric: ``y`` the output's, ``u`` the input's, else literal (empty: none).
+METRIC_UNITS = {"rms_error": "y", "max_abs_error": "y", "abs_error_end": "y",
+                "tracking_tolerance": "y", "max_abs_u": "u", "max_abs_u_applied": "u",
+                "saturated_fraction": "", "t_end": "s", "wall_time_s": "s", "steps": ""}
+_NO_UNIT = ("", "-", "1")
+
+
+def units(sweep: Sweep) -> dict[str, str]:
+    """The unit of every swept key and metric column (empty: dimensionless or unknown).
+
+    A key's unit is its declaration's (``fadi-mj keys``); ``unit of x1`` and ``unit of u``
+    become the scenario's output and input units, and ``system.constants.M0`` or
+    ``plant.constants.M0`` the unit its domain documents (``M0 [kg]``). Units are read from
+    the sweep's scenarios (each built once); where they disagree (a grid over scenarios of
+    different systems) the output's unit reads ``unit of x1``.
+    """
+    from .scenario import keys as all_keys
+    from .scenario import load
+
+    ys, us, docs = set(), set(), []
+    for name in [str(v) for v in sweep.grid_values(SCENARIO_KEY)] or [sweep.scenario]:
+        try:
+            sc = load(name, sweep.sets, trust_code=sweep.trust_code)
+        except (ScenarioError, ValueError):
+            continue
+        ys.add(sc.nominal.system.state_units[0])
+        us.add(sc.nominal.system.input_unit)
+        docs.append(getattr(sc.domain, "constants_doc", ""))
+    y = ys.pop() if len(ys) == 1 else "unit of x1"
+    u = us.pop() if len(us) == 1 else "unit of u"
+    declared_units = {p: f.metadata["unit"] for p, f, _ in all_keys()}
+
+    def unit_of(k: str) -> str:
+        base = re.sub(r"\[\d+\]$", "", k)
+        parts = base.split(".")
+        if len(parts) == 3 and parts[1] == "constants":
+            for doc in docs:
+                m = re.search(rf"(?:^|[ ,]){re.escape(parts[2])} \[([^\]]+)\]", doc)
+                if m:
+                    return "" if m.group(1) in _NO_UNIT else m.group(1)
+            return ""
+        unit = declared_units.get(base, "")
+        unit = unit.replace("unit of x1", y).replace("unit of u", u)
+        return "" if unit in (*_NO_UNIT, "SI") else unit
+
+    out = {k: unit_of(k) for k in sweep.keys() if k != SCENARIO_KEY}
+    for m, kind in METRIC_UNITS.items():
+        unit = {"y": y, "u": u}.get(kind, kind)
+        out[m] = "" if unit in _NO_UNIT else unit
+    return out
+
+
+def _label(name: str, unit: str) -> str:
+    """An axis label: ``plant.constants.M0 [kg]``, ``saturated_fraction`` (no unit)."""
+    return f"{name} [{unit}]" if unit else name
+
+
 def plot(res: SweepResult, sweep: Sweep, path: Path) -> Path | None:
-    """A PNG of the metrics over the sweep (matplotlib; None without it); one row of panels
-    per metric.
+    """A PNG of the metrics over the sweep; one row of panels per metric, the axes labelled
+    with their units (:func:`units`). Needs matplotlib: without it an ImportError says what
+    to install (``pip install "fadi-mj[plots]"``).
 
     Random axes: each metric against the first random axis, a scatter per grid point. A
     numeric grid axis with more than two values: each metric against it, one line per
@@ -883,13 +942,13 @@ def plot(res: SweepResult, sweep: Sweep, path: Path) -> Path | None:
     """
     if not res.rows:
         return None
-    try:
-        import matplotlib
+    from .results import _optional
 
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-    except ImportError:
-        return None
+    matplotlib = _optional("matplotlib", "sweep.png", '"fadi-mj[plots]"')
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    unit = units(sweep)
     numeric = [a for a in sweep.grid if len(a.values) > 2 and all(map(_is_number, a.values))]
     xk = sweep.ranges[0].key if sweep.ranges else (numeric[0].key if numeric else "")
     facet = "" if xk or len(sweep.grid) < 2 else sweep.grid[0].key
@@ -939,7 +998,7 @@ def plot(res: SweepResult, sweep: Sweep, path: Path) -> Path | None:
                     else:
                         pad = 0.04 * (hi - lo)
                         ax.set_xlim(lo - pad, hi + pad)
-                ax.set_xlabel(xk)
+                ax.set_xlabel(_label(xk, unit.get(xk, "")))
             else:
                 keys = [a.key for a in sweep.grid if a.key != facet]
                 labels = [", ".join(f"{k.split('.')[-1]}={_show(r.get(k))}" for k in keys)
@@ -954,10 +1013,15 @@ def plot(res: SweepResult, sweep: Sweep, path: Path) -> Path | None:
                                 va="bottom", color="r", fontsize=8)
                 ax.set_xticks(range(len(vals)), labels if mi == len(mets) - 1 else [],
                               rotation=60, ha="right", fontsize=7)
+            tols = {r.get("tracking_tolerance") for r in ok} - {None}
+            if metric == "rms_error" and len(tols) == 1:  # where tracking is held or lost
+                ax.axhline(tols.pop(), color="0.4", lw=0.8, ls="--")
+                ax.text(0.99, 0.98, "-- output.tracking_tolerance", transform=ax.transAxes,
+                        ha="right", va="top", fontsize=7, color="0.3")
             pos = [r[metric] for r in ok if r[metric] > 0]
             if pos and max(pos) / min(pos) > 100:
                 ax.set_yscale("log")
-            ax.set_ylabel(metric)
+            ax.set_ylabel(_label(metric, unit.get(metric, "")))
             if facet and mi == 0:
                 ax.set_title(f"{facet} = {fv}", fontsize=9)
             ax.grid(alpha=0.3)

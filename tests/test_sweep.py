@@ -501,3 +501,62 @@ def test_all_ok_but_tracking_lost_is_said_in_the_table_json_and_csv(tmp_path, ca
     assert head.index("tracking") == head.index("bounded") + 1
     assert [(r["status"], r["tracking"]) for r in rows] == [("ok", "lost"), ("ok", "held")]
     assert float(rows[0]["rms_error"]) == pytest.approx(0.14825, rel=1e-3)
+
+
+# ------------------------------------------------------------------ the figure ---------------
+def test_swept_keys_and_metrics_have_units():
+    from fadi_mj.sweeps import units
+
+    u = units(load_sweep("payload_monte_carlo"))
+    # the arm's constants as its domain documents them, errors in the output's unit (rad),
+    # u in the input's (V); strings and fractions have none
+    assert (u["plant.constants.M0"], u["plant.constants.B0"]) == ("kg", "N m s/rad")
+    assert (u["rms_error"], u["max_abs_u"], u["t_end"]) == ("rad", "V", "s")
+    assert u["controller.antiwindup"] == u["saturated_fraction"] == ""
+    u = units(Sweep("arm_as_printed", [parse_grid("controller.k[0]=1,2"),
+                                       parse_grid("reference.dy=0,1")]))
+    assert (u["controller.k[0]"], u["reference.dy"]) == ("1/s", "rad / s")
+    assert units(Sweep("numerical", [parse_grid("initial.u=1,2")]))["rms_error"] == ""  # "1"
+
+
+@pytest.mark.extras
+def test_the_figure_axes_carry_units(tmp_path, monkeypatch):
+    pytest.importorskip("matplotlib")
+    import matplotlib.pyplot as plt
+
+    from fadi_mj.sweeps import SweepResult, columns, plot
+
+    sw = Sweep("arm_as_printed", [parse_grid("plant.constants.M0=0.3,0.4,0.5")],
+               sets=["horizon=0.01"], metrics=["rms_error", "max_abs_u"])
+    rows = [{"point": i, "sample": None, "plant.constants.M0": m, "status": "ok",
+             "rms_error": 0.01 * (i + 1), "max_abs_u": 5.0 + i, "saturated_fraction": 0.0}
+            for i, m in enumerate((0.3, 0.4, 0.5))]
+    res = SweepResult(rows, columns(rows, sw.keys()), 1, 0.1)
+    figs = []
+    monkeypatch.setattr(plt, "close", lambda fig: figs.append(fig))
+    assert plot(res, sw, tmp_path / "sweep.png") == tmp_path / "sweep.png"
+    axes = figs[0].axes
+    assert [a.get_ylabel() for a in axes] == ["rms_error [rad]", "max_abs_u [V]"]
+    assert axes[-1].get_xlabel() == "plant.constants.M0 [kg]"
+
+
+def test_a_sweep_without_matplotlib_says_so_in_one_line(tmp_path, monkeypatch, capsys):
+    import builtins
+    import importlib
+
+    real = builtins.__import__
+
+    def no_matplotlib(name, *a, **k):
+        if name.split(".")[0] == "matplotlib":
+            raise ImportError(f"No module named {name!r}")
+        return real(name, *a, **k)
+
+    monkeypatch.setattr(builtins, "__import__", no_matplotlib)
+    monkeypatch.setattr(importlib, "import_module", lambda name: no_matplotlib(name))
+    out = tmp_path / "sw"
+    assert main(["sweep", "numerical", "--set", "horizon=0.05", "--grid", "initial.u=0,1",
+                 "--jobs", "1", "--out", str(out), "--no-progress", "--no-record"]) == 0
+    err = [ln for ln in capsys.readouterr().err.splitlines() if "matplotlib" in ln]
+    assert err == ['fadi-mj: warning: sweep.png needs matplotlib, which is not installed: '
+                   'pip install "fadi-mj[plots]"; no sweep.png']
+    assert (out / "sweep.csv").is_file() and not (out / "sweep.png").exists()
