@@ -77,8 +77,11 @@ def _process_time(out: Path) -> float:
 
 def run_bench(steps: int = 20_000, repeats: int = 3, python_steps: int = 2_000,
               record_horizon: float = 20.0,
-              progress: Callable[[str], None] | None = None) -> dict[str, Any]:
+              progress: Callable[[str, int, int], None] | None = None) -> dict[str, Any]:
     """Measure every case; returns the figures (seconds converted to microseconds).
+
+    ``progress(label, done, total)`` is called before each case of each repeat (and before
+    the warm-up), ``total`` being ``2 + 10 * repeats``.
 
     The recording overhead and the run overhead are measured on whole runs of
     ``record_horizon`` seconds (the default scenario's 20 s): opening and closing a
@@ -87,32 +90,41 @@ def run_bench(steps: int = 20_000, repeats: int = 3, python_steps: int = 2_000,
     """
     from .domains.arm.mujoco_plant import bare_step_time
 
-    say = progress or (lambda _: None)
+    say = progress or (lambda label, k, n: None)
     arm = load("arm_as_printed", [f"horizon={steps * 1e-4:g}"])
     num = load("numerical", [f"horizon={steps * 1e-5:g}"])
     arm_py = load("arm_as_printed", [f"horizon={python_steps * 1e-4:g}"])
     user = load("arm_expressions", [f"horizon={steps * 1e-4:g}"])
     whole = load("arm_as_printed", [f"horizon={record_horizon:g}"])
-    say("loading the compiled loops (compiled on the first run of a machine)")
+    cases: list[tuple[str, str, Callable[[], float]]] = [
+        ("bare", "bare mj_step", lambda: bare_step_time(arm.true.params, steps) / steps),
+        ("mujoco", "MuJoCo closed loop", lambda: _kernel_time(arm, "mujoco")),
+        ("analytic_num", "analytic, numerical", lambda: _kernel_time(num, None)),
+        ("analytic_arm", "analytic, arm", lambda: _kernel_time(arm, "analytic")),
+        ("user", "arm as expressions", lambda: _kernel_time(user, None)),
+        ("whole_norec", "whole run", lambda: _run_time(whole, "mujoco")),
+        ("whole_rec", "whole run + recording", lambda: _run_time(whole, "mujoco", rec_dir)),
+        ("process", "fadi-mj run process", lambda: _process_time(rec_dir / "p")),
+        ("mujoco_py", "MuJoCo, Python path", lambda: _kernel_time(arm_py, "mujoco", "python")),
+        ("analytic_py", "analytic, Python path",
+         lambda: _kernel_time(arm_py, "analytic", "python")),
+    ]
+    total = 2 + len(cases) * repeats
+    say("loading the compiled loops", 0, total)
     for sc, plant in ((arm, "mujoco"), (arm, "analytic"), (num, None), (user, None)):
         _kernel_time(load(sc.name, ["horizon=0.01"]), plant)
-    keys = ("bare", "mujoco", "analytic_num", "analytic_arm", "user", "whole_norec",
-            "whole_rec", "process", "mujoco_py", "analytic_py")
-    samples: dict[str, list[float]] = {k: [] for k in keys}
+    samples: dict[str, list[float]] = {k: [] for k, _, _ in cases}
     with tempfile.TemporaryDirectory() as tmp:
-        _process_time(Path(tmp) / "warm")  # caches warm
+        rec_dir = Path(tmp)
+        say("starting a fadi-mj run process (caches warm)", 1, total)
+        _process_time(rec_dir / "warm")
+        done = 2
         for rep in range(repeats):
-            say(f"repeat {rep + 1}/{repeats}")
-            samples["bare"].append(bare_step_time(arm.true.params, steps) / steps)
-            samples["mujoco"].append(_kernel_time(arm, "mujoco"))
-            samples["analytic_num"].append(_kernel_time(num, None))
-            samples["analytic_arm"].append(_kernel_time(arm, "analytic"))
-            samples["user"].append(_kernel_time(user, None))
-            samples["whole_norec"].append(_run_time(whole, "mujoco"))
-            samples["whole_rec"].append(_run_time(whole, "mujoco", Path(tmp)))
-            samples["process"].append(_process_time(Path(tmp) / "p"))
-            samples["mujoco_py"].append(_kernel_time(arm_py, "mujoco", "python"))
-            samples["analytic_py"].append(_kernel_time(arm_py, "analytic", "python"))
+            for key, label, measure in cases:
+                say(f"repeat {rep + 1}/{repeats}: {label}", done, total)
+                samples[key].append(measure())
+                done += 1
+    say("done", total, total)
     us = {k: [v * 1e6 for v in vals] for k, vals in samples.items() if k != "process"}
     med = {k: statistics.median(v) for k, v in us.items()}
     loop_s = med["mujoco"] * 1e-6 * round(record_horizon / 1e-4)

@@ -124,6 +124,8 @@ def _parser() -> argparse.ArgumentParser:
     b.add_argument("--steps", type=int, default=20_000, help="steps per timed run "
                    "(default: %(default)s)")
     b.add_argument("--repeats", type=int, default=3, help="repeats (default: %(default)s)")
+    b.add_argument("--no-progress", action="store_true",
+                   help="no progress bar (on stderr, per case, when it is a terminal)")
 
     rp = sub.add_parser("report", help="run the paper's cases and write the reproduction report",
                         description="Run the paper's cases (examples 1 and 2, FADI and ABB, with "
@@ -457,11 +459,12 @@ def cmd_bench(args: argparse.Namespace) -> int:
         raise InputError("--steps must be >= 100 and --repeats >= 1")
     from .bench import format_table, run_bench
 
-    def say(what: str) -> None:
-        print(f"fadi-mj bench: {what}", file=sys.stderr, flush=True)
-
-    r = run_bench(args.steps, args.repeats, python_steps=max(100, args.steps // 10),
-                  progress=say)
+    bar = Progress(not args.no_progress, "bench ", unit="cases", delay=0.0)
+    try:
+        r = run_bench(args.steps, args.repeats, python_steps=max(100, args.steps // 10),
+                      progress=lambda label, k, n: bar(k, n, f" ({label})"))
+    finally:
+        bar.close()
     print(json.dumps(r, indent=2) if args.json else format_table(r))
     return EXIT_OK
 

@@ -1,4 +1,8 @@
-"""The one progress bar of the package: runs, sweeps, ``report`` and ``bench`` (CLI and API)."""
+"""The one progress bar of the package: runs, sweeps, ``report`` and ``bench`` (CLI and API).
+
+On a terminal it is one line redrawn with a carriage return; anywhere else (Jupyter, a log
+file, a pipe) it writes plain lines and no control characters.
+"""
 
 from __future__ import annotations
 
@@ -8,8 +12,9 @@ from typing import Any, TextIO
 
 
 class Progress:
-    """A one-line progress bar, redrawn in place with a carriage return (which terminals and
-    Jupyter's output areas both honour).
+    """A progress bar on stderr: on a terminal one line redrawn in place (carriage return);
+    elsewhere (a notebook's output area, a log file, a pipe) plain lines without cursor
+    control, one per tenth of the way and one at the end.
 
     Parameters
     ----------
@@ -22,8 +27,8 @@ class Progress:
     delay : float
         Seconds before the first draw, so that short tasks print nothing.
     force : bool
-        Draw even when the stream is not a terminal (the Python API in a notebook); the
-        CLI draws only on a terminal.
+        Draw even when the stream is not a terminal (the Python API, in a notebook too), as
+        plain lines; the CLI draws only on a terminal.
     stream : file, optional
         Default ``sys.stderr``.
     """
@@ -32,10 +37,15 @@ class Progress:
                  force: bool = False, stream: TextIO | None = None) -> None:
         self.stream = stream or sys.stderr
         isatty = getattr(self.stream, "isatty", lambda: False)
-        self.enabled = enabled and (force or isatty())
+        try:
+            self.tty = bool(isatty())
+        except (ValueError, OSError):  # a closed stream
+            self.tty = False
+        self.enabled = enabled and (force or self.tty)
         self.label, self.unit, self.delay = label, unit, delay
         self.t0 = time.perf_counter()
         self.shown = False
+        self._tenth = -1  # the last tenth of the way written as a line (not a terminal)
 
     def __call__(self, k: int, total: int, note: str = "") -> None:
         if not self.enabled:
@@ -43,26 +53,39 @@ class Progress:
         el = time.perf_counter() - self.t0
         if el < self.delay and not self.shown:
             return
-        self.shown = True
-        frac = k / max(total, 1)
-        bar = "#" * int(30 * frac)
+        frac = min(k / max(total, 1), 1.0)
         eta = el / frac - el if frac > 0 else 0.0
         count = f" {k}/{total} {self.unit}" if self.unit else f" {100 * frac:5.1f}%"
+        if not self.tty:
+            tenth = int(10 * frac)
+            if tenth == self._tenth and k < total:
+                return
+            self._tenth = tenth
+            self.shown = True
+            self.stream.write(f"{self.label}{count.strip()}{note}  {el:.1f} s elapsed, "
+                              f"eta {eta:.1f} s\n")
+            self.stream.flush()
+            return
+        self.shown = True
+        bar = "#" * int(30 * frac)
         self.stream.write(f"\r{self.label}[{bar:<30}]{count}{note}  {el:6.1f} s  "
                           f"eta {eta:6.1f} s ")
         self.stream.flush()
 
     def step(self, label: str, k: int, total: int) -> None:
-        """Show task ``k`` of ``total`` by name (``report``: one line per run)."""
+        """Show task ``k`` of ``total`` by name (``report``, ``bench``: one per case); off a
+        terminal every named step is a line."""
         self.label = f"{label} "
+        self._tenth = -1
         self(k, total)
 
     def close(self) -> None:
-        """Erase the bar (the next output starts on a clean line)."""
-        if self.shown:
+        """Erase the bar (the next output starts on a clean line); off a terminal the lines
+        stay."""
+        if self.shown and self.tty:
             self.stream.write("\r" + " " * 90 + "\r")
             self.stream.flush()
-            self.shown = False
+        self.shown = False
 
 
 class SweepProgress(Progress):

@@ -24,4 +24,6 @@ def test_bench_prints_the_documented_json(cli):
     assert r["run_overhead_ratio"] == pytest.approx(r["run_process_s"] / r["run_loop_s"])
     assert r["user_system_over_builtin"] == pytest.approx(
         r["user_system_step_us"] / r["analytic_arm_step_us"])
-    assert "fadi-mj bench: repeat 1/1" in p.stderr  # it says what it is doing
+    # stderr is a pipe here, not a terminal: no bar and no control characters in it (the bar
+    # on a terminal: tests/test_progress.py)
+    assert "\r" not in p.stderr and "cases" not in p.stderr
