@@ -473,6 +473,28 @@ class SweepResult:
     interrupted: bool = False
     engine: str = "local"
     lost: list[dict[str, Any]] = field(default_factory=list)
+    sweep: Sweep | None = None
+
+    def units(self) -> dict[str, str]:
+        """The unit of each swept key and metric column (:func:`units`; empty: none)."""
+        return units(self.sweep) if self.sweep is not None else {}
+
+    def to_pandas(self) -> Any:
+        """The rows as a ``pandas.DataFrame`` indexed by ``point``, one column per entry of
+        ``columns`` (swept keys, ``status``, ``bounded``, ``tracking``, the metrics), units in
+        ``df.attrs["units"]`` (column -> unit, e.g. ``"rms_error": "rad"``; columns without a
+        unit are left out), the status and tracking counts in ``df.attrs["status"]`` and
+        ``df.attrs["tracking"]``. Needs pandas (``pip install "fadi-mj[dataframes]"``)."""
+        from .results import _optional
+
+        pd = _optional("pandas", "to_pandas()", '"fadi-mj[dataframes]"')
+        cols = [c for c in self.columns if c != "point"]
+        df = pd.DataFrame([{c: r.get(c) for c in cols} for r in self.rows], columns=cols,
+                          index=pd.Index([r["point"] for r in self.rows], name="point"))
+        df.attrs["units"] = {c: u for c, u in self.units().items() if u and c in cols}
+        df.attrs["status"] = self.counts()
+        df.attrs["tracking"] = self.tracking_counts()
+        return df
 
     def counts(self) -> dict[str, int]:
         """Rows per status."""
@@ -590,7 +612,7 @@ def run_sweep(sweep: Sweep, jobs: int | None = None, progress: Progress | None =
     wall = time.perf_counter() - t0
     rows = sorted(run.rows, key=lambda r: r["point"])
     return SweepResult(rows, columns(rows, sweep.keys()), run.jobs, wall, run.interrupted,
-                       engine, run.lost)
+                       engine, run.lost, sweep)
 
 
 # ------------------------------------------------------------------ the local engine ---------
@@ -948,7 +970,7 @@ def plot(res: SweepResult, sweep: Sweep, path: Path) -> Path | None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    unit = units(sweep)
+    unit = res.units() if res.sweep is sweep else units(sweep)
     numeric = [a for a in sweep.grid if len(a.values) > 2 and all(map(_is_number, a.values))]
     xk = sweep.ranges[0].key if sweep.ranges else (numeric[0].key if numeric else "")
     facet = "" if xk or len(sweep.grid) < 2 else sweep.grid[0].key

@@ -198,3 +198,36 @@ def test_column_labels_of_a_multi_input_meta():
     U = column_units(meta)
     assert U["y_ref"] == ["rad", "A"] and U["alpha"] == ["rad/s"]
     assert U["omega"] == ["rad/s^2", "A/s"] and not math.isnan(len(U["d"]))
+
+
+@pytest.mark.extras
+def test_a_sweep_as_a_dataframe_has_its_units():
+    pd = pytest.importorskip("pandas")
+    sw = fadi_mj.sweep("arm_as_printed", grid={"plant.constants.M0": [0.3, 0.5]},
+                       sets={"horizon": 0.05}, jobs=1)
+    df = sw.to_pandas()
+    assert isinstance(df, pd.DataFrame) and list(df.index) == [0, 1]
+    assert df.index.name == "point" and list(df["plant.constants.M0"]) == [0.3, 0.5]
+    assert list(df["status"]) == ["ok", "ok"]
+    assert list(df["tracking"]) == ["-", "-"]  # 0.05 s: the RMS window starts at 2 s
+    # the rows' numbers, unchanged
+    assert list(df["max_abs_u"]) == [r["max_abs_u"] for r in sw.rows]
+    units = df.attrs["units"]
+    assert units["plant.constants.M0"] == "kg" and units["max_abs_u"] == "V"
+    assert units["rms_error"] == "rad" and units["t_end"] == "s"
+    assert "status" not in units and "saturated_fraction" not in units  # no unit, left out
+    assert df.attrs["status"] == {"ok": 2} and df.attrs["tracking"] == {"-": 2}
+
+
+def test_a_sweep_without_pandas_says_what_to_install(monkeypatch):
+    import importlib
+
+    from fadi_mj.sweeps import SweepResult
+
+    real = importlib.import_module
+    monkeypatch.setattr(importlib, "import_module",
+                        lambda name: (_ for _ in ()).throw(ImportError(name))
+                        if name == "pandas" else real(name))
+    with pytest.raises(ImportError, match=r'to_pandas\(\) needs pandas, which is not '
+                                          r'installed: pip install "fadi-mj\[dataframes\]"'):
+        SweepResult([], ["point"], 1, 0.0).to_pandas()
