@@ -284,7 +284,11 @@ def _viewer(p: argparse.ArgumentParser, save: bool = False) -> None:
     """The live-viewer flags, after Rerun's ``script_add_args`` where they map."""
     from .live import DEFAULT_URL
 
-    g = p.add_argument_group("Rerun viewer (live streaming never blocks the run or its end)")
+    g = p.add_argument_group(
+        "Rerun viewer (live streaming never blocks the run or its end)",
+        "No --serve (a web server in this process would keep it from exiting): serve the\n"
+        "finished file with rerun --serve-web DIR/recording.rrd, or start rerun --serve-web\n"
+        "first and use --connect.")
     g.add_argument("--headless", action="store_true",
                    help="no viewer (the default; accepted as in Rerun's scripts)")
     g.add_argument("--spawn", action="store_true",
