@@ -15,7 +15,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from .progress import Progress
+from .progress import Progress, SweepProgress
 
 EXIT_OK, EXIT_INTERNAL, EXIT_INPUT, EXIT_DIVERGED, EXIT_FAILED = 0, 1, 2, 3, 4
 EXIT_INTERRUPTED, EXIT_TERMINATED = 130, 143  # 128 + SIGINT, 128 + SIGTERM
@@ -124,6 +124,8 @@ def _parser() -> argparse.ArgumentParser:
     b.add_argument("--steps", type=int, default=20_000, help="steps per timed run "
                    "(default: %(default)s)")
     b.add_argument("--repeats", type=int, default=3, help="repeats (default: %(default)s)")
+    b.add_argument("--no-progress", action="store_true",
+                   help="no progress bar (on stderr, per case, when it is a terminal)")
 
     rp = sub.add_parser("report", help="run the paper's cases and write the reproduction report",
                         description="Run the paper's cases (examples 1 and 2, FADI and ABB, with "
@@ -148,10 +150,14 @@ def _parser() -> argparse.ArgumentParser:
         description="Run one scenario at many points in parallel worker processes (or as "
                     "tasks on a Dask cluster, --engine dask) and write "
                     "DIR/sweep.csv (and sweep.parquet where pyarrow is installed), "
-                    "DIR/sweep.json, DIR/sweep.png (with matplotlib) and DIR/sweep.rrd. "
+                    "DIR/sweep.json, DIR/sweep.png (with matplotlib: pip install "
+                    "\"fadi-mj[plots]\"; without it a warning says so) and DIR/sweep.rrd. "
                     "Grid axes are crossed; random axes are drawn --samples times from one "
                     "seeded generator and crossed with every grid point. A point that is "
-                    "invalid, diverges or raises is a row with that status; a point whose "
+                    "invalid, diverges or raises is a row with that status; an ok row's "
+                    "tracking is 'held' if its rms_error (RMS of y - y_r over [2 s, end], in "
+                    "the output's unit) is at most output.tracking_tolerance (default 0.1; "
+                    "--set output.tracking_tolerance=TOL), else 'lost'. A point whose "
                     "worker is lost (killed, e.g. by the out-of-memory killer) is run again "
                     "on another, and is a failed row if that keeps happening.",
         epilog="examples:\n"
@@ -286,7 +292,11 @@ def _viewer(p: argparse.ArgumentParser, save: bool = False) -> None:
     """The live-viewer flags, after Rerun's ``script_add_args`` where they map."""
     from .live import DEFAULT_URL
 
-    g = p.add_argument_group("Rerun viewer (live streaming never blocks the run or its end)")
+    g = p.add_argument_group(
+        "Rerun viewer (live streaming never blocks the run or its end)",
+        "No --serve (a web server in this process would keep it from exiting): serve the\n"
+        "finished file with rerun --serve-web DIR/recording.rrd, or start rerun --serve-web\n"
+        "first and use --connect.")
     g.add_argument("--headless", action="store_true",
                    help="no viewer (the default; accepted as in Rerun's scripts)")
     g.add_argument("--spawn", action="store_true",
@@ -461,11 +471,12 @@ def cmd_bench(args: argparse.Namespace) -> int:
         raise InputError("--steps must be >= 100 and --repeats >= 1")
     from .bench import format_table, run_bench
 
-    def say(what: str) -> None:
-        print(f"fadi-mj bench: {what}", file=sys.stderr, flush=True)
-
-    r = run_bench(args.steps, args.repeats, python_steps=max(100, args.steps // 10),
-                  progress=say)
+    bar = Progress(not args.no_progress, "bench ", unit="cases", delay=0.0)
+    try:
+        r = run_bench(args.steps, args.repeats, python_steps=max(100, args.steps // 10),
+                      progress=lambda label, k, n: bar(k, n, f" ({label})"))
+    finally:
+        bar.close()
     print(json.dumps(r, indent=2) if args.json else format_table(r))
     return EXIT_OK
 
@@ -592,18 +603,6 @@ def _sweep_from_args(args: argparse.Namespace):
     return sweep
 
 
-class _SweepProgress(_Progress):
-    """The bar of a sweep: points done, and how many were not ok."""
-
-    def __init__(self, enabled: bool, label: str = "") -> None:
-        super().__init__(enabled, label, unit="points", delay=0.0)
-        self.bad = 0
-
-    def __call__(self, done: int, total: int, row: dict[str, Any]) -> None:  # type: ignore[override]
-        self.bad += row["status"] != "ok"
-        super().__call__(done, total, f", {self.bad} not ok" if self.bad else "")
-
-
 def cmd_sweep(args: argparse.Namespace) -> int:
     from .sweeps import (
         PLOTTABLE,
@@ -654,7 +653,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         if args.timing:  # the baseline: 1 worker, or the local engine for --engine dask
             base_jobs = jobs if dask else 1
             label = f"local, {jobs} workers: " if dask else "1 worker: "
-            prog = _SweepProgress(not args.no_progress, label)
+            prog = SweepProgress(not args.no_progress, label)
             try:
                 with _signals_interrupt():
                     base = run_sweep(sweep, base_jobs, prog, keep_trajectories=keep)
@@ -664,7 +663,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
                 print(f"fadi-mj: interrupted during the {label[:-2]} timing run",
                       file=sys.stderr)
                 return EXIT_TERMINATED if _LAST_SIGNAL[0] == "SIGTERM" else EXIT_INTERRUPTED
-        prog = _SweepProgress(not args.no_progress, "dask: " if args.timing and dask else "")
+        prog = SweepProgress(not args.no_progress, "dask: " if args.timing and dask else "")
         try:
             with _signals_interrupt():
                 res = run_sweep(sweep, jobs, prog, engine=args.engine, scheduler=address,
@@ -699,7 +698,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
             "metrics": sweep.metrics}
     info = {"sweep": spec, "points": n_pts, "done": len(res.rows), "status": res.counts(),
             "engine": res.engine, "scheduler": address, "jobs": res.jobs,
-            "wall_time_s": res.wall_time_s,
+            "tracking": res.tracking_counts(), "wall_time_s": res.wall_time_s,
             "cpu_time_s": sum(r.get("wall_time_s") or 0.0 for r in res.rows),
             "interrupted": res.interrupted, "lost_workers": res.lost,
             "keep_trajectories": bool(keep), "timing": timing}
@@ -708,7 +707,11 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     text = json.dumps(info, indent=2) + "\n"
     atomic_write(out / "sweep.json", lambda fh: fh.write(text), mode="w")
     files.append(out / "sweep.json")
-    png = plot(res, sweep, out / "sweep.png")
+    try:
+        png = plot(res, sweep, out / "sweep.png")
+    except ImportError as exc:  # matplotlib is optional: say so, the rest is written
+        _warn(f"{exc}; no sweep.png")
+        png = None
     if png:
         files.append(png)
     if not args.no_record and res.rows:
@@ -720,7 +723,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         files.append(out / "points")
     for line in summary_lines(res, sweep):
         print(f"  {line}")
-    counts = ", ".join(f"{v} {k}" for k, v in sorted(res.counts().items())) or "none finished"
+    counts = res.counts_text() or "none finished"
     print(f"  {len(res.rows)}/{n_pts} points ({counts}) in {res.wall_time_s:.1f} s on "
           f"{res.jobs} {'dask ' if dask else ''}workers")
     if timing and dask:

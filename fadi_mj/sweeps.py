@@ -26,6 +26,7 @@ import itertools
 import math
 import multiprocessing
 import os
+import re
 import signal
 import time
 import tomllib
@@ -79,9 +80,12 @@ class SweepSection:
 #: Columns of every row before the parameters.
 HEAD_COLUMNS = ("point", "sample")
 #: Metric columns, in order (from ``summary.json``; ``abs_error_end`` is ``abs_error_at.end``).
-METRIC_COLUMNS = ("status", "bounded", "rms_error", "max_abs_error", "abs_error_end",
-                  "max_abs_u", "max_abs_u_applied", "saturated_fraction", "t_end", "steps",
-                  "wall_time_s", "kernel", "message")
+METRIC_COLUMNS = ("status", "bounded", "tracking", "rms_error", "tracking_tolerance",
+                  "max_abs_error", "abs_error_end", "max_abs_u", "max_abs_u_applied",
+                  "saturated_fraction", "t_end", "steps", "wall_time_s", "kernel", "message")
+#: Values of the ``tracking`` column: ``rms_error`` at most ``output.tracking_tolerance``,
+#: above it, or not judged (a row that is not ok, or a run that ends before the RMS window).
+TRACKING = ("held", "lost", "-")
 #: Metrics a sweep may plot (numbers).
 PLOTTABLE = ("rms_error", "max_abs_error", "abs_error_end", "max_abs_u", "max_abs_u_applied",
              "saturated_fraction", "t_end", "wall_time_s")
@@ -391,13 +395,14 @@ def run_point(task: dict[str, Any]) -> dict[str, Any]:
         for mod in task.get("domain_modules", ()):  # domains registered outside the package
             importlib.import_module(mod)
     except Exception as exc:  # a worker that lacks the module: a row, not a crash
-        return {**row, "status": "failed", "message": f"cannot import domain module: "
-                f"{type(exc).__name__}: {exc}", "wall_time_s": time.perf_counter() - t0}
+        return {**row, "status": "failed", "tracking": "-", "message": f"cannot import "
+                f"domain module: {type(exc).__name__}: {exc}",
+                "wall_time_s": time.perf_counter() - t0}
     try:
         raw = apply_overrides(load_raw(scen), overrides, flag="point", defaults=DEFAULTS)
         sc = build(raw, source=scen, trusted=bool(task.get("trust_code", False)))
     except ScenarioError as exc:
-        return {**row, "status": "invalid", "message": str(exc),
+        return {**row, "status": "invalid", "tracking": "-", "message": str(exc),
                 "wall_time_s": time.perf_counter() - t0}
     try:
         if task.get("out"):
@@ -406,10 +411,13 @@ def run_point(task: dict[str, Any]) -> dict[str, Any]:
         else:
             final, s = run_summary(sc)
     except Exception as exc:  # building the plant or a bug: a row, not a crash
-        return {**row, "status": "failed", "message": f"{type(exc).__name__}: {exc}",
-                "traceback": traceback.format_exc(), "wall_time_s": time.perf_counter() - t0}
+        return {**row, "status": "failed", "tracking": "-",
+                "message": f"{type(exc).__name__}: {exc}", "traceback": traceback.format_exc(),
+                "wall_time_s": time.perf_counter() - t0}
     row.update({
-        "status": final["status"], "bounded": s["bounded"], "rms_error": s["rms_error"],
+        "status": final["status"], "bounded": s["bounded"],
+        "tracking": tracking(final["status"], s["rms_error"], sc.output.tracking_tolerance),
+        "rms_error": s["rms_error"], "tracking_tolerance": sc.output.tracking_tolerance,
         "max_abs_error": s["max_abs_error"], "abs_error_end": s["abs_error_at"]["end"],
         "max_abs_u": s["max_abs_u"], "max_abs_u_applied": s["max_abs_u_applied"],
         "saturated_fraction": s["saturated_fraction"], "t_end": s["t_end"],
@@ -425,7 +433,17 @@ def lost_row(task: dict[str, Any], message: str) -> dict[str, Any]:
     """The ``failed`` row of a point that no worker could finish (each one running it was
     lost); the engines write it in place of the row :func:`run_point` would have returned."""
     return {"point": task["point"], "sample": task["sample"], **task["values"],
-            "status": "failed", "message": message}
+            "status": "failed", "tracking": "-", "message": message}
+
+
+def tracking(status: str, rms_error: float | None, tolerance: float) -> str:
+    """Whether a run tracked its reference: ``"held"`` if it is ``ok`` and its RMS output
+    error over [2 s, end] is at most ``tolerance`` (``output.tracking_tolerance``, in the
+    output's unit), ``"lost"`` if above it (or not finite), ``"-"`` if the run is not ok or
+    ended before the window (no ``rms_error``)."""
+    if status != "ok" or rms_error is None:
+        return "-"
+    return "held" if math.isfinite(rms_error) and rms_error <= tolerance else "lost"
 
 
 # ------------------------------------------------------------------ running ------------------
@@ -455,10 +473,41 @@ class SweepResult:
     interrupted: bool = False
     engine: str = "local"
     lost: list[dict[str, Any]] = field(default_factory=list)
+    sweep: Sweep | None = None
+
+    def units(self) -> dict[str, str]:
+        """The unit of each swept key and metric column (:func:`units`; empty: none)."""
+        return units(self.sweep) if self.sweep is not None else {}
+
+    def to_pandas(self) -> Any:
+        """The rows as a ``pandas.DataFrame`` indexed by ``point``, one column per entry of
+        ``columns`` (swept keys, ``status``, ``bounded``, ``tracking``, the metrics), units in
+        ``df.attrs["units"]`` (column -> unit, e.g. ``"rms_error": "rad"``; columns without a
+        unit are left out), the status and tracking counts in ``df.attrs["status"]`` and
+        ``df.attrs["tracking"]``. Needs pandas (``pip install "fadi-mj[dataframes]"``)."""
+        from .results import _optional
+
+        pd = _optional("pandas", "to_pandas()", '"fadi-mj[dataframes]"')
+        cols = [c for c in self.columns if c != "point"]
+        df = pd.DataFrame([{c: r.get(c) for c in cols} for r in self.rows], columns=cols,
+                          index=pd.Index([r["point"] for r in self.rows], name="point"))
+        df.attrs["units"] = {c: u for c, u in self.units().items() if u and c in cols}
+        df.attrs["status"] = self.counts()
+        df.attrs["tracking"] = self.tracking_counts()
+        return df
 
     def counts(self) -> dict[str, int]:
         """Rows per status."""
         return _status_counts(self.rows)
+
+    def tracking_counts(self) -> dict[str, int]:
+        """Rows per ``tracking`` value (``held``, ``lost``, ``-``)."""
+        return tracking_counts(self.rows)
+
+    def counts_text(self) -> str:
+        """The status counts in words, with the ok rows that lost tracking:
+        ``"64 ok (38 lost tracking)"``."""
+        return counts_text(self.rows)
 
 
 @dataclass
@@ -474,6 +523,20 @@ class EngineRun:
 
 def _status_counts(rows: Sequence[dict[str, Any]]) -> dict[str, int]:
     return dict(Counter(r["status"] for r in rows))
+
+
+def tracking_counts(rows: Sequence[dict[str, Any]]) -> dict[str, int]:
+    """Rows per ``tracking`` value, in the order held, lost, - (absent values left out)."""
+    c = Counter(r.get("tracking", "-") for r in rows)
+    return {k: c[k] for k in TRACKING if c[k]}
+
+
+def counts_text(rows: Sequence[dict[str, Any]]) -> str:
+    """``"60 ok (38 lost tracking), 4 diverged"``: each status, the ok rows whose tracking
+    was lost beside ``ok``."""
+    lost = tracking_counts(rows).get("lost", 0)
+    return ", ".join(f"{v} {k}" + (f" ({lost} lost tracking)" if k == "ok" and lost else "")
+                     for k, v in sorted(_status_counts(rows).items()))
 
 
 def default_jobs() -> int:
@@ -549,7 +612,7 @@ def run_sweep(sweep: Sweep, jobs: int | None = None, progress: Progress | None =
     wall = time.perf_counter() - t0
     rows = sorted(run.rows, key=lambda r: r["point"])
     return SweepResult(rows, columns(rows, sweep.keys()), run.jobs, wall, run.interrupted,
-                       engine, run.lost)
+                       engine, run.lost, sweep)
 
 
 # ------------------------------------------------------------------ the local engine ---------
@@ -817,8 +880,7 @@ def summary_lines(res: SweepResult, sweep: Sweep) -> list[str]:
         cells.append(f"{max(us):.4g}" if us else "-")
         sat = [r["saturated_fraction"] for r in ok if r.get("saturated_fraction") is not None]
         cells.append(f"{np.mean(sat):.3f}" if sat else "-")
-        st = _status_counts(rs)
-        cells.append(", ".join(f"{v} {k}" for k, v in sorted(st.items())))
+        cells.append(counts_text(rs))
         table.append(cells)
     head = [*gkeys, *heads, "max|u| raw", "saturated", "runs"]
     w = [max([len(head[i]), *(len(c[i]) for c in table)]) for i in range(len(head))]
@@ -832,9 +894,67 @@ def _is_number(v: Any) -> bool:
     return isinstance(v, (int, float)) and not isinstance(v, bool)
 
 
+#: Unit of each metric: ``y`` the output's, ``u`` the input's, else literal (empty: none).
+METRIC_UNITS = {"rms_error": "y", "max_abs_error": "y", "abs_error_end": "y",
+                "tracking_tolerance": "y", "max_abs_u": "u", "max_abs_u_applied": "u",
+                "saturated_fraction": "", "t_end": "s", "wall_time_s": "s", "steps": ""}
+_NO_UNIT = ("", "-", "1")
+
+
+def units(sweep: Sweep) -> dict[str, str]:
+    """The unit of every swept key and metric column (empty: dimensionless or unknown).
+
+    A key's unit is its declaration's (``fadi-mj keys``); ``unit of x1`` and ``unit of u``
+    become the scenario's output and input units, and ``system.constants.M0`` or
+    ``plant.constants.M0`` the unit its domain documents (``M0 [kg]``). Units are read from
+    the sweep's scenarios (each built once); where they disagree (a grid over scenarios of
+    different systems) the output's unit reads ``unit of x1``.
+    """
+    from .scenario import keys as all_keys
+    from .scenario import load
+
+    ys, us, docs = set(), set(), []
+    for name in [str(v) for v in sweep.grid_values(SCENARIO_KEY)] or [sweep.scenario]:
+        try:
+            sc = load(name, sweep.sets, trust_code=sweep.trust_code)
+        except (ScenarioError, ValueError):
+            continue
+        ys.add(sc.nominal.system.state_units[0])
+        us.add(sc.nominal.system.input_unit)
+        docs.append(getattr(sc.domain, "constants_doc", ""))
+    y = ys.pop() if len(ys) == 1 else "unit of x1"
+    u = us.pop() if len(us) == 1 else "unit of u"
+    declared_units = {p: f.metadata["unit"] for p, f, _ in all_keys()}
+
+    def unit_of(k: str) -> str:
+        base = re.sub(r"\[\d+\]$", "", k)
+        parts = base.split(".")
+        if len(parts) == 3 and parts[1] == "constants":
+            for doc in docs:
+                m = re.search(rf"(?:^|[ ,]){re.escape(parts[2])} \[([^\]]+)\]", doc)
+                if m:
+                    return "" if m.group(1) in _NO_UNIT else m.group(1)
+            return ""
+        unit = declared_units.get(base, "")
+        unit = unit.replace("unit of x1", y).replace("unit of u", u)
+        return "" if unit in (*_NO_UNIT, "SI") else unit
+
+    out = {k: unit_of(k) for k in sweep.keys() if k != SCENARIO_KEY}
+    for m, kind in METRIC_UNITS.items():
+        unit = {"y": y, "u": u}.get(kind, kind)
+        out[m] = "" if unit in _NO_UNIT else unit
+    return out
+
+
+def _label(name: str, unit: str) -> str:
+    """An axis label: ``plant.constants.M0 [kg]``, ``saturated_fraction`` (no unit)."""
+    return f"{name} [{unit}]" if unit else name
+
+
 def plot(res: SweepResult, sweep: Sweep, path: Path) -> Path | None:
-    """A PNG of the metrics over the sweep (matplotlib; None without it); one row of panels
-    per metric.
+    """A PNG of the metrics over the sweep; one row of panels per metric, the axes labelled
+    with their units (:func:`units`). Needs matplotlib: without it an ImportError says what
+    to install (``pip install "fadi-mj[plots]"``).
 
     Random axes: each metric against the first random axis, a scatter per grid point. A
     numeric grid axis with more than two values: each metric against it, one line per
@@ -844,13 +964,13 @@ def plot(res: SweepResult, sweep: Sweep, path: Path) -> Path | None:
     """
     if not res.rows:
         return None
-    try:
-        import matplotlib
+    from .results import _optional
 
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-    except ImportError:
-        return None
+    matplotlib = _optional("matplotlib", "sweep.png", '"fadi-mj[plots]"')
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    unit = res.units() if res.sweep is sweep else units(sweep)
     numeric = [a for a in sweep.grid if len(a.values) > 2 and all(map(_is_number, a.values))]
     xk = sweep.ranges[0].key if sweep.ranges else (numeric[0].key if numeric else "")
     facet = "" if xk or len(sweep.grid) < 2 else sweep.grid[0].key
@@ -900,7 +1020,7 @@ def plot(res: SweepResult, sweep: Sweep, path: Path) -> Path | None:
                     else:
                         pad = 0.04 * (hi - lo)
                         ax.set_xlim(lo - pad, hi + pad)
-                ax.set_xlabel(xk)
+                ax.set_xlabel(_label(xk, unit.get(xk, "")))
             else:
                 keys = [a.key for a in sweep.grid if a.key != facet]
                 labels = [", ".join(f"{k.split('.')[-1]}={_show(r.get(k))}" for k in keys)
@@ -915,14 +1035,19 @@ def plot(res: SweepResult, sweep: Sweep, path: Path) -> Path | None:
                                 va="bottom", color="r", fontsize=8)
                 ax.set_xticks(range(len(vals)), labels if mi == len(mets) - 1 else [],
                               rotation=60, ha="right", fontsize=7)
+            tols = {r.get("tracking_tolerance") for r in ok} - {None}
+            if metric == "rms_error" and len(tols) == 1:  # where tracking is held or lost
+                ax.axhline(tols.pop(), color="0.4", lw=0.8, ls="--")
+                ax.text(0.99, 0.98, "-- output.tracking_tolerance", transform=ax.transAxes,
+                        ha="right", va="top", fontsize=7, color="0.3")
             pos = [r[metric] for r in ok if r[metric] > 0]
             if pos and max(pos) / min(pos) > 100:
                 ax.set_yscale("log")
-            ax.set_ylabel(metric)
+            ax.set_ylabel(_label(metric, unit.get(metric, "")))
             if facet and mi == 0:
                 ax.set_title(f"{facet} = {fv}", fontsize=9)
             ax.grid(alpha=0.3)
-    counts = ", ".join(f"{v} {k}" for k, v in sorted(res.counts().items()))
+    counts = res.counts_text()
     fig.suptitle(f"sweep {sweep.name or sweep.scenario}: {len(res.rows)} runs ({counts})",
                  fontsize=10)
     from .outputs import atomic_write
