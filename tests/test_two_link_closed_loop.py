@@ -1,0 +1,152 @@
+"""Multi-input FADI on the two-link arm (issue 14, docs/MIMO.md): the core's m-input case, the
+coupled ADI's polar factor, and what the shipped two-link scenarios measure on both plants.
+
+The numbers pinned here are what the code measures (5 s runs, the RMS over [2 s, 5 s] of each
+joint's error); the bounds sit 20-50 % above them, so that a change of the numerics shows and
+the ordering the docs state (coupled against decentralized, jacobian against none) holds.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import fadi_mj
+from fadi_mj.core.adi import polar_factor
+from fadi_mj.scenario import ScenarioError
+from tests.conftest import ROOT
+
+TRACK = str(ROOT / "scenarios" / "two_link_track.toml")
+HORIZON = 5.0  # [s]: 3 s past the 2 s start-up window of the RMS
+
+
+def _rms(r: fadi_mj.SimulationResult) -> np.ndarray:
+    """RMS [rad] of q1 - q1_ref and q2 - q2_ref over [2 s, end]."""
+    e = r.x[:, [0, 3]] - r.y_ref
+    keep = r.time >= 2.0
+    return np.sqrt(np.mean(e[keep] ** 2, axis=0))
+
+
+def _run(name: str = TRACK, **over: object) -> fadi_mj.SimulationResult:
+    return fadi_mj.run(name, {"horizon": HORIZON, **over})
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_polar_factor_is_orthogonal_and_makes_the_rate_symmetric_positive(seed):
+    # U^T U = I and U^T A = H symmetric positive definite (the property the coupled ADI
+    # rests on); Newton's iteration converges to rounding (1e-12 allows a condition number
+    # of about 1e3 of the random matrices)
+    rng = np.random.default_rng(seed)
+    m = 2 + seed % 2
+    A = rng.normal(size=(m, m)) + 2.0 * np.eye(m)
+    U, T, w = np.zeros((m, m)), np.zeros((m, m)), np.zeros((m, 2 * m))
+    assert polar_factor(A, U, T, w)
+    assert np.allclose(U.T @ U, np.eye(m), atol=1e-12)
+    H = U.T @ A
+    assert np.allclose(H, H.T, atol=1e-12)
+    assert np.all(np.linalg.eigvalsh(0.5 * (H + H.T)) > 0)
+
+
+def test_polar_factor_of_a_scalar_is_its_sign():
+    # m = 1: U = sign(df/ds) = sigma, so the coupled ADI is the paper's for one input
+    U, T, w = np.zeros((1, 1)), np.zeros((1, 1)), np.zeros((1, 2))
+    for a in (3.7, -0.02):
+        assert polar_factor(np.array([[a]]), U, T, w)
+        assert U[0, 0] == np.sign(a)
+
+
+def test_two_inputs_run_through_every_layer():
+    r = fadi_mj.run(TRACK, {"horizon": 0.01, "plant.kind": "analytic"})
+    assert r.meta["m"] == 2 and r.meta["chain_starts"] == [0, 3]
+    assert r.u.shape == (101, 2) and r.y_ref.shape == (101, 2) and r.alpha.shape == (101, 4)
+    assert r.output_labels == ["q1", "q2"] and r.input_labels == ["V1_applied", "V2_applied"]
+    # observers of orders 3, 2, 1 on each chain: 4 + 3 + 2 states per chain
+    assert r.z.shape == (101, 18)
+    assert r.units()["alpha"] == ["rad/s", "A", "rad/s", "A"]
+
+
+@pytest.mark.slow
+def test_coupled_fadi_tracks_on_both_plants_alike():
+    # Measured: 5.30e-3 and 1.244e-2 rad on either plant (MuJoCo's RK4 and the analytic twin
+    # integrate the same arm; they differ by 4e-7 rad here), within 73 % and 35 % of M
+    # (8.8 V and 4.15 V of 12 V)
+    an = _run(**{"plant.kind": "analytic"})
+    mj = _run(**{"plant.kind": "mujoco"})
+    for r in (an, mj):
+        assert r.meta["status"] == "ok"
+        rms = _rms(r)
+        assert rms[0] < 6.5e-3 and rms[1] < 1.5e-2
+        assert np.all(np.abs(r.u_applied) < 12.0)
+    assert np.allclose(_rms(an), _rms(mj), atol=1e-5)
+
+
+@pytest.mark.slow
+def test_the_coupled_model_helps_joint_2_and_the_polar_factor_adds_nothing_here():
+    # Measured on the analytic plant: joint 2's RMS 2.20e-2 rad decentralized, 1.244e-2 with
+    # the coupled model: the observers alone leave the coupling's fast part in the error.
+    # Joint 1 is the same (5.30e-3) either way. With the coupled model, the jacobian coupling
+    # and the per-channel sigma differ by 0.13 % (joint 1) and 0.002 % (joint 2): the slot
+    # Jacobian M^-1 K is close enough to diagonal that its polar factor is close to I
+    # (docs/MIMO.md says so); 0.5 % holds that with room.
+    coupled = _rms(_run(**{"plant.kind": "analytic"}))
+    dec = _rms(_run(**{"plant.kind": "analytic", "system.nominal": "decentralized",
+                       "controller.coupling": "none"}))
+    sign = _rms(_run(**{"plant.kind": "analytic", "controller.coupling": "none"}))
+    assert dec[1] > 1.5 * coupled[1]
+    assert abs(dec[0] - coupled[0]) < 2e-5
+    assert np.allclose(sign, coupled, rtol=5e-3)
+
+
+@pytest.mark.slow
+def test_abb_counterpart_tracks_as_well_without_observers():
+    # Measured: ABB (no observers, unsaturated plant) 4.94e-3 / 1.197e-2 rad, a little better
+    # than FADI's 5.30e-3 / 1.244e-2 under these mild disturbances (docs/MIMO.md says so).
+    r = _run(**{"plant.kind": "analytic", "controller.kind": "abb"})
+    rms = _rms(r)
+    assert r.meta["status"] == "ok" and r.z.shape[1] == 0
+    assert rms[0] < 6e-3 and rms[1] < 1.4e-2
+
+
+@pytest.mark.slow
+def test_payload_mismatch_is_estimated_and_tracked():
+    # 0.5 kg against the model's 0.1 kg: measured 5.57e-3 / 3.68e-2 rad (coupled), joint 2's
+    # error three times the matched run's, still tracking
+    r = _run(str(ROOT / "scenarios" / "two_link_payload_mismatch.toml"),
+             **{"plant.kind": "analytic"})
+    assert r.meta["status"] == "ok"
+    rms = _rms(r)
+    assert rms[0] < 7e-3 and rms[1] < 5e-2
+
+
+@pytest.mark.slow
+def test_references_beyond_the_limits_lose_the_arm():
+    # Honest: with references that need 15.8 V and 14.4 V of a 12 V supply, omega keeps the
+    # applied input within M but the arm is lost (measured RMS 7.0 and 4.4 rad: it swings
+    # over), the raw inputs at the limit 99.5 % and 95 % of the time.
+    r = _run(str(ROOT / "scenarios" / "two_link_saturating.toml"), **{"plant.kind": "analytic"})
+    assert r.meta["status"] == "ok"
+    assert np.all(np.abs(r.u_applied) <= 12.0 + 1e-12)
+    assert np.all(_rms(r) > 1.0)
+    assert np.mean(np.abs(r.u[:, 0]) >= 12.0) > 0.9
+
+
+def test_python_path_is_the_compiled_loop_on_mujoco():
+    # the same generated functions uncompiled: bit-identical (measured 0.0)
+    over = {"horizon": 0.02, "plant.kind": "mujoco"}
+    a = fadi_mj.run(TRACK, over, kernel="python")
+    b = fadi_mj.run(TRACK, over)
+    assert a.meta["kernel"] == "python" and b.meta["kernel"] == "compiled"
+    assert np.array_equal(a.x, b.x) and np.array_equal(a.u, b.u)
+
+
+@pytest.mark.parametrize("over,match", [
+    ({"reference.y": "0.5*sin(t)"}, r"reference\.y: expected a list of 2 expressions"),
+    ({"initial.u": [0.0, 1.0, 2.0]}, r"initial\.u: expected 2 entries"),
+    ({"initial.alpha": [0.0, 0.0]}, r"initial\.alpha: expected 4 entries"),
+    ({"controller.reading": "virtual"}, r"coupling: 'jacobian' needs the 'measured' reading"),
+    ({"system.nominal": "rigid"}, r"system\.nominal: 'rigid' is not one of"),
+    ({"plant.constants": {"mp": -1.0}}, r"plant\.constants\.mp: must be > 0"),
+])
+def test_bad_two_link_input_is_one_line_naming_the_key(over, match):
+    with pytest.raises(ScenarioError, match=match):
+        fadi_mj.load(TRACK, over)
