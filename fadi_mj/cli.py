@@ -1,6 +1,7 @@
 """The ``fadi-mj`` command line: run, compare, sweep, list, validate and show scenarios.
 
-Exit codes: 0 success; 2 bad input (scenario, option or file); 3 the run diverged (partial
+Exit codes: 0 success; 2 bad input (scenario, option or file) or results that cannot be
+written (disk full); 3 the run diverged (partial
 results written); 4 the run raised an error (partial results and the traceback written);
 130 interrupted by SIGINT, 143 by SIGTERM (partial results written); 1 internal error.
 """
@@ -8,6 +9,7 @@ results written); 4 the run raised an error (partial results and the traceback w
 from __future__ import annotations
 
 import argparse
+import errno
 import json
 import signal
 import sys
@@ -24,13 +26,16 @@ DEFAULT_SCENARIO = "arm_as_printed"
 EPILOG = """exit codes:
   0    success
   1    internal error (a bug: please report it)
-  2    bad input: scenario file, key, value or option (one line names the key)
+  2    bad input: scenario file, key, value or option (one line names the key); or
+       a result file that cannot be written (disk full, I/O error): nothing is left
   3    the run diverged: partial results up to the divergence are written
   4    the run raised an error (e.g. in a user's system function): partial results are
        written, the traceback is in DIR/summary.json
   130  interrupted by Ctrl-C (SIGINT): partial results are written; a second Ctrl-C aborts
        at once, without them
   143  terminated by SIGTERM: partial results are written
+  (a signal while the files are written is held until they are complete: 130/143 with
+  every step and status ok)
 """
 
 
@@ -332,14 +337,25 @@ def cmd_run(args: argparse.Namespace) -> int:
     print(f"fadi-mj run: {sc.name} | plant {sc.plant.kind} | controller "
           f"{sc.controller.kind} ({sc.controller.reading}) | horizon {sc.horizon:g} s, "
           f"dt {sc.dt:g} s", flush=True)
+    from .simulation import OutputError
+
     prog = _Progress(not args.no_progress)
     try:
-        with _signals_interrupt():
+        with _signals_interrupt() as signals:
             out_info = run_to_files(sc, out, record=not args.no_record, spawn=spawn,
                                     connect=url, progress=prog, warn=_warn,
                                     recording_path=args.save)
+    except OutputError as exc:  # disk full, I/O error: no result set is left half-made
+        raise InputError(f"cannot write {exc.path}: {exc.reason} (errno "
+                         f"{errno.errorcode.get(exc.errno, exc.errno)}); no results written, "
+                         f"temporaries removed") from None
     except ValueError as exc:  # the plant could not be built (model file, options)
         raise InputError(str(exc)) from None
+    except KeyboardInterrupt:  # before the loop was set up: nothing was written
+        prog.close()
+        print(f"fadi-mj: interrupted ({_LAST_SIGNAL[0]}) before the run started; nothing "
+              f"written", file=sys.stderr)
+        return EXIT_TERMINATED if _LAST_SIGNAL[0] == "SIGTERM" else EXIT_INTERRUPTED
     finally:
         prog.close()
     meta, summary = out_info["meta"], out_info["summary"]
@@ -362,6 +378,11 @@ def cmd_run(args: argparse.Namespace) -> int:
         print(f"fadi-mj: {meta['message']} ({_LAST_SIGNAL[0]}); partial results written",
               file=sys.stderr)
         return EXIT_TERMINATED if _LAST_SIGNAL[0] == "SIGTERM" else EXIT_INTERRUPTED
+    late = signals.received
+    if late is not None:  # it came once every step was computed: held till written
+        print(f"fadi-mj: {late} arrived while the results were written; they were "
+              f"finished first (every step written, status ok)", file=sys.stderr)
+        return EXIT_TERMINATED if late == "SIGTERM" else EXIT_INTERRUPTED
     return EXIT_OK
 
 
@@ -372,21 +393,31 @@ class _signals_interrupt:
     """During a run: SIGINT and SIGTERM end it like Ctrl-C (partial results are written);
     the first signal restores the default handlers, so a second one aborts at once."""
 
-    def __enter__(self) -> None:
+    def __enter__(self) -> _signals_interrupt:
+        from .simulation import STOP
+
+        self.received: str | None = None
         self._old = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)}
+        STOP.clear()
 
         def handler(signum: int, frame: Any) -> None:
             _LAST_SIGNAL[0] = signal.Signals(signum).name
+            STOP.set(_LAST_SIGNAL[0])  # seen by the run even if a library swallows the raise
             signal.signal(signal.SIGINT, signal.SIG_DFL)
             signal.signal(signal.SIGTERM, signal.SIG_DFL)
             raise KeyboardInterrupt
 
         for sig in self._old:
             signal.signal(sig, handler)
+        return self
 
     def __exit__(self, *exc: Any) -> None:
+        from .simulation import STOP
+
         for sig, old in self._old.items():
             signal.signal(sig, old)
+        self.received = STOP.signal  # the run's, not a later one's in this process
+        STOP.clear()
 
 
 def cmd_list(args: argparse.Namespace) -> int:

@@ -27,6 +27,8 @@ from .results import (
 )
 
 _BLOCK = 1 << 20  # bytes copied at a time when the npz is assembled
+#: Name prefix of the folder of a run's part files (``.trajectory-parts-<pid>-<random>``).
+PARTS_PREFIX = ".trajectory-parts-"
 
 
 def _umask() -> int:
@@ -76,8 +78,17 @@ class NpzSink:
         self.rows = 0
 
     def open(self, meta: dict[str, Any]) -> None:
+        from .simulation import widths
+
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._dir = tempfile.mkdtemp(dir=self.path.parent, prefix=".trajectory-parts-")
+        self._dir = tempfile.mkdtemp(dir=self.path.parent, prefix=f"{PARTS_PREFIX}{os.getpid()}-")
+        # Every array from the start, so a run stopped before its first chunk still has them
+        # all (with 0 rows).
+        cols = dict(widths(meta), d_hat=meta["n"])
+        cols.update({f"extra_{k}": len(v) for k, v in meta.get("extra_labels", {}).items()})
+        for name, c in cols.items():
+            fh = open(os.path.join(self._dir, name), "wb")  # noqa: SIM115 - kept open
+            self._parts[name] = (fh, c)
 
     def write(self, chunk: SimulationResult, start: int) -> None:
         for name, arr in _columns(chunk).items():
@@ -86,6 +97,17 @@ class NpzSink:
                 self._parts[name] = (fh, arr.shape[1])
             self._parts[name][0].write(np.ascontiguousarray(arr, dtype="<f8").tobytes())
         self.rows = start + chunk.t.shape[0]
+
+    def abort(self) -> None:
+        """Remove the part files (a run that cannot finish its files leaves no temporaries)."""
+        for fh, _ in self._parts.values():
+            try:
+                fh.close()
+            except OSError:  # the disk that failed the writes may fail the flush too
+                pass
+        if self._dir:
+            shutil.rmtree(self._dir, ignore_errors=True)
+            self._dir = None
 
     def close(self, meta: dict[str, Any]) -> None:
         labels, units = column_labels(meta), column_units(meta)
@@ -132,6 +154,8 @@ class SummarySink:
         self._acc: MetricsAccumulator | None = None
 
     def open(self, meta: dict[str, Any]) -> None:
+        if self.path is not None:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
         self._acc = MetricsAccumulator(meta["n"], float(meta["M"]),
                                        bound=float(meta.get("divergence_bound", 1e6)))
 

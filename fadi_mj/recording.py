@@ -530,6 +530,11 @@ class RecordingSink:
         # the time this sink took from the run, not the run's duration
         self.info["write_time_s"] = self.busy_s + time.perf_counter() - t0
 
+    def abort(self) -> None:
+        """Drop the temporary recording (the run's files could not be finished)."""
+        if getattr(self, "recording", None) is not None:
+            self.recording.abort()
+
 
 def write_recording(runs: Mapping[str, SimulationResult], path: Path, scenario_toml: str,
                     spawn: bool = False, connect: str | None = None,

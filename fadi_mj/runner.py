@@ -11,7 +11,10 @@ from .outputs import NpzSink, SummarySink
 from .plants.base import Plant
 from .results import SimulationResult
 from .scenario import Scenario
-from .simulation import MemorySink, run_loop
+from .simulation import MemorySink, OutputError, run_loop
+
+#: The files of one run's result set in its folder.
+RESULT_FILES = ("trajectory.npz", "summary.json", "recording.rrd")
 
 
 def output_folder(out: Path, overwrite: bool = False, flag: str = "") -> Path:
@@ -112,9 +115,12 @@ def run_to_files(sc: Scenario, out: Path, plant_kind: str | None = None, record:
         None).
     """
     plant, ctrl, meta = _prepare(sc, plant_kind)
-    out.mkdir(parents=True, exist_ok=True)
+    out = Path(out)
+    # The trajectory closes before the summary, so the summary (then the recording, which
+    # carries it) is written only once the arrays it describes are complete.
+    npz = NpzSink(out / "trajectory.npz")
     summary = SummarySink(out / "summary.json")
-    sinks: list[Any] = [summary, NpzSink(out / "trajectory.npz")]
+    sinks: list[Any] = [npz, summary]
     mem = MemorySink() if keep else None
     if mem is not None:
         sinks.append(mem)
@@ -126,6 +132,16 @@ def run_to_files(sc: Scenario, out: Path, plant_kind: str | None = None, record:
                             sc.toml(), summary, rate=sc.output.record_rate, spawn=spawn,
                             connect=connect, warn=warn)
         sinks.append(rec)
-    final = _loop(sc, plant, ctrl, sinks, meta, progress, kernel)
+    try:
+        final = _loop(sc, plant, ctrl, sinks, meta, progress, kernel)
+    except OutputError:
+        # No mixed or lying result set: none of this run's files stays (nor an older run's
+        # under the same names, which the folder would otherwise pair with them).
+        for name in RESULT_FILES:
+            if name != "recording.rrd" or recording_path is None:
+                (out / name).unlink(missing_ok=True)
+        raise
+    if not record and recording_path is None:
+        (out / "recording.rrd").unlink(missing_ok=True)  # an older run's, not this one's
     return {"meta": final, "summary": summary.summary, "recording": rec.info if rec else {},
             "result": mem.result() if mem is not None else None}

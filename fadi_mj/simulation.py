@@ -286,17 +286,35 @@ def run_loop(
     See :func:`simulate` for the parameters and the discretization.
     """
     meta = run_meta(plant, controller, horizon, dt, meta)
-    loop = Loop(plant, controller, reference, meta, divergence_bound, chunk_rows, kernel_mode)
-    N = loop.N
-    for sink in sinks:
-        sink.open(meta)
     status, message = "ok", ""
+    loop: Loop | None = None
+    wall0 = time.perf_counter()
+    try:  # compiling (or loading) the loop may take seconds: an interrupt keeps an empty set
+        loop = Loop(plant, controller, reference, meta, divergence_bound, chunk_rows,
+                    kernel_mode)
+        STOP.check()
+    except KeyboardInterrupt:
+        status, message = "interrupted", "interrupted before the first step (at t = 0 s)"
+    opened: list[Sink] = []
+    try:
+        with deferred_signals():  # every sink opens, or none is left half-open
+            for sink in sinks:
+                try:
+                    sink.open(meta)
+                except OSError as exc:
+                    raise OutputError(_sink_path(sink), exc) from None
+                opened.append(sink)
+    except KeyboardInterrupt:  # held while they opened: they all are
+        status, message = "interrupted", "interrupted before the first step (at t = 0 s)"
+    except BaseException:
+        _abort(opened)
+        raise
     start = 0  # first row of the buffer
     rows = 0  # rows of the current chunk
     k = 0
-    wall0 = time.perf_counter()
     try:
-        while True:
+        while loop is not None and status == "ok":
+            N = loop.N
             k1 = min(k + loop.buf.shape[0], N + 1)
             rows, st = loop.run(k, k1)
             if st == ST_DIVERGED:
@@ -314,24 +332,96 @@ def run_loop(
                 rows = 0
                 loop.info[INFO_ROWS] = 0  # a signal delivered at the block's end loses nothing
             k = k1
+            STOP.check()  # an interrupt that library code swallowed still stops the run
             if progress is not None:
                 progress(k, N)
     except KeyboardInterrupt:
-        rows = int(loop.info[INFO_ROWS])
+        rows = int(loop.info[INFO_ROWS]) if loop is not None else 0
         status, message = "interrupted", f"interrupted at t = {(start + rows) * dt:.6g} s"
+    except OutputError:
+        _abort(sinks)
+        raise
     except Exception as exc:  # a user's function raised: keep what was computed
-        rows = int(loop.info[INFO_ROWS])
+        rows = int(loop.info[INFO_ROWS]) if loop is not None else 0
         status = "failed"
         message = (f"the run raised {type(exc).__name__} at t = {(start + rows) * dt:.6g} s: "
                    f"{exc}")
         meta["traceback"] = traceback.format_exc()
-    meta = dict(meta, status=status, message=message, kernel="compiled" if loop.compiled
-                else "python", kernel_note=loop.note,
+    meta = dict(meta, status=status, message=message,
+                kernel=None if loop is None else "compiled" if loop.compiled else "python",
+                kernel_note="" if loop is None else loop.note,
                 wall_time_s=time.perf_counter() - wall0, rows_written=start + rows)
-    _flush(sinks, loop, rows, start)
-    for sink in sinks:
-        sink.close(meta)
+    # Every computed step goes to every sink, whatever signal lands now: the signal is held
+    # until the files are complete (then :attr:`STOP` says it came, for the exit code).
+    try:
+        with deferred_signals():
+            try:
+                if loop is not None:
+                    _flush(sinks, loop, rows, start)
+                for i, sink in enumerate(sinks):
+                    try:
+                        sink.close(meta)
+                    except OSError as exc:
+                        _abort(sinks[i + 1:])
+                        raise OutputError(_sink_path(sink), exc) from None
+            except OutputError:
+                _abort(sinks)
+                raise
+    except KeyboardInterrupt:  # the held signal, delivered once every file was written
+        pass
     return meta
+
+
+class OutputError(OSError):
+    """A result file could not be written (disk full, I/O error, no permission).
+
+    ``path`` is the file; ``reason`` the system's words (``strerror``). The run's
+    temporaries are removed before this is raised.
+    """
+
+    def __init__(self, path: Any, exc: OSError) -> None:
+        super().__init__(exc.errno, exc.strerror or str(exc), str(path) if path else None)
+        self.path = path
+        self.reason = exc.strerror or str(exc)
+
+
+def _sink_path(sink: Any) -> Any:
+    return getattr(sink, "path", None) or type(sink).__name__
+
+
+def _abort(sinks: Sequence[Any]) -> None:
+    """Drop the temporaries of sinks that will not be closed (their ``abort``, if any)."""
+    for sink in sinks:
+        abort = getattr(sink, "abort", None)
+        if abort is not None:
+            try:
+                abort()
+            except Exception:  # cleaning up after a failure: the first error is the one told
+                pass
+
+
+class _Stop:
+    """Which signal asked the run to stop (``None``: none). The command line's handler sets
+    it as well as raising ``KeyboardInterrupt``, so an interrupt that a library swallowed
+    while the loop was compiled still ends the run at its next chunk."""
+
+    def __init__(self) -> None:
+        self.signal: str | None = None
+
+    def set(self, name: str) -> None:
+        self.signal = name
+
+    def clear(self) -> None:
+        self.signal = None
+
+    def check(self) -> None:
+        """Raise ``KeyboardInterrupt`` if a stop was asked for."""
+        if self.signal is not None:
+            raise KeyboardInterrupt
+
+
+#: The stop request of the running process (see :class:`_Stop`).
+STOP = _Stop()
 
 
 class deferred_signals:
@@ -339,7 +429,8 @@ class deferred_signals:
 
     A signal that lands here is delivered (to the handler that was installed) when the block
     ends, so an interrupt never leaves one sink with a chunk that another lacks. Outside the
-    main thread signals cannot be caught, and this does nothing.
+    main thread signals cannot be caught, and this does nothing. The handlers are put back
+    whatever happens, also when a signal lands while they are swapped.
     """
 
     SIGNALS = (signal.SIGINT, signal.SIGTERM)
@@ -348,13 +439,25 @@ class deferred_signals:
         self.pending: list[int] = []
         self.old: dict[int, Any] = {}
         if threading.current_thread() is threading.main_thread():
-            for sig in self.SIGNALS:
-                self.old[sig] = signal.signal(sig, lambda s, f: self.pending.append(s))
+            try:
+                for sig in self.SIGNALS:
+                    self.old[sig] = signal.getsignal(sig)
+                    signal.signal(sig, lambda s, f: self.pending.append(s))
+            except BaseException:  # a signal between the two swaps: undo them
+                self._restore()
+                raise
         return self
 
+    def _restore(self, sigs: tuple[int, ...] | None = None) -> None:
+        sigs = tuple(self.old) if sigs is None else sigs
+        if sigs:
+            try:
+                signal.signal(sigs[0], self.old[sigs[0]])
+            finally:  # the others too, even if a signal lands in between
+                self._restore(sigs[1:])
+
     def __exit__(self, *exc: Any) -> None:
-        for sig, old in self.old.items():
-            signal.signal(sig, old)
+        self._restore()
         if self.pending and exc[0] is None:
             signal.raise_signal(self.pending[0])  # runs the restored handler now
 
@@ -364,7 +467,10 @@ def _flush(sinks: Sequence[Sink], loop: Loop, rows: int, start: int) -> None:
         return
     chunk = loop.chunk(rows)
     for sink in sinks:
-        sink.write(chunk, start)
+        try:
+            sink.write(chunk, start)
+        except OSError as exc:
+            raise OutputError(_sink_path(sink), exc) from None
 
 
 def simulate(

@@ -1,0 +1,289 @@
+"""Fault injection: signals at every moment of a run, full disks, failing writes, two runs on
+one folder. Each test asserts what is on disk afterwards (issue 17)."""
+
+from __future__ import annotations
+
+import errno
+import json
+import os
+import signal
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fadi_mj import cli, outputs, runner, simulation
+from fadi_mj.outputs import NpzSink, SummarySink
+
+#: 0.05 s of the numerical example at dt = 1e-5: 5000 steps, 5001 samples (a second at most).
+SHORT = ["--set", "horizon=0.05"]
+SHORT_ROWS = 5001
+
+
+def _run(out: Path, *extra: str) -> int:
+    return cli.main(["run", "numerical", *SHORT, "--no-progress", "--no-record",
+                     "--out", str(out), *extra])
+
+
+def _summary(out: Path) -> dict:
+    return json.loads((out / "summary.json").read_text())
+
+
+def _arrays(out: Path) -> dict[str, np.ndarray]:
+    with np.load(out / "trajectory.npz") as f:
+        return {k: f[k] for k in f.files}
+
+
+def _hidden(out: Path) -> list[str]:
+    return [f for f in os.listdir(out) if f.startswith(".")] if out.exists() else []
+
+
+def _signal_self(sig: int) -> None:
+    os.kill(os.getpid(), sig)  # delivered to this (the main) thread at its next bytecode
+
+
+# ------------------------------------------------------------------- signals (items 1, 6) ----
+@pytest.mark.parametrize("where", ["npz", "summary"])
+def test_sigterm_while_the_files_are_written_keeps_them_whole(tmp_path, monkeypatch, capsys,
+                                                             where):
+    # A SIGTERM while trajectory.npz (or summary.json) is assembled: held until every file is
+    # complete, then exit 143; the summary matches the arrays and says every step is there.
+    sink = NpzSink if where == "npz" else SummarySink
+    orig = sink.close
+
+    def close(self, meta):
+        _signal_self(signal.SIGTERM)
+        orig(self, meta)
+
+    monkeypatch.setattr(sink, "close", close)
+    out = tmp_path / "o"
+    assert _run(out) == 143
+    err = capsys.readouterr().err
+    assert "SIGTERM arrived while the results were written" in err
+    s, a = _summary(out), _arrays(out)
+    assert s["status"] == "ok" and s["steps"] == SHORT_ROWS - 1
+    assert a["t"].shape[0] == a["x"].shape[0] == SHORT_ROWS
+    assert not _hidden(out)
+
+
+def test_sigint_in_the_last_flush_keeps_every_step(tmp_path, monkeypatch, capsys):
+    # The flush of the last (partial) chunk: the signal waits for it; nothing is dropped.
+    orig = NpzSink.write
+
+    def write(self, chunk, start):
+        _signal_self(signal.SIGINT)
+        orig(self, chunk, start)
+
+    monkeypatch.setattr(NpzSink, "write", write)
+    out = tmp_path / "o"
+    assert _run(out) == 130
+    s, a = _summary(out), _arrays(out)
+    assert a["t"].shape[0] == s["steps"] + 1 == SHORT_ROWS
+    assert not _hidden(out)
+
+
+def test_sigterm_while_the_loop_is_compiled_gives_an_empty_consistent_set(tmp_path,
+                                                                          monkeypatch):
+    # Before the first step (the loop being compiled or loaded): exit 143 and a result set of
+    # every array with 0 rows, and a summary saying so.
+    orig = simulation.Loop.__init__
+
+    def init(self, *a, **kw):
+        _signal_self(signal.SIGTERM)
+        orig(self, *a, **kw)
+
+    monkeypatch.setattr(simulation.Loop, "__init__", init)
+    out = tmp_path / "o"
+    assert _run(out) == 143
+    s, a = _summary(out), _arrays(out)
+    assert s["status"] == "interrupted" and s["steps"] == 0
+    for name in ("t", "x", "u", "z", "d_hat"):
+        assert a[name].shape[0] == 0, name
+    assert a["x"].shape == (0, 2)  # the numerical example has 2 states
+    assert not _hidden(out)
+
+
+def test_an_interrupt_swallowed_by_library_code_still_stops_the_run(tmp_path, monkeypatch):
+    # What made a SIGINT in the first second of a run vanish: code that catches
+    # KeyboardInterrupt while the compiled loop loads. The handler also sets STOP, which the
+    # loop checks: the run stops (130), it does not complete with exit 0.
+    orig = simulation.Loop.__init__
+
+    def init(self, *a, **kw):
+        try:
+            _signal_self(signal.SIGINT)
+            for _ in range(1000):  # the handler runs within these bytecodes
+                pass
+        except KeyboardInterrupt:
+            pass  # swallowed
+        orig(self, *a, **kw)
+
+    monkeypatch.setattr(simulation.Loop, "__init__", init)
+    out = tmp_path / "o"
+    assert _run(out) == 130
+    s = _summary(out)
+    assert s["status"] == "interrupted"
+    assert _arrays(out)["t"].shape[0] == s["steps"] == 0
+
+
+def test_sigterm_before_the_run_is_set_up_writes_nothing(tmp_path, monkeypatch, capsys):
+    orig = runner._prepare
+
+    def prepare(*a, **kw):
+        _signal_self(signal.SIGTERM)
+        return orig(*a, **kw)
+
+    monkeypatch.setattr(runner, "_prepare", prepare)
+    out = tmp_path / "o"
+    assert _run(out) == 143
+    assert "before the run started; nothing written" in capsys.readouterr().err
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("kernel", ["compiled", "python"])
+def test_an_interrupt_after_a_chunk_keeps_the_whole_chunk(tmp_path, monkeypatch, kernel):
+    # A signal that lands during a chunk is seen when the chunk returns (compiled code cannot
+    # be interrupted): every one of its rows is kept, none of the 65,535 is dropped.
+    orig = simulation.Loop.run
+
+    def run(self, k0, k1):
+        r = orig(self, k0, k1)
+        if k0 == 0:
+            _signal_self(signal.SIGINT)
+        return r
+
+    monkeypatch.setattr(simulation.Loop, "run", run)
+    out = tmp_path / "o"
+    # 1 s at 1e-5: 100,001 rows, so the first chunk is a full one of CHUNK_ROWS
+    code = cli.main(["run", "numerical", "--set", "horizon=1", "--set",
+                     f"output.kernel={kernel}", "--no-progress", "--no-record",
+                     "--out", str(out)])
+    assert code == 130
+    s, a = _summary(out), _arrays(out)
+    assert s["status"] == "interrupted"
+    assert a["t"].shape[0] == s["steps"] + 1 == simulation.CHUNK_ROWS
+    assert a["t"][-1, 0] == pytest.approx((simulation.CHUNK_ROWS - 1) * 1e-5)
+
+
+def test_deferred_signals_put_the_handlers_back_when_a_signal_lands_inside():
+    # A SIGTERM between the swaps of SIGINT and SIGTERM must not leave SIGINT held forever
+    # (a Ctrl-C swallowed for the rest of the run).
+    def raising(signum, frame):
+        raise KeyboardInterrupt
+
+    old_int = signal.signal(signal.SIGINT, raising)
+    old_term = signal.signal(signal.SIGTERM, raising)
+    real = signal.signal
+    calls = []
+
+    def swap(sig, handler):
+        calls.append(sig)
+        prev = real(sig, handler)
+        if len(calls) == 1:
+            raise KeyboardInterrupt  # as if SIGTERM's handler ran right after the first swap
+        return prev
+
+    try:
+        signal.signal = swap
+        with pytest.raises(KeyboardInterrupt):
+            with simulation.deferred_signals():
+                pass
+    finally:
+        signal.signal = real
+        assert signal.getsignal(signal.SIGINT) is raising
+        assert signal.getsignal(signal.SIGTERM) is raising
+        real(signal.SIGINT, old_int)
+        real(signal.SIGTERM, old_term)
+
+
+# --------------------------------------------------------------- full disks, EIO (item 3) ----
+def _failing(err: int, after: int = 0):
+    """A write that fails with ``err`` after ``after`` successful calls."""
+    state = {"n": 0}
+
+    def fail(*a, **kw):
+        state["n"] += 1
+        if state["n"] > after:
+            raise OSError(err, os.strerror(err))
+        return None
+
+    return fail, state
+
+
+@pytest.mark.parametrize("err", [errno.ENOSPC, errno.EIO])
+@pytest.mark.parametrize("where", ["parts", "assembly", "summary"])
+def test_a_failing_disk_gives_one_line_and_leaves_nothing(tmp_path, monkeypatch, capsys, err,
+                                                          where):
+    orig_write = NpzSink.write
+    if where == "parts":  # the part files while the run goes
+        def write(self, chunk, start):
+            raise OSError(err, os.strerror(err))
+        monkeypatch.setattr(NpzSink, "write", write)
+    elif where == "assembly":  # the archive's copy of the parts
+        fail, _ = _failing(err)
+        monkeypatch.setattr(outputs.shutil, "copyfileobj", fail)
+    else:  # the summary, once the trajectory is in place
+        orig_atomic = outputs.atomic_write
+
+        def atomic(path, write, mode="wb"):
+            if path.name == "summary.json":
+                def boom(fh):
+                    raise OSError(err, os.strerror(err))
+                return orig_atomic(path, boom, mode)
+            return orig_atomic(path, write, mode)
+        monkeypatch.setattr(outputs, "atomic_write", atomic)
+    del orig_write
+    out = tmp_path / "o"
+    assert _run(out) == 2
+    e = capsys.readouterr().err
+    assert e.count("\n") == 1 and e.startswith("fadi-mj: cannot write ")
+    assert os.strerror(err) in e and "no results written" in e
+    assert not (out / "summary.json").exists() and not (out / "trajectory.npz").exists()
+    assert not _hidden(out)  # no .trajectory-parts-*, no .summary.json.*.tmp
+
+
+def test_a_full_disk_with_overwrite_leaves_no_mixed_set(tmp_path, monkeypatch, capsys):
+    # An older run's summary must not stay beside (or instead of) this run's trajectory.
+    out = tmp_path / "o"
+    assert _run(out) == 0
+    fail, _ = _failing(errno.ENOSPC)
+    monkeypatch.setattr(outputs.shutil, "copyfileobj", fail)
+    assert _run(out, "--overwrite") == 2
+    assert sorted(os.listdir(out)) == []
+
+
+def _consistent(out: Path, full_rows: int) -> None:
+    """Nothing, or a whole result set whose summary matches its arrays."""
+    if not out.exists():
+        return
+    assert not _hidden(out)
+    s, a = _summary(out), _arrays(out)
+    rows = a["t"].shape[0]
+    assert rows == (s["steps"] + 1 if rows else 0) and all(
+        v.shape[0] == rows for k, v in a.items() if k not in ("labels", "units", "meta"))
+    assert s["status"] != "ok" or rows == full_rows
+
+
+@pytest.mark.parametrize("sig,code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+@pytest.mark.parametrize("wait", [0.0, 0.3])
+def test_a_real_signal_in_the_first_second(tmp_path, sig, code, wait):
+    # A real signal to a real process just after it starts (imports, compiled code loading,
+    # the first chunk): never swallowed, never a traceback; nothing or a consistent set.
+    import subprocess
+    import sys
+    import time
+
+    from tests.conftest import ROOT
+
+    out = tmp_path / "o"
+    proc = subprocess.Popen([sys.executable, "-m", "fadi_mj.cli", "run", "numerical", "--set",
+                             "horizon=2", "--no-record", "--no-progress", "--out", str(out)],
+                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+    assert proc.stdout.readline().startswith("fadi-mj run: numerical")
+    time.sleep(wait)
+    proc.send_signal(sig)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == code, err
+    assert "Traceback" not in err
+    _consistent(out, 200_001)  # 2 s at dt = 1e-5, both ends
