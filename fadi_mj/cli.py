@@ -269,10 +269,27 @@ def print_summary(summary: dict[str, Any], unit_u: str, unit_y: str) -> None:
         print(f"  {name:<{w}}  {_fmt(val):>14} {unit}")
 
 
-def _output_folder(out: Path, overwrite: bool) -> Path:
-    """``out`` if it may be written: absent, empty, or ``--overwrite`` given."""
-    from .runner import output_folder
+_HELD: list[Any] = []  # the output folders' locks this process holds (released by main)
 
+
+def _output_folder(out: Path, overwrite: bool) -> Path:
+    """``out`` if it may be written: absent, empty, or ``--overwrite`` given; locked for this
+    run until :func:`main` returns (another run on it at once is refused, exit 2)."""
+    from .runner import FolderLock, output_folder
+
+    try:
+        if out.exists() and not out.is_dir():
+            raise NotADirectoryError(f"--out {out}: exists and is not a folder")
+        lock = FolderLock(out, flag="--out ").acquire()
+    except (FileExistsError, NotADirectoryError, BlockingIOError) as exc:
+        raise InputError(str(exc)) from None
+    except OSError as exc:  # under a file, a dangling link, too long, no permission
+        raise InputError(f"--out {out}: cannot create or lock the folder: "
+                         f"{exc.strerror or exc}") from None
+    _HELD.append(lock)
+    if lock.removed:
+        _warn(f"removed {lock.removed} temporary file(s) left in {out} by an earlier run that "
+              f"was killed")
     try:
         return output_folder(out, overwrite, flag="--out ")
     except (FileExistsError, NotADirectoryError) as exc:
@@ -792,7 +809,11 @@ def main(argv: list[str] | None = None) -> int:
         parser.print_help()
         return EXIT_INPUT
     try:
-        return COMMANDS[args.command](args)
+        try:
+            return COMMANDS[args.command](args)
+        finally:
+            while _HELD:
+                _HELD.pop().release()
     except InputError as exc:
         print(f"fadi-mj: {exc}", file=sys.stderr)
         return EXIT_INPUT

@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+import errno
+import os
+import shutil
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 from ._version import __version__
-from .outputs import NpzSink, SummarySink
+from .outputs import PARTS_PREFIX, NpzSink, SummarySink
 from .plants.base import Plant
 from .results import SimulationResult
 from .scenario import Scenario
@@ -15,6 +18,110 @@ from .simulation import MemorySink, OutputError, run_loop
 
 #: The files of one run's result set in its folder.
 RESULT_FILES = ("trajectory.npz", "summary.json", "recording.rrd")
+
+
+#: The lock file a run holds in its output folder (``flock``-ed; it holds the run's pid).
+LOCK_NAME = ".fadi-mj.lock"
+
+
+def _is_temporary(name: str) -> bool:
+    """A temporary of this package's writers: ``.<file>.<random>.tmp`` (atomic writes,
+    recordings) or ``.trajectory-parts-*`` (the npz's part files)."""
+    return name.startswith(PARTS_PREFIX) or (name.startswith(".") and name.endswith(".tmp"))
+
+
+class FolderLock:
+    """Exclusive use of an output folder by one run: an ``flock`` on ``out/.fadi-mj.lock``.
+
+    The kernel drops the lock when its process dies, however it dies, so the lock file of a
+    killed run never blocks a later one; it is removed when the run ends. While the lock is
+    held no other run writes in the folder, so the temporaries found there are a killed run's:
+    :meth:`acquire` removes them (:attr:`removed` counts them).
+
+    Parameters
+    ----------
+    out : Path
+        The folder, created if absent (and removed again on release if it is still empty).
+    flag : str
+        Prefix of the messages (``"--out "`` on the command line).
+    """
+
+    def __init__(self, out: Path, flag: str = "") -> None:
+        self.out, self.flag = Path(out), flag
+        self.path = self.out / LOCK_NAME
+        self.fd: int | None = None
+        self.created = False
+        self.removed = 0
+
+    def acquire(self) -> FolderLock:
+        """Take the lock; raise ``BlockingIOError`` naming the holder where another run has it.
+
+        Raises
+        ------
+        BlockingIOError
+            Another live run holds the folder.
+        OSError
+            The folder cannot be created or written (under a file, no permission, ...).
+        """
+        import fcntl
+
+        if not self.out.is_dir():
+            self.out.mkdir(parents=True)
+            self.created = True
+        for _ in range(10):  # retried only while other runs remove the file under us
+            fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                holder = os.read(fd, 64).decode(errors="replace").strip() or "?"
+                os.close(fd)
+                raise BlockingIOError(errno.EWOULDBLOCK, f"{self.flag}{self.out}: in use by "
+                                      f"another fadi-mj run (pid {holder}; lock file "
+                                      f"{self.path})") from None
+            try:
+                same = os.fstat(fd).st_ino == os.stat(self.path).st_ino
+            except FileNotFoundError:  # its last holder removed it as we opened it
+                same = False
+            if same:
+                break
+            os.close(fd)
+        else:  # pragma: no cover - ten runs racing for one folder
+            raise BlockingIOError(errno.EWOULDBLOCK, f"{self.flag}{self.out}: in use by "
+                                  f"other fadi-mj runs")
+        os.ftruncate(fd, 0)
+        os.write(fd, f"{os.getpid()}\n".encode())
+        self.fd = fd
+        for entry in os.scandir(self.out):
+            if _is_temporary(entry.name):
+                if entry.is_dir(follow_symlinks=False):
+                    shutil.rmtree(entry.path, ignore_errors=True)
+                else:
+                    os.unlink(entry.path)
+                self.removed += 1
+        return self
+
+    def release(self) -> None:
+        """Remove the lock file and drop the lock (and the folder, if this created it and
+        nothing was written)."""
+        if self.fd is None:
+            return
+        try:
+            os.unlink(self.path)
+        except FileNotFoundError:
+            pass
+        os.close(self.fd)
+        self.fd = None
+        if self.created:
+            try:
+                self.out.rmdir()  # only if empty
+            except OSError:
+                pass
+
+    def __enter__(self) -> FolderLock:
+        return self.acquire()
+
+    def __exit__(self, *exc: Any) -> None:
+        self.release()
 
 
 def output_folder(out: Path, overwrite: bool = False, flag: str = "") -> Path:
@@ -30,7 +137,7 @@ def output_folder(out: Path, overwrite: bool = False, flag: str = "") -> Path:
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise NotADirectoryError(f"{flag}{out}: exists and is not a folder")
-    if out.exists() and any(out.iterdir()) and not overwrite:
+    if out.exists() and any(p.name != LOCK_NAME for p in out.iterdir()) and not overwrite:
         raise FileExistsError(f"{flag}{out}: folder exists and is not empty (use "
                               f"{'--overwrite' if flag else 'overwrite=True'})")
     return out

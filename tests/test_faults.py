@@ -287,3 +287,66 @@ def test_a_real_signal_in_the_first_second(tmp_path, sig, code, wait):
     assert proc.returncode == code, err
     assert "Traceback" not in err
     _consistent(out, 200_001)  # 2 s at dt = 1e-5, both ends
+
+
+# ------------------------------------------------------------ one folder, one run (item 4) ----
+def test_a_second_run_on_a_locked_folder_is_refused(tmp_path, capsys):
+    from fadi_mj.runner import LOCK_NAME, FolderLock
+
+    out = tmp_path / "o"
+    with FolderLock(out):  # as another live run would hold it
+        assert _run(out) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and "in use by another fadi-mj run" in err
+        assert f"pid {os.getpid()}" in err
+        assert os.listdir(out) == [LOCK_NAME]  # nothing of the refused run
+        assert _run(out, "--overwrite") == 2  # --overwrite does not break a live lock
+    assert not out.exists()  # the holder created the folder and wrote nothing: removed
+    assert _run(out) == 0
+    assert sorted(os.listdir(out)) == ["summary.json", "trajectory.npz"]  # lock removed
+
+
+def test_two_real_runs_on_one_folder_one_wins(tmp_path):
+    # Two processes started at once on one --out: exactly one runs (0), the other is refused
+    # (2) and the folder holds one run's whole set.
+    import subprocess
+    import sys
+
+    from tests.conftest import ROOT
+
+    out = tmp_path / "o"
+    cmd = [sys.executable, "-m", "fadi_mj.cli", "run", "numerical", "--set", "horizon=0.3",
+           "--no-record", "--no-progress", "--overwrite", "--out", str(out)]
+    procs = [subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                              text=True) for _ in range(2)]
+    results = [(p.wait(timeout=120), p.stderr.read()) for p in procs]
+    for p in procs:
+        p.stdout.close()
+        p.stderr.close()
+    codes = sorted(c for c, _ in results)
+    if codes == [0, 0]:  # one finished before the other took the lock: a legal serial order
+        pytest.skip("the runs did not overlap on this machine")
+    assert codes == [0, 2], results
+    assert "in use by another fadi-mj run" in next(e for c, e in results if c == 2)
+    s, a = _summary(out), _arrays(out)
+    assert s["status"] == "ok" and a["t"].shape[0] == s["steps"] + 1 == 30_001
+
+
+def test_a_lock_left_by_a_killed_run_does_not_block(tmp_path):
+    # A run killed with SIGKILL leaves its lock file (with its pid) and temporaries: the next
+    # run takes the folder (flock died with the process) and removes the temporaries.
+    import subprocess
+    import sys
+
+    from fadi_mj.runner import LOCK_NAME
+
+    out = tmp_path / "o"
+    out.mkdir()
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
+                          capture_output=True, text=True).stdout.strip()
+    (out / LOCK_NAME).write_text(f"{dead}\n")
+    (out / f"{outputs.PARTS_PREFIX}{dead}-abc").mkdir()
+    (out / f"{outputs.PARTS_PREFIX}{dead}-abc" / "x").write_bytes(b"\0" * 64)
+    (out / ".summary.json.x1y2.tmp").write_text("{")
+    assert _run(out) == 0  # not refused as "not empty"
+    assert sorted(os.listdir(out)) == ["summary.json", "trajectory.npz"]
