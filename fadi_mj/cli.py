@@ -687,10 +687,10 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     draws = f" x {sweep.samples} draws, seed {sweep.seed}" if sweep.ranges else ""
     where = (f"dask scheduler {address}" if address else f"dask, {jobs} local workers"
              if dask else f"{jobs} workers")
-    print(f"fadi-mj sweep: {name} | {n_pts} points ({shape} grid{draws}) | {where}",
-          flush=True)
     timing: dict[str, Any] = {}
     try:
+        print(f"fadi-mj sweep: {name} | {n_pts} points ({shape} grid{draws}) | {where}",
+              flush=True)
         if args.timing:  # the baseline: 1 worker, or the local engine for --engine dask
             base_jobs = jobs if dask else 1
             label = f"local, {jobs} workers: " if dask else "1 worker: "
@@ -713,6 +713,12 @@ def cmd_sweep(args: argparse.Namespace) -> int:
             prog.close()
     except SweepError as exc:
         raise InputError(str(exc)) from None
+    except KeyboardInterrupt:  # between the header and the engine: no point has run
+        from .sweeps import SweepResult, columns
+
+        res = SweepResult([], columns([], sweep.keys()), jobs, 0.0, True, args.engine, [])
+        timing = {}
+        args.timing = False
     if args.timing and dask:
         timing.update({
             "engine": "dask", f"wall_local_{jobs}_workers_s": base.wall_time_s,
@@ -796,6 +802,22 @@ def _same_rows(a: list[dict[str, Any]], b: list[dict[str, Any]]) -> bool:
     return [strip(r) for r in a] == [strip(r) for r in b]
 
 
+def _handled_interrupt() -> None:
+    """Tell CPython that no KeyboardInterrupt went unhandled.
+
+    CPython 3.11 marks a KeyboardInterrupt raised inside code run by ``exec`` of a string (as
+    ``dataclasses`` does while a module is imported) as unhandled even when the program
+    catches it, and then ends the process by SIGINT (exit status -2) instead of the code
+    :func:`main` returns. The interrupts are handled here, so the mark is cleared.
+    """
+    try:
+        import ctypes
+
+        ctypes.c_int.in_dll(ctypes.pythonapi, "_Py_UnhandledKeyboardInterrupt").value = 0
+    except (AttributeError, ValueError, OSError):  # another interpreter or version: no mark
+        pass
+
+
 COMMANDS = {"bench": cmd_bench, "compare": cmd_compare, "report": cmd_report, "run": cmd_run,
             "sweep": cmd_sweep, "list": cmd_list, "validate": cmd_validate, "show": cmd_show,
             "keys": cmd_keys}
@@ -808,18 +830,23 @@ def main(argv: list[str] | None = None) -> int:
     if args.command is None:
         parser.print_help()
         return EXIT_INPUT
+    _LAST_SIGNAL[0] = "SIGINT"
     try:
         try:
-            return COMMANDS[args.command](args)
+            # SIGTERM too, from the start: a signal before a run's own handling (loading
+            # the scenario, compiled code) is an interrupt (130/143), not a death by signal
+            with _signals_interrupt():
+                return COMMANDS[args.command](args)
         finally:
             while _HELD:
                 _HELD.pop().release()
+            _handled_interrupt()
     except InputError as exc:
         print(f"fadi-mj: {exc}", file=sys.stderr)
         return EXIT_INPUT
     except KeyboardInterrupt:
-        print("fadi-mj: interrupted", file=sys.stderr)
-        return EXIT_INTERRUPTED
+        print(f"fadi-mj: interrupted ({_LAST_SIGNAL[0]}); nothing written", file=sys.stderr)
+        return EXIT_TERMINATED if _LAST_SIGNAL[0] == "SIGTERM" else EXIT_INTERRUPTED
     except Exception:  # a bug: say so, with the traceback a report needs
         import traceback
 

@@ -350,3 +350,19 @@ def test_a_lock_left_by_a_killed_run_does_not_block(tmp_path):
     (out / ".summary.json.x1y2.tmp").write_text("{")
     assert _run(out) == 0  # not refused as "not empty"
     assert sorted(os.listdir(out)) == ["summary.json", "trajectory.npz"]
+
+
+def test_sigterm_while_the_scenario_loads_is_an_interrupt(tmp_path, monkeypatch, capsys):
+    # Before the run's own handling: still 143 and one line (it was a death by signal).
+    orig = cli._load
+
+    def load(*a, **kw):
+        _signal_self(signal.SIGTERM)
+        return orig(*a, **kw)
+
+    monkeypatch.setattr(cli, "_load", load)
+    out = tmp_path / "o"
+    assert _run(out) == 143
+    err = capsys.readouterr().err
+    assert err == "fadi-mj: interrupted (SIGTERM); nothing written\n"
+    assert not out.exists()
