@@ -296,6 +296,12 @@ def _output_folder(out: Path, overwrite: bool) -> Path:
         raise InputError(str(exc)) from None
 
 
+def _folder_name(name: str) -> str:
+    from .runner import folder_name
+
+    return folder_name(name)
+
+
 def _viewer(p: argparse.ArgumentParser, save: bool = False) -> None:
     """The live-viewer flags, after Rerun's ``script_add_args`` where they map."""
     from .live import DEFAULT_URL
@@ -346,7 +352,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         sets.append(f"controller.reading={args.inversion}")
     spawn, url = _live(args)
     sc = _load(args.scenario, sets, args.trust_code)
-    out = _output_folder(args.out or Path("runs") / sc.name, args.overwrite)
+    out = _output_folder(args.out or Path("runs") / _folder_name(sc.name), args.overwrite)
     if args.save is not None and args.no_record:
         raise InputError("--save: cannot be combined with --no-record")
     from .runner import run_to_files
@@ -571,7 +577,8 @@ def cmd_compare(args: argparse.Namespace) -> int:
     for flag, vals in (("--plants", plants), ("--controllers", ctrls)):
         if vals is not None and not vals:
             raise InputError(f"{flag}: empty")
-    out = _output_folder(args.out or Path("runs") / f"{base.name}-compare", args.overwrite)
+    out = _output_folder(args.out or Path("runs") / f"{_folder_name(base.name)}-compare",
+                         args.overwrite)
     try:
         cmp = compare(base, plants, ctrls, said=print)
     except ValueError as exc:
@@ -592,7 +599,9 @@ def cmd_compare(args: argparse.Namespace) -> int:
               f"max |d u| = {d['u']['max']:.3g}")
     if cmp.analysis.get("summary"):
         print(f"  {cmp.analysis['summary']}")
-    if not args.no_record:
+    if args.no_record:
+        (out / "recording.rrd").unlink(missing_ok=True)  # an older comparison's
+    else:
         from .recording import write_recording
 
         write_recording(cmp.runs, out / "recording.rrd", base.toml(), diffs=differences(cmp),
@@ -675,7 +684,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         raise InputError("--timing compares 1 worker with --jobs J: needs J >= 2 (this "
                          "machine gives " + str(default_jobs()) + " cores)")
     name = sweep.name or Path(sweep.scenario).stem
-    out = _output_folder(args.out or Path("runs") / f"{name}-sweep", args.overwrite)
+    out = _output_folder(args.out or Path("runs") / f"{_folder_name(name)}-sweep", args.overwrite)
     keep = out if args.keep_trajectories else None
     if (out / "points").is_dir() and all(p.name.isdigit() for p in (out / "points").iterdir()):
         # --overwrite: no point folders of an earlier sweep are left beside the new table
@@ -757,11 +766,15 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     png = plot(res, sweep, out / "sweep.png")
     if png:
         files.append(png)
+    else:
+        (out / "sweep.png").unlink(missing_ok=True)  # an older sweep's
     if not args.no_record and res.rows:
         from .recording import write_sweep_recording
 
         write_sweep_recording(out / "sweep.rrd", res.rows, sweep.keys(), PLOTTABLE, spec)
         files.append(out / "sweep.rrd")
+    else:
+        (out / "sweep.rrd").unlink(missing_ok=True)  # an older sweep's, not this one's
     if keep and (out / "points").is_dir():
         files.append(out / "points")
     for line in summary_lines(res, sweep):

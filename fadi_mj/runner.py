@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import errno
 import os
+import re
 import shutil
 from collections.abc import Callable
 from pathlib import Path
@@ -122,6 +123,17 @@ class FolderLock:
 
     def __exit__(self, *exc: Any) -> None:
         self.release()
+
+
+def folder_name(name: str) -> str:
+    """``name`` (a scenario's or sweep's) as one safe folder name under ``runs/``.
+
+    A name is data from a scenario file: an absolute path or ``..`` in it must not put a
+    default output folder elsewhere. Anything but letters, digits, ``.``, ``_`` and ``-``
+    becomes ``_``; leading and trailing dots and underscores go (so ``..`` cannot remain).
+    """
+    safe = re.sub(r"[^A-Za-z0-9._-]+", "_", str(name)).strip("._")
+    return safe[:100] or "run"
 
 
 def output_folder(out: Path, overwrite: bool = False, flag: str = "") -> Path:

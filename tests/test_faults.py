@@ -366,3 +366,35 @@ def test_sigterm_while_the_scenario_loads_is_an_interrupt(tmp_path, monkeypatch,
     err = capsys.readouterr().err
     assert err == "fadi-mj: interrupted (SIGTERM); nothing written\n"
     assert not out.exists()
+
+
+# ------------------------------------------------ what a rerun finds in its folder (item 7) ----
+def test_overwrite_without_a_recording_removes_the_old_one(tmp_path):
+    out = tmp_path / "o"
+    assert cli.main(["run", "numerical", *SHORT, "--no-progress", "--out", str(out)]) == 0
+    assert (out / "recording.rrd").exists()
+    assert _run(out, "--overwrite") == 0  # --no-record
+    assert sorted(os.listdir(out)) == ["summary.json", "trajectory.npz"]
+
+
+@pytest.mark.parametrize("name,folder", [
+    ("/tmp/evil", "tmp_evil"), ("../../evil", "evil"), ("..", "run"), ("a/../b", "a_.._b"),
+    ("ok-name_1.2", "ok-name_1.2"), ("", "run"),
+])
+def test_a_scenario_name_cannot_choose_a_folder_outside_runs(tmp_path, monkeypatch, name,
+                                                             folder):
+    from fadi_mj.runner import folder_name
+    from fadi_mj.scenario import load_raw, to_toml
+
+    assert folder_name(name) == folder
+    work = tmp_path / "a" / "b"
+    work.mkdir(parents=True)
+    raw = load_raw("numerical")
+    raw["name"] = name
+    (work / "s.toml").write_text(to_toml(raw))
+    monkeypatch.chdir(work)
+    code = cli.main(["run", "s.toml", *SHORT, "--no-progress", "--no-record"])
+    assert code == 0
+    assert sorted(os.listdir(work)) == ["runs", "s.toml"]
+    assert os.listdir(work / "runs") == [folder]
+    assert sorted(os.listdir(tmp_path)) == ["a"] and sorted(os.listdir(tmp_path / "a")) == ["b"]
