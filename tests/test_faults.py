@@ -398,3 +398,32 @@ def test_a_scenario_name_cannot_choose_a_folder_outside_runs(tmp_path, monkeypat
     assert sorted(os.listdir(work)) == ["runs", "s.toml"]
     assert os.listdir(work / "runs") == [folder]
     assert sorted(os.listdir(tmp_path)) == ["a"] and sorted(os.listdir(tmp_path / "a")) == ["b"]
+
+
+# ------------------------------------------------------ non-regular scenario files (item 5) ----
+@pytest.mark.parametrize("kind", ["fifo", "device", "big", "extends-device"])
+@pytest.mark.parametrize("command", ["validate", "run", "sweep"])
+def test_a_scenario_that_is_not_a_small_regular_file_is_refused(tmp_path, capsys, kind,
+                                                               command):
+    from fadi_mj.scenario.files import MAX_BYTES
+
+    if kind == "fifo":
+        f = tmp_path / "s.toml"
+        os.mkfifo(f)  # opening it for reading would block until a writer came
+    elif kind == "device":
+        f = Path("/dev/zero")  # endless: reading it whole grows memory without bound
+    elif kind == "big":
+        f = tmp_path / "s.toml"
+        f.write_text("#" * (MAX_BYTES + 1))
+    else:
+        f = tmp_path / "s.toml"
+        f.write_text('extends = "/dev/zero"\n')
+    args = {"validate": ["validate", str(f)],
+            "run": ["run", str(f), "--no-record", "--out", str(tmp_path / "o")],
+            "sweep": ["sweep", str(f), "--grid", "horizon=0.001,0.002", "--out",
+                      str(tmp_path / "o")]}[command]
+    assert cli.main(args) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("fadi-mj: ")
+    assert ("not a regular file" in err) if kind != "big" else ("more than" in err)
+    assert not (tmp_path / "o").exists()

@@ -56,7 +56,11 @@ def resolve_path(name_or_path: str | Path, relative_to: Path | None = None) -> P
 
 def read_text(path: Path, what: str = "scenario file") -> str:
     """The UTF-8 text of a regular file of at most :data:`MAX_BYTES`; every failure a
-    :class:`ScenarioError` of one line."""
+    :class:`ScenarioError` of one line.
+
+    The file is opened without blocking and checked on the open descriptor, so a FIFO or a
+    device put in its place after a check can neither hang the program nor feed it forever.
+    """
     try:
         st = os.stat(path)
     except FileNotFoundError:
@@ -65,16 +69,26 @@ def read_text(path: Path, what: str = "scenario file") -> str:
         raise ScenarioError(f"{path}: cannot read ({exc.strerror})") from None
     if stat.S_ISDIR(st.st_mode):
         raise ScenarioError(f"{path}: is a directory, not a {what}")
-    if not stat.S_ISREG(st.st_mode):
-        raise ScenarioError(f"{path}: not a regular file (a pipe or a device), not a {what}")
-    if st.st_size > MAX_BYTES:
-        raise ScenarioError(f"{path}: {st.st_size:,} bytes, more than a {what} may hold "
-                            f"({MAX_BYTES:,})")
     try:
-        with open(path, "rb") as fh:
+        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | getattr(os, "O_NOCTTY", 0))
+    except OSError as exc:
+        raise ScenarioError(f"{path}: cannot read ({exc.strerror})") from None
+    try:
+        st = os.fstat(fd)
+        if not stat.S_ISREG(st.st_mode):
+            raise ScenarioError(f"{path}: not a regular file (a pipe or a device), not a "
+                                f"{what}")
+        if st.st_size > MAX_BYTES:
+            raise ScenarioError(f"{path}: {st.st_size:,} bytes, more than a {what} may hold "
+                                f"({MAX_BYTES:,})")
+        with os.fdopen(fd, "rb") as fh:
+            fd = -1  # closed by fh
             raw = fh.read(MAX_BYTES + 1)
     except OSError as exc:
         raise ScenarioError(f"{path}: cannot read ({exc.strerror})") from None
+    finally:
+        if fd >= 0:
+            os.close(fd)
     if len(raw) > MAX_BYTES:
         raise ScenarioError(f"{path}: more than a {what} may hold ({MAX_BYTES:,} bytes)")
     try:
