@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import errno
 import json
+import os
 import signal
 import sys
 import time
@@ -21,6 +22,7 @@ from .progress import Progress
 
 EXIT_OK, EXIT_INTERNAL, EXIT_INPUT, EXIT_DIVERGED, EXIT_FAILED = 0, 1, 2, 3, 4
 EXIT_INTERRUPTED, EXIT_TERMINATED = 130, 143  # 128 + SIGINT, 128 + SIGTERM
+EXIT_PIPE = 141  # 128 + SIGPIPE: stdout's reader went away (fadi-mj ... | head)
 DEFAULT_SCENARIO = "arm_as_printed"
 
 EPILOG = """exit codes:
@@ -33,6 +35,7 @@ EPILOG = """exit codes:
        written, the traceback is in DIR/summary.json
   130  interrupted by Ctrl-C (SIGINT): partial results are written; a second Ctrl-C aborts
        at once, without them
+  141  standard output was closed by its reader (e.g. | head): stopped quietly
   143  terminated by SIGTERM: partial results are written
   (a signal while the files are written is held until they are complete: 130/143 with
   every step and status ok)
@@ -279,9 +282,9 @@ def _output_folder(out: Path, overwrite: bool) -> Path:
 
     try:
         if out.exists() and not out.is_dir():
-            raise NotADirectoryError(f"--out {out}: exists and is not a folder")
+            raise InputError(f"--out {out}: exists and is not a folder")
         lock = FolderLock(out, flag="--out ").acquire()
-    except (FileExistsError, NotADirectoryError, BlockingIOError) as exc:
+    except BlockingIOError as exc:  # another run holds it
         raise InputError(str(exc)) from None
     except OSError as exc:  # under a file, a dangling link, too long, no permission
         raise InputError(f"--out {out}: cannot create or lock the folder: "
@@ -695,7 +698,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     shape = " x ".join(str(len(a.values)) for a in sweep.grid) or "1"
     draws = f" x {sweep.samples} draws, seed {sweep.seed}" if sweep.ranges else ""
     where = (f"dask scheduler {address}" if address else f"dask, {jobs} local workers"
-             if dask else f"{jobs} workers")
+             if dask else f"{min(jobs, n_pts)} workers")  # no more workers than points
     timing: dict[str, Any] = {}
     try:
         print(f"fadi-mj sweep: {name} | {n_pts} points ({shape} grid{draws}) | {where}",
@@ -815,6 +818,50 @@ def _same_rows(a: list[dict[str, Any]], b: list[dict[str, Any]]) -> bool:
     return [strip(r) for r in a] == [strip(r) for r in b]
 
 
+#: Failures of the environment (disk, device, permissions), not of the program: an OSError
+#: with one of these is one line and exit 2 instead of a traceback.
+_ENVIRONMENT_ERRORS = {errno.ENOSPC, errno.EIO, errno.EDQUOT, errno.EROFS, errno.EACCES,
+                       errno.EPERM, errno.EFBIG}
+
+
+def _drop_stdout() -> None:
+    """Point stdout at /dev/null, so the interpreter's last flush of what is left in its
+    buffer (to a closed pipe or a full device) does not fail again at exit."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+    except (OSError, ValueError, AttributeError):  # no real stdout (a test's capture)
+        pass
+
+
+class _StdoutError(OSError):
+    """Standard output could not be written (closed pipe, full device)."""
+
+
+class _GuardedStdout:
+    """sys.stdout while a command runs: its write errors become :class:`_StdoutError`, so
+    they are told apart from those of the result files."""
+
+    def __init__(self, stream: Any) -> None:
+        self._stream = stream
+
+    def write(self, text: str) -> int:
+        try:
+            return self._stream.write(text)
+        except OSError as exc:
+            raise _StdoutError(exc.errno, exc.strerror) from None
+
+    def flush(self) -> None:
+        try:
+            self._stream.flush()
+        except OSError as exc:
+            raise _StdoutError(exc.errno, exc.strerror) from None
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._stream, name)
+
+
 def _handled_interrupt() -> None:
     """Tell CPython that no KeyboardInterrupt went unhandled.
 
@@ -844,22 +891,39 @@ def main(argv: list[str] | None = None) -> int:
         parser.print_help()
         return EXIT_INPUT
     _LAST_SIGNAL[0] = "SIGINT"
+    stdout = sys.stdout
+    sys.stdout = _GuardedStdout(stdout)
     try:
         try:
             # SIGTERM too, from the start: a signal before a run's own handling (loading
             # the scenario, compiled code) is an interrupt (130/143), not a death by signal
             with _signals_interrupt():
-                return COMMANDS[args.command](args)
+                code = COMMANDS[args.command](args)
+                sys.stdout.flush()  # a full or closed stdout fails here, not at exit
+                return code
         finally:
             while _HELD:
                 _HELD.pop().release()
             _handled_interrupt()
+            sys.stdout = stdout
     except InputError as exc:
         print(f"fadi-mj: {exc}", file=sys.stderr)
         return EXIT_INPUT
     except KeyboardInterrupt:
         print(f"fadi-mj: interrupted ({_LAST_SIGNAL[0]}); nothing written", file=sys.stderr)
         return EXIT_TERMINATED if _LAST_SIGNAL[0] == "SIGTERM" else EXIT_INTERRUPTED
+    except _StdoutError as exc:
+        _drop_stdout()
+        if exc.errno == errno.EPIPE:  # closed by its reader (| head): stop quietly, as cat
+            return EXIT_PIPE
+        print(f"fadi-mj: cannot write to standard output: {exc.strerror}", file=sys.stderr)
+        return EXIT_INPUT
+    except OSError as exc:
+        if exc.errno not in _ENVIRONMENT_ERRORS:
+            raise
+        print(f"fadi-mj: cannot write {exc.filename or 'the results'}: "
+              f"{exc.strerror or exc}", file=sys.stderr)
+        return EXIT_INPUT
     except Exception:  # a bug: say so, with the traceback a report needs
         import traceback
 

@@ -163,6 +163,9 @@ def parse_grid(spec: str, flag: str = "--grid") -> Axis:
         if not isinstance(n, int) or isinstance(n, bool) or n < 1:
             raise SweepError(f"{flag} {key}: the count in lo:hi:n must be an integer >= 1, "
                              f"got {parts[2]!r}")
+        if n > MAX_POINTS:  # refused before numpy allocates it
+            raise SweepError(f"{flag} {key}: {n:,} values exceed the limit of {MAX_POINTS:,} "
+                             f"points")
         log = len(parts) == 4
         if log and parts[3] != "log":
             raise SweepError(f"{flag} {key}: expected lo:hi:n or lo:hi:n:log, got {text!r}")
@@ -231,6 +234,12 @@ class Sweep:
     name: str = ""
     description: str = ""
     trust_code: bool = False
+    #: What :meth:`check` last passed (its signature), so a sweep is validated once.
+    _checked: str = field(default="", repr=False, compare=False)
+
+    def _signature(self) -> str:
+        return repr((self.scenario, self.grid, self.ranges, self.samples, self.seed,
+                     self.sets, self.metrics, self.trust_code))
 
     def keys(self) -> list[str]:
         """The swept keys, grid axes first."""
@@ -262,11 +271,20 @@ class Sweep:
                  self.trust_code, "domain_modules": mods, **p} for p in self.points()]
 
     def check(self) -> None:
-        """Raise :class:`SweepError` for a sweep that cannot run (before any process starts)."""
+        """Raise :class:`SweepError` for a sweep that cannot run (before any process starts).
+
+        Checking probes every value of every axis on the base scenario (seconds for a
+        1e6-point axis): a sweep unchanged since it last passed is not checked again.
+        """
+        signature = self._signature()
+        if signature == self._checked:
+            return
         keys = self.keys()
         dup = {k for k in keys if keys.count(k) > 1}
         if dup:
             raise SweepError(f"key {sorted(dup)[0]!r} is swept twice")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
+            raise SweepError(f"--seed: expected an integer >= 0, got {self.seed!r}")
         if self.ranges and self.samples < 1:
             raise SweepError("--range needs --samples N (N >= 1 random draws)")
         if self.samples and not self.ranges:
@@ -293,7 +311,8 @@ class Sweep:
             for a in [*self.grid, *self.ranges]:
                 if a.key == SCENARIO_KEY:
                     continue
-                for v in a.values or (a.low, a.high):
+                ends = (int(a.low), int(a.high)) if a.integer else (a.low, a.high)
+                for v in a.values or ends:
                     try:
                         probe = apply_overrides(raw, {a.key: v}, flag="--grid/--range",
                                                 defaults=DEFAULTS)
@@ -305,6 +324,7 @@ class Sweep:
                         raise SweepError(f"{a.key} = {_show(v)}: {exc}") from None
         if any(a.key == SCENARIO_KEY for a in self.ranges):
             raise SweepError("scenario can be a --grid axis only")
+        self._checked = signature
 
     def grid_values(self, key: str) -> tuple[Any, ...]:
         for a in self.grid:

@@ -427,3 +427,111 @@ def test_a_scenario_that_is_not_a_small_regular_file_is_refused(tmp_path, capsys
     assert err.count("\n") == 1 and err.startswith("fadi-mj: ")
     assert ("not a regular file" in err) if kind != "big" else ("more than" in err)
     assert not (tmp_path / "o").exists()
+
+
+# ---------------------------------------------- bad input: one line and exit 2, or right ----
+def _one_line(capsys) -> str:
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("fadi-mj: ") and "Traceback" not in err, err
+    return err
+
+
+@pytest.mark.parametrize("args,words", [
+    (["sweep", "numerical", "--range", "controller.eps=0.01:0.1", "--samples", "2",
+      "--seed", "-1"], "--seed: expected an integer >= 0, got -1"),
+    (["sweep", "numerical", "--grid", "controller.eps=0.01:0.1:100000000000"],
+     "100,000,000,000 values exceed the limit"),
+    (["run", "numerical", "--set", "horizon=0.001", "--set", "plant.dt=0.01", "--no-record"],
+     "horizon = 0.001 s is shorter than one step (plant.dt = 0.01 s)"),
+    (["run", "numerical", "--set", "horizon=1" + "0" * 400], "too large for a floating-point"),
+    (["show", "numerical", "--set", "horizon=0.5\ncontroller.eps=5"], "holds a line break"),
+    (["show", "numerical", "--set", "extends=arm_as_printed"], "--set extends: cannot be"),
+])
+def test_bad_input_is_one_line_and_exit_2(tmp_path, capsys, args, words):
+    out = tmp_path / "o"
+    extra = ["--out", str(out)] if args[0] in ("run", "sweep") else []
+    assert cli.main([*args, *extra]) == 2
+    assert words in _one_line(capsys)
+    assert not out.exists()
+
+
+def test_an_integer_key_swept_with_range_draws_integers(tmp_path, capsys):
+    import csv
+
+    out = tmp_path / "s"
+    code = cli.main(["sweep", "numerical", "--range", "noise.seed=0:100", "--samples", "3",
+                     "--set", "horizon=0.001", "--set", "controller.eps1=0.2", "--jobs", "1",
+                     "--no-record", "--no-progress", "--out", str(out)])
+    assert code == 0, capsys.readouterr().err
+    with open(out / "sweep.csv") as fh:
+        seeds = [row["noise.seed"] for row in csv.DictReader(fh)]
+    assert len(seeds) == 3 and all(s.isdigit() and 0 <= int(s) <= 100 for s in seeds), seeds
+
+
+def test_the_header_says_the_workers_a_sweep_really_uses(tmp_path, capsys):
+    code = cli.main(["sweep", "numerical", "--grid", "controller.eps=0.01,0.02", "--jobs",
+                     "1000", "--set", "horizon=0.001", "--no-record", "--no-progress",
+                     "--out", str(tmp_path / "s")])
+    assert code == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0].endswith("| 2 workers") and "on 2 workers" in lines[-2]
+
+
+def test_a_sweep_is_checked_once(monkeypatch):
+    from fadi_mj import sweeps
+
+    calls = []
+    real = sweeps.check
+    monkeypatch.setattr(sweeps, "check", lambda raw: calls.append(1) or real(raw))
+    sw = sweeps.Sweep("numerical", [sweeps.parse_grid("controller.eps=0.01,0.02,0.03")])
+    sw.check()
+    first = len(calls)
+    assert first == 4  # the base scenario, then each of the 3 values
+    sw.check()  # as run_sweep does after the command line's check
+    assert len(calls) == first
+    sw.grid.append(sweeps.parse_grid("controller.eps1=0.2,0.3"))
+    sw.check()  # changed: checked again
+    assert len(calls) == first + 6  # base, 3 eps values, 2 eps1 values
+
+
+@pytest.mark.parametrize("case", ["under-a-file", "dangling-link", "too-long"])
+def test_an_out_that_cannot_be_created_is_one_line(tmp_path, capsys, case):
+    if case == "under-a-file":
+        (tmp_path / "f").write_text("x")
+        out = tmp_path / "f" / "o"
+    elif case == "dangling-link":
+        out = tmp_path / "link"
+        out.symlink_to(tmp_path / "nowhere" / "o")
+    else:
+        out = tmp_path / ("o" * 300)  # NAME_MAX is 255 bytes on Linux filesystems
+    assert _run(out) == 2
+    assert "--out " in _one_line(capsys)
+
+
+def test_a_closed_stdout_stops_quietly():
+    import subprocess
+    import sys
+
+    from tests.conftest import ROOT
+
+    proc = subprocess.Popen([sys.executable, "-m", "fadi_mj.cli", "keys"], cwd=ROOT,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    proc.stdout.close()  # as `| head -1` does once it has its line
+    err = proc.stderr.read().decode()
+    proc.stderr.close()
+    assert proc.wait(timeout=60) == 141 and err == ""  # 128 + SIGPIPE, like cat or grep
+
+
+def test_a_full_stdout_is_one_line(tmp_path):
+    import subprocess
+    import sys
+
+    from tests.conftest import ROOT
+
+    with open("/dev/full", "w") as full:
+        p = subprocess.run([sys.executable, "-m", "fadi_mj.cli", "run", "numerical", "--set",
+                            "horizon=0.001", "--no-record", "--out", str(tmp_path / "o")],
+                           cwd=ROOT, stdout=full, stderr=subprocess.PIPE, text=True,
+                           timeout=60)
+    assert p.returncode == 2
+    assert p.stderr == "fadi-mj: cannot write to standard output: No space left on device\n"

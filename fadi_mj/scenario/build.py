@@ -333,6 +333,11 @@ def build(raw: Mapping[str, Any], source: str = "", trusted: bool = False) -> Sc
             f"data that may come from anyone, so fadi-mj runs code named in one only with "
             f"--trust-code (Python API: trust_code=True)")
     samples = spec.horizon / spec.plant.dt
+    if round(samples) < 1:  # what the runner would take: round(horizon / dt) steps
+        raise ScenarioError(
+            f"horizon = {spec.horizon:g} s is shorter than one step (plant.dt = "
+            f"{spec.plant.dt:g} s): the run would take 0 steps; lengthen horizon or shorten "
+            f"plant.dt")
     if samples > MAX_SAMPLES:
         raise ScenarioError(
             f"horizon/plant.dt: {samples:.3g} samples exceed the limit of {MAX_SAMPLES:.3g} "
