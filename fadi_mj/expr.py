@@ -55,6 +55,11 @@ def _total(fn: Callable[[float], float]) -> Callable[[float], float]:
 #: Runtime versions of FUNCTIONS: total (NaN outside the domain).
 _RUNTIME = {name: _total(fn) for name, (fn, _) in FUNCTIONS.items()}
 MAX_LENGTH = 2000  # characters; longer text is refused before parsing
+#: Largest time derivative (tree nodes) made for a reference: differentiating can square the
+#: size (the product and chain rules), and numba's compile time and memory grow faster than
+#: the size (measured: 899 nodes, sin nested 40 deep, 15 s and 0.6 GB; 3399 nodes, 80 deep,
+#: over 4 GB), so larger ones are refused instead of exhausting the machine.
+MAX_DERIVATIVE_NODES = 1000
 
 
 class ExpressionError(ValueError):
@@ -139,10 +144,30 @@ class Expression:
         except RecursionError:
             raise ExpressionError(f"{self.text!r} is nested too deeply to differentiate"
                                   ) from None
+        size = _size(d)
+        if size > MAX_DERIVATIVE_NODES:
+            raise ExpressionError(f"{_short(self.text)}: its time derivative has {size:,} "
+                                  f"operations, more than the {MAX_DERIVATIVE_NODES:,} that "
+                                  f"compile in reasonable time and memory; simplify it or "
+                                  f"give the derivative (reference.dy)")
         return Expression(f"d/dt({self.text})", d, self.n_states)
 
     def __str__(self) -> str:
         return self.text
+
+
+def _size(node: Node) -> int:
+    """Nodes of a tree (without recursion: trees may be deep)."""
+    count, todo = 0, [node]
+    while todo:
+        n = todo.pop()
+        count += 1
+        todo.extend(getattr(n, f) for f in ("a", "b") if hasattr(n, f))
+    return count
+
+
+def _short(text: str, n: int = 40) -> str:
+    return repr(text if len(text) <= n else text[:n] + "...")
 
 
 def parse(text: object, n_states: int = 0, key: str = "expression",

@@ -535,3 +535,14 @@ def test_a_full_stdout_is_one_line(tmp_path):
                            timeout=60)
     assert p.returncode == 2
     assert p.stderr == "fadi-mj: cannot write to standard output: No space left on device\n"
+
+
+@pytest.mark.parametrize("y", [
+    "sin(" * 80 + "t" + ")" * 80,  # chain rule: the derivative's size grows as depth^2
+    "*".join(["sin(t)"] * 280),  # product rule: 280 terms of 280 factors
+])
+def test_a_reference_whose_derivative_cannot_compile_is_refused(capsys, y):
+    # Either ran numba out of memory (the kernel killed the process) or for minutes.
+    assert cli.main(["show", "numerical", "--set", f'reference.y="{y}"']) == 2
+    err = _one_line(capsys)
+    assert err.startswith("fadi-mj: reference.y: ") and "its time derivative has" in err

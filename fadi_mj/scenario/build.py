@@ -323,6 +323,14 @@ def _need_len(key: str, v: Sequence[Any], n: int, what: str) -> None:
         raise ScenarioError(f"{key}: expected {n} entries ({what}), got {len(v)}")
 
 
+def _derivative(e: expr.Expression, key: str) -> expr.Expression:
+    """d/dt of ``e``; a failure names ``key``."""
+    try:
+        return e.derivative()
+    except expr.ExpressionError as exc:
+        raise expr.ExpressionError(f"{key}: {exc}") from None
+
+
 def build(raw: Mapping[str, Any], source: str = "", trusted: bool = False) -> Scenario:
     """Check ``raw`` and build its scenario; every failure a :class:`ScenarioError` of one
     line naming the key."""
@@ -360,7 +368,7 @@ def build(raw: Mapping[str, Any], source: str = "", trusted: bool = False) -> Sc
     try:
         y = expr.parse(spec.reference.y, 0, "reference.y")
         dy = (expr.parse(spec.reference.dy, 0, "reference.dy")
-              if spec.reference.dy != "" else y.derivative())
+              if spec.reference.dy != "" else _derivative(y, "reference.y"))
         _need_len("disturbance.d", spec.disturbance.d, n, "d_1..d_n")
         dists = tuple(expr.parse(e, n, f"disturbance.d[{i}]")
                       for i, e in enumerate(spec.disturbance.d))
