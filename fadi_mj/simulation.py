@@ -462,9 +462,24 @@ class deferred_signals:
             signal.raise_signal(self.pending[0])  # runs the restored handler now
 
 
+def canonical_nan(block: np.ndarray) -> None:
+    """Make every NaN of ``block`` the one quiet NaN ``numpy.nan`` (bits 0x7ff8...0), in place.
+
+    The hardware's default NaN (x86: sign bit set) and Python's ``math.nan`` (sign bit clear)
+    differ only in bits nothing reads, but they made the compiled and the Python paths'
+    arrays differ bit for bit (``sin(inf)``). The test is one sum, and the copy runs only
+    for a chunk holding a non-finite number (in practice the last, diverged one).
+    """
+    with np.errstate(all="ignore"):
+        if math.isfinite(float(np.sum(block))):
+            return
+    np.copyto(block, np.nan, where=np.isnan(block))
+
+
 def _flush(sinks: Sequence[Sink], loop: Loop, rows: int, start: int) -> None:
     if rows == 0:
         return
+    canonical_nan(loop.buf[:rows])
     chunk = loop.chunk(rows)
     for sink in sinks:
         try:

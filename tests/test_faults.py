@@ -546,3 +546,21 @@ def test_a_reference_whose_derivative_cannot_compile_is_refused(capsys, y):
     assert cli.main(["show", "numerical", "--set", f'reference.y="{y}"']) == 2
     err = _one_line(capsys)
     assert err.startswith("fadi-mj: reference.y: ") and "its time derivative has" in err
+
+
+# -------------------------------------------------------------- canonical NaN (issue 17) ----
+def test_nan_is_the_same_bits_on_both_kernels():
+    # sin(inf) is NaN with the sign bit set compiled (the x86 default NaN) and clear in
+    # Python: the arrays now match word for word, NaN included.
+    from fadi_mj.runner import run_scenario
+    from fadi_mj.scenario import load
+
+    sets = ["horizon=0.001", 'disturbance.d=["sin(exp(1000 + t))", "0"]']
+    a = run_scenario(load("numerical", sets), kernel="python")
+    b = run_scenario(load("numerical", sets), kernel="compiled")
+    assert a.meta["status"] == b.meta["status"] == "diverged"
+    assert np.isnan(a.d[0, 0])
+    for name, arr in a.arrays().items():
+        np.testing.assert_array_equal(arr.view(np.uint64), b.arrays()[name].view(np.uint64),
+                                      err_msg=name)
+    assert a.d.view(np.uint64)[0, 0] == np.array(np.nan).view(np.uint64)  # 0x7ff8...0
