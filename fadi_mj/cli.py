@@ -589,7 +589,10 @@ def cmd_compare(args: argparse.Namespace) -> int:
                          else str(exc)) from None
     result = cmp.to_json()
     out.mkdir(parents=True, exist_ok=True)
-    (out / "comparison.json").write_text(json.dumps(result, indent=2) + "\n")
+    from .outputs import atomic_write
+
+    text = json.dumps(result, indent=2) + "\n"
+    atomic_write(out / "comparison.json", lambda fh: fh.write(text), mode="w")
     keys = list(cmp.runs)
     w = max(len(k) for k in keys)
     print(f"  {'run':<{w}}  {'status':>9} {'rms error':>10} {'max|u| raw':>11} {'saturated':>9}")

@@ -368,7 +368,8 @@ def run_loop(
                 _abort(sinks)
                 raise
     except KeyboardInterrupt:  # the held signal, delivered once every file was written
-        pass
+        if STOP.signal is None:  # no command line to tell (the Python API): the caller's
+            raise
     return meta
 
 

@@ -564,3 +564,41 @@ def test_nan_is_the_same_bits_on_both_kernels():
         np.testing.assert_array_equal(arr.view(np.uint64), b.arrays()[name].view(np.uint64),
                                       err_msg=name)
     assert a.d.view(np.uint64)[0, 0] == np.array(np.nan).view(np.uint64)  # 0x7ff8...0
+
+
+def test_without_the_command_line_a_held_ctrl_c_still_reaches_the_caller(tmp_path,
+                                                                         monkeypatch):
+    # The Python API: a Ctrl-C while the files are written is held until they are whole,
+    # then raised (it must not be lost: the caller's program asked to stop).
+    from fadi_mj.runner import run_to_files
+    from fadi_mj.scenario import load
+
+    orig = NpzSink.close
+
+    def close(self, meta):
+        _signal_self(signal.SIGINT)
+        orig(self, meta)
+
+    monkeypatch.setattr(NpzSink, "close", close)
+    out = tmp_path / "o"
+    with pytest.raises(KeyboardInterrupt):
+        run_to_files(load("numerical", ["horizon=0.05"]), out, record=False)
+    s, a = _summary(out), _arrays(out)
+    assert s["status"] == "ok" and a["t"].shape[0] == s["steps"] + 1 == SHORT_ROWS
+
+
+@pytest.mark.parametrize("text,words", [
+    ('[sweep]\nscenario = "numerical"\n[sweep.grid]\n"controller.eps" = [0.01]\n[bogus]\n',
+     "bogus: unknown table"),
+    ('[sweep]\nscenario = "numerical"\ngrid = 5\n', "sweep.grid: expected a table"),
+    ('sweep = 3\n', "sweep: expected a table"),
+    ('[sweep]\nscenario = "numerical"\nrange = [1, 2]\n', "sweep.range: expected a table"),
+    ('[sweep]\nscenario = "numerical"\nseed = -1\n[sweep.range]\n"controller.eps" = '
+     '"0.01:0.1"\n', "--seed: expected an integer >= 0"),
+])
+def test_a_sweep_file_with_wrong_tables_is_one_line(tmp_path, capsys, text, words):
+    f = tmp_path / "sw.toml"
+    f.write_text(text)
+    assert cli.main(["sweep", str(f), "--out", str(tmp_path / "o")]) == 2
+    assert words in _one_line(capsys)
+    assert not (tmp_path / "o").exists()
