@@ -1,6 +1,7 @@
 """The ``fadi-mj`` command line: run, compare, sweep, list, validate and show scenarios.
 
-Exit codes: 0 success; 2 bad input (scenario, option or file); 3 the run diverged (partial
+Exit codes: 0 success; 2 bad input (scenario, option or file) or results that cannot be
+written (disk full); 3 the run diverged (partial
 results written); 4 the run raised an error (partial results and the traceback written);
 130 interrupted by SIGINT, 143 by SIGTERM (partial results written); 1 internal error.
 """
@@ -8,7 +9,9 @@ results written); 4 the run raised an error (partial results and the traceback w
 from __future__ import annotations
 
 import argparse
+import errno
 import json
+import os
 import signal
 import sys
 import time
@@ -19,18 +22,23 @@ from .progress import Progress, SweepProgress
 
 EXIT_OK, EXIT_INTERNAL, EXIT_INPUT, EXIT_DIVERGED, EXIT_FAILED = 0, 1, 2, 3, 4
 EXIT_INTERRUPTED, EXIT_TERMINATED = 130, 143  # 128 + SIGINT, 128 + SIGTERM
+EXIT_PIPE = 141  # 128 + SIGPIPE: stdout's reader went away (fadi-mj ... | head)
 DEFAULT_SCENARIO = "arm_as_printed"
 
 EPILOG = """exit codes:
   0    success
   1    internal error (a bug: please report it)
-  2    bad input: scenario file, key, value or option (one line names the key)
+  2    bad input: scenario file, key, value or option (one line names the key); or
+       a result file that cannot be written (disk full, I/O error): nothing is left
   3    the run diverged: partial results up to the divergence are written
   4    the run raised an error (e.g. in a user's system function): partial results are
        written, the traceback is in DIR/summary.json
   130  interrupted by Ctrl-C (SIGINT): partial results are written; a second Ctrl-C aborts
        at once, without them
+  141  standard output was closed by its reader (e.g. | head): stopped quietly
   143  terminated by SIGTERM: partial results are written
+  (a signal while the files are written is held until they are complete: 130/143 with
+  every step and status ok)
 """
 
 
@@ -278,14 +286,37 @@ def print_summary(summary: dict[str, Any], unit_u: Any, unit_y: str) -> None:
         print(f"  {name:<{w}}  {_fmt(val):>14} {unit}")
 
 
-def _output_folder(out: Path, overwrite: bool) -> Path:
-    """``out`` if it may be written: absent, empty, or ``--overwrite`` given."""
-    from .runner import output_folder
+_HELD: list[Any] = []  # the output folders' locks this process holds (released by main)
 
+
+def _output_folder(out: Path, overwrite: bool) -> Path:
+    """``out`` if it may be written: absent, empty, or ``--overwrite`` given; locked for this
+    run until :func:`main` returns (another run on it at once is refused, exit 2)."""
+    from .runner import FolderLock, output_folder
+
+    try:
+        if out.exists() and not out.is_dir():
+            raise InputError(f"--out {out}: exists and is not a folder")
+        lock = FolderLock(out, flag="--out ").acquire()
+    except BlockingIOError as exc:  # another run holds it
+        raise InputError(str(exc)) from None
+    except OSError as exc:  # under a file, a dangling link, too long, no permission
+        raise InputError(f"--out {out}: cannot create or lock the folder: "
+                         f"{exc.strerror or exc}") from None
+    _HELD.append(lock)
+    if lock.removed:
+        _warn(f"removed {lock.removed} temporary file(s) left in {out} by an earlier run that "
+              f"was killed")
     try:
         return output_folder(out, overwrite, flag="--out ")
     except (FileExistsError, NotADirectoryError) as exc:
         raise InputError(str(exc)) from None
+
+
+def _folder_name(name: str) -> str:
+    from .runner import folder_name
+
+    return folder_name(name)
 
 
 def _viewer(p: argparse.ArgumentParser, save: bool = False) -> None:
@@ -342,7 +373,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         sets.append(f"controller.reading={args.inversion}")
     spawn, url = _live(args)
     sc = _load(args.scenario, sets, args.trust_code)
-    out = _output_folder(args.out or Path("runs") / sc.name, args.overwrite)
+    out = _output_folder(args.out or Path("runs") / _folder_name(sc.name), args.overwrite)
     if args.save is not None and args.no_record:
         raise InputError("--save: cannot be combined with --no-record")
     from .runner import run_to_files
@@ -350,14 +381,25 @@ def cmd_run(args: argparse.Namespace) -> int:
     print(f"fadi-mj run: {sc.name} | plant {sc.plant.kind} | controller "
           f"{sc.controller.kind} ({sc.controller.reading}) | horizon {sc.horizon:g} s, "
           f"dt {sc.dt:g} s", flush=True)
+    from .simulation import OutputError
+
     prog = _Progress(not args.no_progress)
     try:
-        with _signals_interrupt():
+        with _signals_interrupt() as signals:
             out_info = run_to_files(sc, out, record=not args.no_record, spawn=spawn,
                                     connect=url, progress=prog, warn=_warn,
                                     recording_path=args.save)
+    except OutputError as exc:  # disk full, I/O error: no result set is left half-made
+        raise InputError(f"cannot write {exc.path}: {exc.reason} (errno "
+                         f"{errno.errorcode.get(exc.errno, exc.errno)}); no results written, "
+                         f"temporaries removed") from None
     except ValueError as exc:  # the plant could not be built (model file, options)
         raise InputError(str(exc)) from None
+    except KeyboardInterrupt:  # before the loop was set up: nothing was written
+        prog.close()
+        print(f"fadi-mj: interrupted ({_LAST_SIGNAL[0]}) before the run started; nothing "
+              f"written", file=sys.stderr)
+        return EXIT_TERMINATED if _LAST_SIGNAL[0] == "SIGTERM" else EXIT_INTERRUPTED
     finally:
         prog.close()
     meta, summary = out_info["meta"], out_info["summary"]
@@ -380,6 +422,11 @@ def cmd_run(args: argparse.Namespace) -> int:
         print(f"fadi-mj: {meta['message']} ({_LAST_SIGNAL[0]}); partial results written",
               file=sys.stderr)
         return EXIT_TERMINATED if _LAST_SIGNAL[0] == "SIGTERM" else EXIT_INTERRUPTED
+    late = signals.received
+    if late is not None:  # it came once every step was computed: held till written
+        print(f"fadi-mj: {late} arrived while the results were written; they were "
+              f"finished first (every step written, status ok)", file=sys.stderr)
+        return EXIT_TERMINATED if late == "SIGTERM" else EXIT_INTERRUPTED
     return EXIT_OK
 
 
@@ -390,21 +437,31 @@ class _signals_interrupt:
     """During a run: SIGINT and SIGTERM end it like Ctrl-C (partial results are written);
     the first signal restores the default handlers, so a second one aborts at once."""
 
-    def __enter__(self) -> None:
+    def __enter__(self) -> _signals_interrupt:
+        from .simulation import STOP
+
+        self.received: str | None = None
         self._old = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)}
+        STOP.clear()
 
         def handler(signum: int, frame: Any) -> None:
             _LAST_SIGNAL[0] = signal.Signals(signum).name
+            STOP.set(_LAST_SIGNAL[0])  # seen by the run even if a library swallows the raise
             signal.signal(signal.SIGINT, signal.SIG_DFL)
             signal.signal(signal.SIGTERM, signal.SIG_DFL)
             raise KeyboardInterrupt
 
         for sig in self._old:
             signal.signal(sig, handler)
+        return self
 
     def __exit__(self, *exc: Any) -> None:
+        from .simulation import STOP
+
         for sig, old in self._old.items():
             signal.signal(sig, old)
+        self.received = STOP.signal  # the run's, not a later one's in this process
+        STOP.clear()
 
 
 def cmd_list(args: argparse.Namespace) -> int:
@@ -542,7 +599,8 @@ def cmd_compare(args: argparse.Namespace) -> int:
     for flag, vals in (("--plants", plants), ("--controllers", ctrls)):
         if vals is not None and not vals:
             raise InputError(f"{flag}: empty")
-    out = _output_folder(args.out or Path("runs") / f"{base.name}-compare", args.overwrite)
+    out = _output_folder(args.out or Path("runs") / f"{_folder_name(base.name)}-compare",
+                         args.overwrite)
     try:
         cmp = compare(base, plants, ctrls, said=print)
     except ValueError as exc:
@@ -550,7 +608,10 @@ def cmd_compare(args: argparse.Namespace) -> int:
                          else str(exc)) from None
     result = cmp.to_json()
     out.mkdir(parents=True, exist_ok=True)
-    (out / "comparison.json").write_text(json.dumps(result, indent=2) + "\n")
+    from .outputs import atomic_write
+
+    text = json.dumps(result, indent=2) + "\n"
+    atomic_write(out / "comparison.json", lambda fh: fh.write(text), mode="w")
     keys = list(cmp.runs)
     w = max(len(k) for k in keys)
     print(f"  {'run':<{w}}  {'status':>9} {'rms error':>10} {'max|u| raw':>11} {'saturated':>9}")
@@ -563,7 +624,9 @@ def cmd_compare(args: argparse.Namespace) -> int:
               f"max |d u| = {d['u']['max']:.3g}")
     if cmp.analysis.get("summary"):
         print(f"  {cmp.analysis['summary']}")
-    if not args.no_record:
+    if args.no_record:
+        (out / "recording.rrd").unlink(missing_ok=True)  # an older comparison's
+    else:
         from .recording import write_recording
 
         write_recording(cmp.runs, out / "recording.rrd", base.toml(), diffs=differences(cmp),
@@ -634,7 +697,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         raise InputError("--timing compares 1 worker with --jobs J: needs J >= 2 (this "
                          "machine gives " + str(default_jobs()) + " cores)")
     name = sweep.name or Path(sweep.scenario).stem
-    out = _output_folder(args.out or Path("runs") / f"{name}-sweep", args.overwrite)
+    out = _output_folder(args.out or Path("runs") / f"{_folder_name(name)}-sweep", args.overwrite)
     keep = out if args.keep_trajectories else None
     if (out / "points").is_dir() and all(p.name.isdigit() for p in (out / "points").iterdir()):
         # --overwrite: no point folders of an earlier sweep are left beside the new table
@@ -645,11 +708,11 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     shape = " x ".join(str(len(a.values)) for a in sweep.grid) or "1"
     draws = f" x {sweep.samples} draws, seed {sweep.seed}" if sweep.ranges else ""
     where = (f"dask scheduler {address}" if address else f"dask, {jobs} local workers"
-             if dask else f"{jobs} workers")
-    print(f"fadi-mj sweep: {name} | {n_pts} points ({shape} grid{draws}) | {where}",
-          flush=True)
+             if dask else f"{min(jobs, n_pts)} workers")  # no more workers than points
     timing: dict[str, Any] = {}
     try:
+        print(f"fadi-mj sweep: {name} | {n_pts} points ({shape} grid{draws}) | {where}",
+              flush=True)
         if args.timing:  # the baseline: 1 worker, or the local engine for --engine dask
             base_jobs = jobs if dask else 1
             label = f"local, {jobs} workers: " if dask else "1 worker: "
@@ -672,6 +735,12 @@ def cmd_sweep(args: argparse.Namespace) -> int:
             prog.close()
     except SweepError as exc:
         raise InputError(str(exc)) from None
+    except KeyboardInterrupt:  # between the header and the engine: no point has run
+        from .sweeps import SweepResult, columns
+
+        res = SweepResult([], columns([], sweep.keys()), jobs, 0.0, True, args.engine, [])
+        timing = {}
+        args.timing = False
     if args.timing and dask:
         timing.update({
             "engine": "dask", f"wall_local_{jobs}_workers_s": base.wall_time_s,
@@ -714,11 +783,15 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         png = None
     if png:
         files.append(png)
+    else:
+        (out / "sweep.png").unlink(missing_ok=True)  # an older sweep's
     if not args.no_record and res.rows:
         from .recording import write_sweep_recording
 
         write_sweep_recording(out / "sweep.rrd", res.rows, sweep.keys(), PLOTTABLE, spec)
         files.append(out / "sweep.rrd")
+    else:
+        (out / "sweep.rrd").unlink(missing_ok=True)  # an older sweep's, not this one's
     if keep and (out / "points").is_dir():
         files.append(out / "points")
     for line in summary_lines(res, sweep):
@@ -759,6 +832,66 @@ def _same_rows(a: list[dict[str, Any]], b: list[dict[str, Any]]) -> bool:
     return [strip(r) for r in a] == [strip(r) for r in b]
 
 
+#: Failures of the environment (disk, device, permissions), not of the program: an OSError
+#: with one of these is one line and exit 2 instead of a traceback.
+_ENVIRONMENT_ERRORS = {errno.ENOSPC, errno.EIO, errno.EDQUOT, errno.EROFS, errno.EACCES,
+                       errno.EPERM, errno.EFBIG}
+
+
+def _drop_stdout() -> None:
+    """Point stdout at /dev/null, so the interpreter's last flush of what is left in its
+    buffer (to a closed pipe or a full device) does not fail again at exit."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+    except (OSError, ValueError, AttributeError):  # no real stdout (a test's capture)
+        pass
+
+
+class _StdoutError(OSError):
+    """Standard output could not be written (closed pipe, full device)."""
+
+
+class _GuardedStdout:
+    """sys.stdout while a command runs: its write errors become :class:`_StdoutError`, so
+    they are told apart from those of the result files."""
+
+    def __init__(self, stream: Any) -> None:
+        self._stream = stream
+
+    def write(self, text: str) -> int:
+        try:
+            return self._stream.write(text)
+        except OSError as exc:
+            raise _StdoutError(exc.errno, exc.strerror) from None
+
+    def flush(self) -> None:
+        try:
+            self._stream.flush()
+        except OSError as exc:
+            raise _StdoutError(exc.errno, exc.strerror) from None
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._stream, name)
+
+
+def _handled_interrupt() -> None:
+    """Tell CPython that no KeyboardInterrupt went unhandled.
+
+    CPython 3.11 marks a KeyboardInterrupt raised inside code run by ``exec`` of a string (as
+    ``dataclasses`` does while a module is imported) as unhandled even when the program
+    catches it, and then ends the process by SIGINT (exit status -2) instead of the code
+    :func:`main` returns. The interrupts are handled here, so the mark is cleared.
+    """
+    try:
+        import ctypes
+
+        ctypes.c_int.in_dll(ctypes.pythonapi, "_Py_UnhandledKeyboardInterrupt").value = 0
+    except (AttributeError, ValueError, OSError):  # another interpreter or version: no mark
+        pass
+
+
 COMMANDS = {"bench": cmd_bench, "compare": cmd_compare, "report": cmd_report, "run": cmd_run,
             "sweep": cmd_sweep, "list": cmd_list, "validate": cmd_validate, "show": cmd_show,
             "keys": cmd_keys}
@@ -771,14 +904,40 @@ def main(argv: list[str] | None = None) -> int:
     if args.command is None:
         parser.print_help()
         return EXIT_INPUT
+    _LAST_SIGNAL[0] = "SIGINT"
+    stdout = sys.stdout
+    sys.stdout = _GuardedStdout(stdout)
     try:
-        return COMMANDS[args.command](args)
+        try:
+            # SIGTERM too, from the start: a signal before a run's own handling (loading
+            # the scenario, compiled code) is an interrupt (130/143), not a death by signal
+            with _signals_interrupt():
+                code = COMMANDS[args.command](args)
+                sys.stdout.flush()  # a full or closed stdout fails here, not at exit
+                return code
+        finally:
+            while _HELD:
+                _HELD.pop().release()
+            _handled_interrupt()
+            sys.stdout = stdout
     except InputError as exc:
         print(f"fadi-mj: {exc}", file=sys.stderr)
         return EXIT_INPUT
     except KeyboardInterrupt:
-        print("fadi-mj: interrupted", file=sys.stderr)
-        return EXIT_INTERRUPTED
+        print(f"fadi-mj: interrupted ({_LAST_SIGNAL[0]}); nothing written", file=sys.stderr)
+        return EXIT_TERMINATED if _LAST_SIGNAL[0] == "SIGTERM" else EXIT_INTERRUPTED
+    except _StdoutError as exc:
+        _drop_stdout()
+        if exc.errno == errno.EPIPE:  # closed by its reader (| head): stop quietly, as cat
+            return EXIT_PIPE
+        print(f"fadi-mj: cannot write to standard output: {exc.strerror}", file=sys.stderr)
+        return EXIT_INPUT
+    except OSError as exc:
+        if exc.errno not in _ENVIRONMENT_ERRORS:
+            raise
+        print(f"fadi-mj: cannot write {exc.filename or 'the results'}: "
+              f"{exc.strerror or exc}", file=sys.stderr)
+        return EXIT_INPUT
     except Exception:  # a bug: say so, with the traceback a report needs
         import traceback
 

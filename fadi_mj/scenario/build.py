@@ -332,6 +332,14 @@ def _need_len(key: str, v: Sequence[Any], n: int, what: str) -> None:
         raise ScenarioError(f"{key}: expected {n} entries ({what}), got {len(v)}")
 
 
+def _derivative(e: expr.Expression, key: str) -> expr.Expression:
+    """d/dt of ``e``; a failure names ``key``."""
+    try:
+        return e.derivative()
+    except expr.ExpressionError as exc:
+        raise expr.ExpressionError(f"{key}: {exc}") from None
+
+
 def build(raw: Mapping[str, Any], source: str = "", trusted: bool = False) -> Scenario:
     """Check ``raw`` and build its scenario; every failure a :class:`ScenarioError` of one
     line naming the key."""
@@ -342,6 +350,11 @@ def build(raw: Mapping[str, Any], source: str = "", trusted: bool = False) -> Sc
             f"data that may come from anyone, so fadi-mj runs code named in one only with "
             f"--trust-code (Python API: trust_code=True)")
     samples = spec.horizon / spec.plant.dt
+    if round(samples) < 1:  # what the runner would take: round(horizon / dt) steps
+        raise ScenarioError(
+            f"horizon = {spec.horizon:g} s is shorter than one step (plant.dt = "
+            f"{spec.plant.dt:g} s): the run would take 0 steps; lengthen horizon or shorten "
+            f"plant.dt")
     if samples > MAX_SAMPLES:
         raise ScenarioError(
             f"horizon/plant.dt: {samples:.3g} samples exceed the limit of {MAX_SAMPLES:.3g} "
@@ -404,13 +417,14 @@ def _references(sec: Any, m: int) -> tuple[list[expr.Expression], list[expr.Expr
                                     f"{len(dy)}")
             dy = dy[0]
         ye = expr.parse(y, 0, "reference.y")
-        return [ye], [expr.parse(dy, 0, "reference.dy") if dy != "" else ye.derivative()]
+        return [ye], [expr.parse(dy, 0, "reference.dy") if dy != "" else
+                      _derivative(ye, "reference.y")]
     if not isinstance(y, tuple) or len(y) != m:
         raise ScenarioError(f"reference.y: expected a list of {m} expressions (one per output "
                             f"of the {m} chains), got {y!r}")
     ys = [expr.parse(e, 0, f"reference.y[{c}]") for c, e in enumerate(y)]
     if dy == "" or dy == ():
-        return ys, [e.derivative() for e in ys]
+        return ys, [_derivative(e, f"reference.y[{c}]") for c, e in enumerate(ys)]
     if not isinstance(dy, tuple) or len(dy) != m:
         raise ScenarioError(f"reference.dy: expected empty or a list of {m} expressions, got "
                             f"{dy!r}")
