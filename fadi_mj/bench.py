@@ -81,7 +81,7 @@ def run_bench(steps: int = 20_000, repeats: int = 3, python_steps: int = 2_000,
     """Measure every case; returns the figures (seconds converted to microseconds).
 
     ``progress(label, done, total)`` is called before each case of each repeat (and before
-    the warm-up), ``total`` being ``2 + 10 * repeats``.
+    the warm-up), ``total`` being ``2 + 12 * repeats``.
 
     The recording overhead and the run overhead are measured on whole runs of
     ``record_horizon`` seconds (the default scenario's 20 s): opening and closing a
@@ -89,6 +89,8 @@ def run_bench(steps: int = 20_000, repeats: int = 3, python_steps: int = 2_000,
     per-step figures they do not have.
     """
     from .domains.arm.mujoco_plant import bare_step_time
+    from .domains.two_link.mujoco_plant import compile_model as two_link_model
+    from .plants.mujoco_common import bare_step_time as timed
 
     say = progress or (lambda label, k, n: None)
     arm = load("arm_as_printed", [f"horizon={steps * 1e-4:g}"])
@@ -96,6 +98,7 @@ def run_bench(steps: int = 20_000, repeats: int = 3, python_steps: int = 2_000,
     arm_py = load("arm_as_printed", [f"horizon={python_steps * 1e-4:g}"])
     user = load("arm_expressions", [f"horizon={steps * 1e-4:g}"])
     whole = load("arm_as_printed", [f"horizon={record_horizon:g}"])
+    two = load("two_link_track", [f"horizon={steps * 1e-4:g}"])
     cases: list[tuple[str, str, Callable[[], float]]] = [
         ("bare", "bare mj_step", lambda: bare_step_time(arm.true.params, steps) / steps),
         ("mujoco", "MuJoCo closed loop", lambda: _kernel_time(arm, "mujoco")),
@@ -108,10 +111,14 @@ def run_bench(steps: int = 20_000, repeats: int = 3, python_steps: int = 2_000,
         ("mujoco_py", "MuJoCo, Python path", lambda: _kernel_time(arm_py, "mujoco", "python")),
         ("analytic_py", "analytic, Python path",
          lambda: _kernel_time(arm_py, "analytic", "python")),
+        ("bare2", "bare mj_step, two-link",
+         lambda: timed(two_link_model(None, 1e-4, "rk4", two.true.params), steps) / steps),
+        ("two_link", "MuJoCo closed loop, two-link", lambda: _kernel_time(two, "mujoco")),
     ]
     total = 2 + len(cases) * repeats
     say("loading the compiled loops", 0, total)
-    for sc, plant in ((arm, "mujoco"), (arm, "analytic"), (num, None), (user, None)):
+    for sc, plant in ((arm, "mujoco"), (arm, "analytic"), (num, None), (user, None),
+                      (two, "mujoco")):
         _kernel_time(load(sc.name, ["horizon=0.01"]), plant)
     samples: dict[str, list[float]] = {k: [] for k, _, _ in cases}
     with tempfile.TemporaryDirectory() as tmp:
@@ -146,13 +153,17 @@ def run_bench(steps: int = 20_000, repeats: int = 3, python_steps: int = 2_000,
         "python_mujoco_closed_loop_step_us": med["mujoco_py"],
         "python_analytic_step_us": med["analytic_py"],
         "python_over_compiled": med["mujoco_py"] / med["mujoco"],
+        "two_link_bare_mj_step_us": med["bare2"],
+        "two_link_closed_loop_step_us": med["two_link"],
+        "two_link_closed_loop_over_mj_step": med["two_link"] / med["bare2"],
         "min_max_us": {k: (min(v), max(v)) for k, v in us.items()},
         "steps": steps,
         "python_steps": python_steps,
         "record_horizon_s": record_horizon,
         "repeats": repeats,
         "scenario": "arm_as_printed (FADI, RK4, dt = 1e-4 s, kinematic mount); numerical "
-                    "(FADI, dt = 1e-5 s); arm_expressions (the same arm as expressions)",
+                    "(FADI, dt = 1e-5 s); arm_expressions (the same arm as expressions); "
+                    "two_link_track (coupled FADI, two inputs, dt = 1e-4 s)",
         "machine": f"{platform.machine()}, {os.cpu_count()} cores, "
                    f"{platform.python_implementation()} {platform.python_version()}",
     }
@@ -160,7 +171,8 @@ def run_bench(steps: int = 20_000, repeats: int = 3, python_steps: int = 2_000,
 
 TARGETS = {"closed_loop_over_mj_step": 1.2, "analytic_step_us": 0.3,
            "analytic_arm_step_us": 0.3, "user_system_over_builtin": 1.5,
-           "run_overhead_ratio": 1.4, "recording_overhead_ratio": 1.10}
+           "run_overhead_ratio": 1.4, "recording_overhead_ratio": 1.10,
+           "two_link_closed_loop_over_mj_step": 1.5}
 
 
 def format_table(r: dict[str, Any]) -> str:
@@ -178,11 +190,15 @@ def format_table(r: dict[str, Any]) -> str:
         ("MuJoCo closed loop, Python reference path", r["python_mujoco_closed_loop_step_us"]),
         ("analytic arm, Python reference path", r["python_analytic_step_us"]),
     ]
+    two = [("bare mj_step, two-link (Python loop)", r["two_link_bare_mj_step_us"]),
+           ("MuJoCo closed loop, two-link (coupled FADI)", r["two_link_closed_loop_step_us"])]
     lines = [f"{r['scenario']}; medians of {r['repeats']} repeats of {r['steps']} steps "
              f"({r['python_steps']} on the Python path); {r['machine']}",
              f"  {'case':<46} {'us/step':>9} {'x mj_step':>10}"]
     for name, us in rows:
         lines.append(f"  {name:<46} {us:9.3f} {us / bare:10.3f}")
+    for name, us in two:  # against the two-link model's own mj_step
+        lines.append(f"  {name:<46} {us:9.3f} {us / r['two_link_bare_mj_step_us']:10.3f}")
     lines.append(f"  whole default run (fadi-mj run --no-record): {r['run_process_s']:.2f} s, "
                  f"its loop {r['run_loop_s']:.2f} s")
     for key, target in TARGETS.items():

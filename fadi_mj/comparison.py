@@ -59,8 +59,9 @@ class Comparison:
 
 
 def pair_difference(a: SimulationResult, b: SimulationResult) -> dict[str, dict[str, float]]:
-    """Max and RMS of ``a - b`` per state, for u and for the tracking error, over the
-    samples both runs have."""
+    """Max and RMS of ``a - b`` per state, for u and for the tracking error (per input and
+    output of a multi-input system: ``u_1``, ``tracking_error_2``), over the samples both
+    runs have."""
     n = min(a.t.shape[0], b.t.shape[0])
     out: dict[str, Any] = {}
     labels = a.meta.get("state_labels") or [f"x{i + 1}" for i in range(a.n)]
@@ -68,10 +69,14 @@ def pair_difference(a: SimulationResult, b: SimulationResult) -> dict[str, dict[
         d = a.x[:n, i] - b.x[:n, i]
         out[f"x{i + 1}_{lab}"] = {"max": float(np.max(np.abs(d))),
                                   "rms": float(np.sqrt(np.mean(d * d)))}
-    for name, arr_a, arr_b in (("u", a.u, b.u),
-                               ("tracking_error", a.x[:, :1] - a.y_ref, b.x[:, :1] - b.y_ref)):
-        d = arr_a[:n, 0] - arr_b[:n, 0]
-        out[name] = {"max": float(np.max(np.abs(d))), "rms": float(np.sqrt(np.mean(d * d)))}
+    ea = a.x[:, a.output_columns] - a.y_ref
+    eb = b.x[:, b.output_columns] - b.y_ref
+    m = a.u.shape[1]
+    for name, arr_a, arr_b in (("u", a.u, b.u), ("tracking_error", ea, eb)):
+        for c in range(m):  # one entry per input / output; the paper's names for m = 1
+            d = arr_a[:n, c] - arr_b[:n, c]
+            key = name if m == 1 else f"{name}_{c + 1}"
+            out[key] = {"max": float(np.max(np.abs(d))), "rms": float(np.sqrt(np.mean(d * d)))}
     return out
 
 

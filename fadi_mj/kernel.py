@@ -327,15 +327,16 @@ def steps(observers: str, controller: str, coupling: str = "none"
     from .core.adi import controller_implicit, coupled_implicit, implicit_input, newton_slot
     from .loops import (
         controller_backward,
+        controller_backward_coupled,
         controller_euler,
-        no_jacobian,
+        evaluate_coupled,
+        evaluate_uncoupled,
         no_observer_after,
         no_observer_before,
         no_observer_sample,
         observer_explicit,
         observer_implicit,
         remember_sample,
-        slot_jacobian,
     )
 
     if observers == "implicit":
@@ -344,9 +345,14 @@ def steps(observers: str, controller: str, coupling: str = "none"
         obs = (no_observer_before, no_observer_sample, no_observer_after)
     else:
         obs = (no_observer_before, no_observer_sample, observer_explicit)
-    ctrl = ((newton_slot, implicit_input, coupled_implicit, controller_implicit,
-             controller_backward) if controller == "implicit" else (controller_euler,))
-    return obs + ctrl + ((slot_jacobian,) if coupling == "jacobian" else (no_jacobian,))
+    coupled = coupling == "jacobian"
+    if controller == "implicit":
+        ctrl = ((newton_slot, implicit_input, coupled_implicit, controller_backward_coupled)
+                if coupled else (newton_slot, implicit_input, controller_implicit,
+                                 controller_backward))
+    else:
+        ctrl = (controller_euler,)
+    return obs + ctrl + ((evaluate_coupled,) if coupled else (evaluate_uncoupled,))
 
 
 def build(system: PureFeedbackSystem | None, plant: PlantCode, functions: Functions,
@@ -392,10 +398,10 @@ def build(system: PureFeedbackSystem | None, plant: PlantCode, functions: Functi
 def controller_function(system: PureFeedbackSystem) -> Fallback:
     """:func:`fadi_mj.core.adi.controller_implicit` bound to ``system`` (for the controller's
     Python-level :meth:`~fadi_mj.core.adi.ADIController.advance`)."""
-    from .core.adi import controller_implicit, coupled_implicit, implicit_input, newton_slot
+    from .core.adi import controller_implicit, implicit_input, newton_slot
 
     inject: dict[str, Any] = {}
-    templates = (newton_slot, implicit_input, coupled_implicit, controller_implicit)
+    templates = (newton_slot, implicit_input, controller_implicit)
     body = _system_source(system, "sys", inject) + "\n\n" + "\n\n".join(
         template_source(t) for t in templates)
     cacheable = not inject

@@ -18,6 +18,7 @@ from .core.adi import (
     controller_advance,
     controller_evaluate,
     controller_slots,
+    coupled_evaluate,
     observer_slots,
 )
 from .core.ftdo import ftdo_init, ftdo_update, ired_update, observer_increment
@@ -27,7 +28,7 @@ from .core.jit import kernel, template
 # expressions, the plant, and the steps of the discretizations the run uses (below).
 sys_f = dist = noise = reference = plant_read = plant_step = plant_extras = None
 observer_before = observer_sample = observer_after = controller_step = None
-controller_implicit = controller_jacobian = sys_dfdsj = None
+controller_implicit = controller_eval = coupled_implicit = sys_dfdsj = None
 
 #: Status codes of :func:`closed_loop`.
 ST_OK, ST_END, ST_DIVERGED = 0, 1, 2
@@ -174,7 +175,6 @@ def closed_loop(k0, k1, R, P, CS, PL, EX, RS, W, out, O, info):
         controller_slots(P, CS.z, CS.alpha, CS.u, xm, W.S, W.xh, W.s)
         for i in range(n):
             W.fc[i] = sys_f(i, xm, W.s, EX.pc)
-        controller_jacobian(P, xm, W, EX)
         applied_input(P, CS.u, W.v)
         if P.has_obs:  # the observers' f: x_{k+1} measured, the applied input at the top
             observer_slots(P, xm, W.v, W.so)
@@ -183,8 +183,7 @@ def closed_loop(k0, k1, R, P, CS, PL, EX, RS, W, out, O, info):
             for c in range(m):  # a chain's top f reads its own input only: f(sat u) is there
                 W.fsat[c] = W.fo[P.cstart[c] + P.clen[c] - 1]
             observer_sample(CS.obs, W.fo, W.v)
-        controller_evaluate(P, CS.alpha, CS.u, CS.omega, W.xh, W.S, W.fc, W.fsat, W.yr, W.dyr,
-                            W.e, W.dalpha, W.du, W.domega, W.J, W.CW)
+        controller_eval(P, CS, W, xm, EX)
         dist(t, x, dv, EX.cd, RS)
         record_row(out, j, O, t, x, xm, W.yr, W.dyr, CS.u, W.v, dv, CS.z, CS.alpha, CS.omega,
                    W.e)
@@ -266,26 +265,39 @@ def controller_euler(P, dt, xm, W, CS, EX):
 def controller_backward(P, dt, xm, W, CS, EX):
     """Implicit Euler of the fast states (:func:`fadi_mj.core.adi.controller_implicit`)."""
     controller_implicit(P, dt, xm, W.S, W.xh, W.fc, W.yr, W.dyr, CS.alpha, CS.u, CS.omega,
-                        W.s, EX.pc, W.J, W.CW)
+                        W.s, EX.pc)
 
 
-@template("controller_jacobian")
-def no_jacobian(P, xm, W, EX):
-    """Each channel its own sigma_k: no Jacobian (``controller.coupling = "none"``)."""
-    return 0
+@template("controller_step")
+def controller_backward_coupled(P, dt, xm, W, CS, EX):
+    """Implicit Euler of the fast states of the ``jacobian`` coupling
+    (:func:`fadi_mj.core.adi.coupled_implicit`)."""
+    coupled_implicit(P, dt, xm, W.S, W.xh, W.fc, W.yr, W.dyr, CS.alpha, CS.u, CS.omega, W.s,
+                     EX.pc, W.J, W.CW)
 
 
-@template("controller_jacobian")
-def slot_jacobian(P, xm, W, EX):
-    """The slot Jacobian of every level of the chains (``controller.coupling = "jacobian"``,
-    :func:`fadi_mj.core.adi.coupled_evaluate`): ``J[l, c, c2] = df_k/ds_k2`` at the
-    controller's slots, k and k2 the level-l channels of chains c and c2."""
+@template("controller_eval")
+def evaluate_uncoupled(P, CS, W, xm, EX):
+    """e, Q and the fast derivatives, each channel with its own sigma_k
+    (:func:`fadi_mj.core.adi.controller_evaluate`; ``controller.coupling = "none"``)."""
+    controller_evaluate(P, CS.alpha, CS.u, CS.omega, W.xh, W.S, W.fc, W.fsat, W.yr, W.dyr,
+                        W.e, W.dalpha, W.du, W.domega)
+
+
+@template("controller_eval")
+def evaluate_coupled(P, CS, W, xm, EX):
+    """The same with ``controller.coupling = "jacobian"``
+    (:func:`fadi_mj.core.adi.coupled_evaluate`), after the slot Jacobian of every level of the
+    chains, ``J[l, c, c2] = df_k/ds_k2`` at the controller's slots, k and k2 the level-l
+    channels of chains c and c2."""
     m = P.cstart.shape[0]
     for lv in range(P.clen[0]):
         for c in range(m):
             k = P.cstart[c] + lv
             for c2 in range(m):
                 W.J[lv, c, c2] = sys_dfdsj(k, P.cstart[c2] + lv, xm, W.s, EX.pc)
+    coupled_evaluate(P, CS.alpha, CS.u, CS.omega, W.xh, W.S, W.fc, W.fsat, W.yr, W.dyr,
+                     W.e, W.dalpha, W.du, W.domega, W.J, W.CW)
 
 
 @template("plant_extras")

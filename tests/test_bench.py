@@ -15,7 +15,8 @@ def test_bench_prints_the_documented_json(cli):
     r = json.loads(p.stdout)
     for key in ("closed_loop_over_mj_step", "analytic_step_us", "analytic_arm_step_us",
                 "mujoco_closed_loop_step_us", "bare_mj_step_us", "recording_overhead_ratio",
-                "run_overhead_ratio", "python_over_compiled", "user_system_over_builtin"):
+                "run_overhead_ratio", "python_over_compiled", "user_system_over_builtin",
+                "two_link_closed_loop_over_mj_step"):
         assert r[key] > 0, key
     assert r["closed_loop_over_mj_step"] == pytest.approx(
         r["mujoco_closed_loop_step_us"] / r["bare_mj_step_us"])
@@ -24,6 +25,8 @@ def test_bench_prints_the_documented_json(cli):
     assert r["run_overhead_ratio"] == pytest.approx(r["run_process_s"] / r["run_loop_s"])
     assert r["user_system_over_builtin"] == pytest.approx(
         r["user_system_step_us"] / r["analytic_arm_step_us"])
+    assert r["two_link_closed_loop_over_mj_step"] == pytest.approx(
+        r["two_link_closed_loop_step_us"] / r["two_link_bare_mj_step_us"])
     # stderr is a pipe here, not a terminal: no bar and no control characters in it (the bar
     # on a terminal: tests/test_progress.py)
     assert "\r" not in p.stderr and "cases" not in p.stderr

@@ -225,8 +225,7 @@ def controller_slots(P, z, alpha, u, xm, S, xh, s):
 
 
 @kernel
-def controller_evaluate(P, alpha, u, omega, xh, S, fc, fsat, yr, dyr, e, dalpha, du, domega,
-                        J, CW):
+def controller_evaluate(P, alpha, u, omega, xh, S, fc, fsat, yr, dyr, e, dalpha, du, domega):
     """e, Q and every fast derivative (eqs. 14-32) from the f values at the slots.
 
     Parameters
@@ -244,10 +243,6 @@ def controller_evaluate(P, alpha, u, omega, xh, S, fc, fsat, yr, dyr, e, dalpha,
         Reference and its time derivative per chain (Assumption 1).
     e, dalpha, du, domega : float arrays
         Output: tracking errors and the derivatives of alpha, u, omega.
-    J, CW : float arrays
-        ``coupled`` only (:func:`coupled_evaluate`): the slot Jacobian of every level and
-        scratch; unread otherwise.
-
     Notes
     -----
     Per chain, with 0-based k::
@@ -258,12 +253,9 @@ def controller_evaluate(P, alpha, u, omega, xh, S, fc, fsat, yr, dyr, e, dalpha,
         Q_w = fh_n(xh, sat(u), z) - fh_n(xh, u, z) - omega,  eps1 domega/dt = Q_w
 
     dalpha_{k-1} is the right-hand side of the previous fast equation (Remark 3), dalpha_0 =
-    dy_r/dt. ``backcalc`` anti-windup adds -(u - sat u)/T_t to du/dt.
+    dy_r/dt. ``backcalc`` anti-windup adds -(u - sat u)/T_t to du/dt. The ``jacobian``
+    coupling is :func:`coupled_evaluate` (a loop holds one or the other).
     """
-    if P.coupled:
-        coupled_evaluate(P, alpha, u, omega, xh, S, fc, fsat, yr, dyr, e, dalpha, du, domega,
-                         J, CW)
-        return
     for c in range(P.cstart.shape[0]):
         s0 = P.cstart[c]
         n = P.clen[c]
@@ -395,7 +387,7 @@ def newton_slot(k, xm, s, pc, y0, rest, gain, dt):
 
 
 @template()
-def controller_implicit(P, dt, xm, S, xh, fc, yr, dyr, alpha, u, omega, s, pc, J, CW):
+def controller_implicit(P, dt, xm, S, xh, fc, yr, dyr, alpha, u, omega, s, pc):
     """Advance alpha, u and omega by one implicit Euler step of ``dt`` [s] (eqs. 16-30).
 
     Implicit in the fast states themselves, explicit in the slow ones (x, z and y_r held at
@@ -408,14 +400,8 @@ def controller_implicit(P, dt, xm, S, xh, fc, yr, dyr, alpha, u, omega, s, pc, J
     saturation and anti-windup semantics: ``clamp`` projects the new u onto [-M, M],
     ``backcalc``'s term -(u - sat u)/T_t is implicit too.
 
-    With the ``jacobian`` coupling (``measured`` reading: alpha_l does not enter its own Q_l,
-    so its implicit step is the explicit one) each level below the top moves along
-    -U_l^T Q_l (:func:`coupled_evaluate`) and the inputs take their Newton steps as above
-    (the top channels' Jacobian is diagonal: a chain's top f reads its own input only).
+    The ``jacobian`` coupling's step is :func:`coupled_implicit`.
     """
-    if P.coupled:
-        coupled_implicit(P, dt, xm, S, xh, fc, yr, dyr, alpha, u, omega, s, pc, J, CW)
-        return
     for c in range(P.cstart.shape[0]):
         s0 = P.cstart[c]
         n = P.clen[c]
@@ -476,7 +462,11 @@ def implicit_input(P, c, k, dt, xm, S, xh, a_prev, da_prev, u, omega, s, pc):
 
 @template()
 def coupled_implicit(P, dt, xm, S, xh, fc, yr, dyr, alpha, u, omega, s, pc, J, CW):
-    """:func:`controller_implicit` of the ``jacobian`` coupling (chains of one length n)."""
+    """:func:`controller_implicit` of the ``jacobian`` coupling (chains of one length n): with
+    the ``measured`` reading alpha_l does not enter its own Q_l, so its implicit step is the
+    explicit one, each level below the top moving along -U_l^T Q_l (:func:`coupled_evaluate`);
+    the inputs take the Newton steps of :func:`implicit_input` (the top channels' Jacobian is
+    diagonal: a chain's top f reads its own input only)."""
     m = P.cstart.shape[0]
     n = P.clen[0]
     Q = CW[0]
@@ -735,8 +725,7 @@ ObserverMemory`; a stand-in without observers)."""
         yra = np.atleast_1d(np.asarray(yr, dtype=np.float64)).copy()
         dyra = np.atleast_1d(np.asarray(dyr, dtype=np.float64)).copy()
         controller_evaluate(P, self.alpha_state, self.u_state, self.omega_state, xh, S, fc,
-                            fsat, yra, dyra, self.e, self.dalpha_state, self.du, self.domega,
-                            self.J, self.CW)
+                            fsat, yra, dyra, self.e, self.dalpha_state, self.du, self.domega)
         self._last = (S, xh, fc, yra, dyra)
 
     def advance(self, dt: float) -> None:
@@ -760,7 +749,7 @@ ObserverMemory`; a stand-in without observers)."""
             pc = np.array(kern.params if kern is not None else (0.0,), dtype=np.float64)
             controller_function(self.system)(P, float(dt), self._xm, S, xh, fc, yra, dyra,
                                              self.alpha_state, self.u_state, self.omega_state,
-                                             np.zeros(self.system.n), pc, self.J, self.CW)
+                                             np.zeros(self.system.n), pc)
             return
         controller_advance(P, float(dt), self.alpha_state, self.dalpha_state, self.u_state,
                            self.du, self.omega_state, self.domega)
