@@ -140,8 +140,9 @@ def _parser() -> argparse.ArgumentParser:
                                     "and without noise, both constant sets) and write a Markdown "
                                     "report with a claim / measurement / verdict table for "
                                     "Section V and figures (PNG, SVG or PDF) mirroring the "
-                                    "paper's figures 1-16 (needs matplotlib: pip install -e "
-                                    "'.[plots]').")
+                                    "paper's figures 1-16, and a multi-input section on the "
+                                    "two-link arm with figures 17-18 (needs matplotlib: pip "
+                                    "install -e '.[plots]').")
     rp.add_argument("--out", type=Path, default=Path("docs/REPRODUCTION.md"),
                     help="report file (default: %(default)s); figures go to its figures/")
     rp.add_argument("--no-figures", action="store_true", help="tables only, no matplotlib")
@@ -564,7 +565,7 @@ def cmd_report(args: argparse.Namespace) -> int:
     for claim, measured, verdict in claims(numbers):
         print(f"- {claim}\n    measured: {measured}\n    verdict: {verdict}")
     print(f"written: {args.out}" + ("" if args.no_figures else
-                                     f" and {args.out.parent / 'figures'}/fig01-16."
+                                     f" and {args.out.parent / 'figures'}/fig01-18."
                                      f"{args.format}"))
     return EXIT_OK
 

@@ -129,9 +129,11 @@ def measure(keep_traces: bool = False,
             ) -> tuple[dict[str, Any], dict[str, dict[str, Any]]]:
     """Run every case of :data:`RUNS` and :data:`TRANSIENTS`; returns (numbers, decimated
     traces for the figures). ``progress(label, done, total)`` is called before each run."""
+    from . import report_mimo
+
     numbers: dict[str, Any] = {"runs": {}}
     traces: dict[str, dict[str, Any]] = {}
-    total = len(RUNS) + len(TRANSIENTS) + 1
+    total = len(RUNS) + len(TRANSIENTS) + 1 + report_mimo.steps()
     say = progress or (lambda label, k, n: None)
     for k, (key, (name, sets)) in enumerate(RUNS.items()):
         say(key, k, total)
@@ -149,6 +151,11 @@ def measure(keep_traces: bool = False,
                                  "controller": load("numerical").controller.discretization}
     numbers["voltage"] = {n: voltage_summary(load(n)) for n in ("arm_as_printed", "arm_dawson")}
     numbers["ex2_d3"] = _d3_study()
+    mimo_traces: dict[str, Any] = {}
+    numbers["mimo"] = report_mimo.measure(mimo_traces if keep_traces else None, progress,
+                                          len(RUNS) + len(TRANSIENTS) + 1, total)
+    if keep_traces:
+        traces["mimo"] = mimo_traces
     return numbers, traces
 
 
@@ -356,7 +363,7 @@ def mathtext(text: str) -> str:
 
 
 def figures(traces: dict[str, dict[str, Any]], folder: Path, fmt: str = "png",
-            dpi: int = 100) -> list[Path]:
+            dpi: int = 100, numbers: dict[str, Any] | None = None) -> list[Path]:
     """Figures mirroring the paper's figures 1-16, as ``fig01.<fmt>`` ... in ``folder``.
 
     Labels are mathtext; legends sit beside the axes, clear of the data and its start-up
@@ -366,6 +373,8 @@ def figures(traces: dict[str, dict[str, Any]], folder: Path, fmt: str = "png",
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
+    from . import report_mimo
 
     if fmt not in FIGURE_FORMATS:
         raise ValueError(f"format: expected one of {', '.join(FIGURE_FORMATS)}, got {fmt!r}")
@@ -377,6 +386,17 @@ def figures(traces: dict[str, dict[str, Any]], folder: Path, fmt: str = "png",
 
     def t(tr: dict[str, Any]) -> np.ndarray:
         return tr["t"][:, 0]
+
+    def save(fig: Any, num: int) -> Path:
+        """Lay out, write (no timestamps or versions in the file: figures are reproducible)
+        and close figure ``num``."""
+        fig.tight_layout()
+        path = folder / f"fig{num:02d}.{fmt}"
+        meta = {"Software": None} if fmt == "png" else ({"Creator": None} if fmt == "pdf"
+                                                        else {"Date": None})
+        fig.savefig(path, metadata=meta)
+        plt.close(fig)
+        return path
 
     def plot(num: int, series: list[tuple[np.ndarray, np.ndarray, str, str]], ylabel: str,
              ylim: tuple[float, float] | None = None,
@@ -400,13 +420,7 @@ def figures(traces: dict[str, dict[str, Any]], folder: Path, fmt: str = "png",
             sub.tick_params(labelsize=7)
             sub.set_title(f"{inset[0]:g}-{inset[1]:g} s", fontsize=7)
             ax.indicate_inset_zoom(sub, edgecolor="0.4")
-        fig.tight_layout()
-        path = folder / f"fig{num:02d}.{fmt}"
-        meta = {"Software": None} if fmt == "png" else ({"Creator": None} if fmt == "pdf"
-                                                        else {"Date": None})
-        fig.savefig(path, metadata=meta)
-        plt.close(fig)
-        paths.append(path)
+        paths.append(save(fig, num))
 
     plot(1, [(t(F), F["x"][:, 0], "x1 (FADI)", "-"), (t(F), _z(F, "z1_0"), "z^1_0", "--"),
              (t(A), A["x"][:, 0], "x1 (ABB)", ":")], "x1")
@@ -440,6 +454,18 @@ def figures(traces: dict[str, dict[str, Any]], folder: Path, fmt: str = "png",
     plot(16, [(t(F2), F2["u_applied"][:, 0], "FADI sat(u)", "-"),
               (t(F2), np.clip(F2["u"][:, 0], -60, 60), "FADI raw u (clipped to +-60)", "--"),
               (t(A2), A2["u"][:, 0], "ABB u", ":")], "V [V]")
+
+    def plot_axes(num: int, draw: Callable[[Any], None]) -> Path:
+        """One figure of the multi-input section, in the style of the others."""
+        fig, ax = plt.subplots(figsize=(7.6, 3.2), dpi=dpi)
+        draw(ax)
+        ax.set_title(report_mimo.FIGURES[num], fontsize=10)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0)
+        return save(fig, num)
+
+    if numbers and "mimo" in numbers and "mimo" in traces:
+        paths += report_mimo.figures(numbers["mimo"], traces["mimo"], plot_axes, folder, fmt)
     return paths
 
 
@@ -466,11 +492,26 @@ def render(numbers: dict[str, Any], figure_paths: list[Path], out: Path) -> str:
     ]
     for c, m, v in claims(numbers):
         lines.append(f"| {c} | {m} | {v} |")
+    if "mimo" in numbers:
+        from . import report_mimo
+
+        lines += ["", "## Beyond the paper: multi-input", "",
+                  "The paper's law is single-input (Remark 6). The two-link arm of docs/MIMO.md "
+                  f"(two motors, 12 V each), {report_mimo.HORIZON:g} s runs on the analytic "
+                  "plant unless said, errors RMS over [2 s, end] per joint (q1 / q2): coupled "
+                  "and decentralized FADI and their ABB counterparts. These are this project's "
+                  "own questions, not the paper's claims.", "",
+                  "| question | what this code measures | verdict |", "|---|---|---|"]
+        for c, m, v in report_mimo.claims(numbers["mimo"]):
+            lines.append(f"| {c} | {m} | {v} |")
     lines += ["", "## Figures", ""]
     for p in figure_paths:
         rel = p.relative_to(out.parent) if p.is_relative_to(out.parent) else p
         num = int(p.stem[3:])
-        lines.append(f"![{FIGURES[num][0]}]({rel.as_posix()})")
+        from . import report_mimo
+
+        title = FIGURES[num][0] if num in FIGURES else report_mimo.FIGURES[num]
+        lines.append(f"![{title}]({rel.as_posix()})")
         lines.append("")
     lines += ["## Numbers", "", "Every run's summary (`summary.json` fields plus settling "
               "times); machine-readable:", "", DATA_START,
@@ -489,7 +530,7 @@ def write_report(out: Path, with_figures: bool = True, fmt: str = "png", dpi: in
     """Measure, draw (``fmt``: png, svg or pdf at ``dpi``) and write ``out``; returns the
     numbers. ``progress(label, done, total)`` is called before each run."""
     numbers, traces = measure(keep_traces=with_figures, progress=progress)
-    paths = figures(traces, out.parent / "figures", fmt, dpi) if with_figures else []
+    paths = figures(traces, out.parent / "figures", fmt, dpi, numbers) if with_figures else []
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(render(numbers, paths, out))
     return numbers

@@ -362,8 +362,8 @@ class MetricsAccumulator:
         A run is ``bounded`` if every state stays finite and below this magnitude.
     outputs : sequence of int
         Columns of x that are outputs (the first state of each chain; default (0,)). With
-        several, ``rms_error``, ``max_abs_error`` and ``abs_error_at`` are over every output
-        (the RMS over samples and outputs), and ``per_output`` adds each output's own.
+        several, ``rms_error``, ``max_abs_error`` and ``abs_error_at`` are the worst output's
+        (the largest RMS, the largest |e|), and ``per_output`` adds each output's own.
     """
 
     def __init__(self, n: int, M: float | Sequence[float], rms_from: float = 2.0,
@@ -448,16 +448,19 @@ class MetricsAccumulator:
                for i in range(self.n)]
         status = meta.get("status", "ok")
         extra: dict[str, Any] = {}
-        if len(self.outputs) > 1:
+        rms_error = rms(self.sq_err, self.n_err)
+        if len(self.outputs) > 1:  # the worst output's, with each output's in per_output
             k = self.n_err // len(self.outputs)
+            each = [rms(float(v), k) for v in self.sq_out]
+            rms_error = (None if not each or any(v is None for v in each) else max(each))
             extra["per_output"] = {
-                "rms_error": [rms(float(v), k) for v in self.sq_out],
+                "rms_error": each,
                 "max_abs_error": [_finite_or_none(float(v)) for v in self.max_out],
                 "saturated_fraction": [int(v) / self.samples if self.samples else 0.0
                                        for v in self.sat_in]}
         return {
             "bounded": self.finite and self.max_x < self.bound and status != "diverged",
-            "rms_error": rms(self.sq_err, self.n_err),
+            "rms_error": rms_error,
             "abs_error_at": abs_at,
             "max_abs_error": _finite_or_none(self.max_err),
             "max_abs_u": _finite_or_none(self.max_u),

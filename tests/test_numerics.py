@@ -29,12 +29,27 @@ from tests.golden_cases import cases, digest
 GOLDENS = json.loads((ROOT / "tests" / "data" / "goldens.json").read_text())["cases"]
 
 
+#: Multi-input scenarios differ from two_link_track only in numbers (the same loops), and
+#: every one of their variants compiles a loop of its own (about 20 s each on 2 cores): one
+#: scenario, the variants that exercise different code (the coupled implicit step is the
+#: scenario's own; the decentralized and ABB loops: tests/test_two_link_closed_loop.py).
+MULTI_INPUT = ("two_link_track", ("base", "random_noise", "taylor"))
+
+
 def _shipped_cases():
-    scen = {}
+    scen, multi = {}, set()
     for name in builtin_names():
         sc = load(name)
         scen[name] = (sc.system.kind, sc.n, sc.domain.plants)
-    return cases(scen)
+        if sc.nominal.system.m > 1:
+            multi.add(name)
+    keep = []
+    for cid, name, sets in cases(scen):
+        if name in multi and (name != MULTI_INPUT[0]
+                              or cid.rsplit("-", 1)[1] not in MULTI_INPUT[1]):
+            continue
+        keep.append((cid, name, sets))
+    return keep
 
 
 CASES = _shipped_cases()

@@ -8,6 +8,8 @@ import re
 import pytest
 
 from fadi_mj.report import FIGURES, claims, close_enough, measure, read_numbers
+from fadi_mj.report_mimo import FIGURES as MIMO_FIGURES
+from fadi_mj.report_mimo import claims as mimo_claims
 from tests.conftest import ROOT
 
 REPORT = ROOT / "docs" / "REPRODUCTION.md"
@@ -29,6 +31,8 @@ def test_committed_report_matches_the_code(committed):
     text = REPORT.read_text()
     for claim, measured, verdict in claims(fresh):
         assert f"| {claim} | {measured} | {verdict} |" in text
+    for claim, measured, verdict in mimo_claims(fresh["mimo"]):
+        assert f"| {claim} | {measured} | {verdict} |" in text
 
 
 def test_report_numbers_equal_what_run_writes(cli, tmp_path, committed):
@@ -46,6 +50,8 @@ def test_report_numbers_equal_what_run_writes(cli, tmp_path, committed):
 def test_every_figure_is_there():
     text = REPORT.read_text()
     linked = re.findall(r"!\[[^]]*\]\((figures/fig\d\d\.png)\)", text)
-    assert len(linked) == len(FIGURES) == 16
+    # the paper's 16, and 17-18 of the multi-input section (fadi_mj/report_mimo.py)
+    assert len(FIGURES) == 16 and len(MIMO_FIGURES) == 2
+    assert len(linked) == len(FIGURES) + len(MIMO_FIGURES)
     for rel in linked:
         assert (REPORT.parent / rel).stat().st_size > 10_000  # a drawn figure, not a stub

@@ -1,0 +1,279 @@
+"""The report's section "Beyond the paper: multi-input" (docs/MIMO.md): the two-link arm under
+coupled and decentralized FADI and their ABB counterparts, on both plants, with a payload
+sweep; claim / measured / verdict, as for the paper's claims."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .results import SimulationResult
+from .runner import run_scenario
+from .scenario import load
+
+#: Simulated time of every case [s]; the errors are RMS over [RMS_FROM, HORIZON].
+HORIZON = 10.0
+RMS_FROM = 2.0
+#: Tracking counts as lost above this worst-joint RMS error [rad] (output.tracking_tolerance's
+#: default: 10 % of the 1 rad scale of the references).
+LOST = 0.1
+#: The designs: (system.nominal, controller.coupling, controller.kind).
+DESIGNS = {
+    "coupled FADI": ("coupled", "jacobian", "fadi"),
+    "decentralized FADI": ("decentralized", "none", "fadi"),
+    "coupled ABB": ("coupled", "jacobian", "abb"),
+    "decentralized ABB": ("decentralized", "none", "abb"),
+}
+#: The cases: key -> (scenario, design, extra overrides).
+CASES: dict[str, tuple[str, str, dict[str, Any]]] = {
+    "track_coupled": ("two_link_track", "coupled FADI", {"plant.kind": "analytic"}),
+    "track_coupled_mujoco": ("two_link_track", "coupled FADI", {"plant.kind": "mujoco"}),
+    "track_coupled_sign": ("two_link_track", "coupled FADI",
+                           {"plant.kind": "analytic", "controller.coupling": "none"}),
+    "track_decentralized": ("two_link_track", "decentralized FADI", {"plant.kind": "analytic"}),
+    "track_abb": ("two_link_track", "coupled ABB", {"plant.kind": "analytic"}),
+    "track_decentralized_abb": ("two_link_track", "decentralized ABB",
+                                {"plant.kind": "analytic"}),
+    "mismatch_coupled": ("two_link_payload_mismatch", "coupled FADI",
+                         {"plant.kind": "analytic"}),
+    "mismatch_decentralized": ("two_link_payload_mismatch", "decentralized FADI",
+                               {"plant.kind": "analytic"}),
+    "saturating_coupled": ("two_link_saturating", "coupled FADI", {"plant.kind": "analytic"}),
+    "saturating_clamp": ("two_link_saturating", "coupled FADI",
+                         {"plant.kind": "analytic", "controller.antiwindup": "clamp"}),
+}
+#: The payload masses of the sweep [kg] (the model keeps 0.1 kg).
+PAYLOADS = (0.1, 0.25, 0.5, 1.0, 2.0, 4.0)
+#: Every how many samples the coupling estimate is checked (0.002 s at dt = 1e-4 s).
+EVERY = 20
+
+
+def _overrides(design: str, extra: dict[str, Any]) -> dict[str, Any]:
+    nominal, coupling, kind = DESIGNS[design]
+    return {"horizon": HORIZON, "system.nominal": nominal, "controller.coupling": coupling,
+            "controller.kind": kind, **extra}
+
+
+def _errors(res: SimulationResult) -> np.ndarray:
+    return res.x[:, res.output_columns] - res.y_ref
+
+
+def coupling_estimate(res: SimulationResult, sc: Any
+                      ) -> tuple[list[float | None], list[float | None]]:
+    """RMS [rad/s^2] over t >= 1 s of z^k_1 against the lumped disturbance it estimates at
+    the two rate channels, f_true,k(x, s) + d_k - f_nom,k(x, s) (the coupling the nominal
+    model leaves out, the payload it does not know, and d_k), at the measured slots and the
+    applied inputs, and the RMS of that lumped term itself; None without observers."""
+    if res.z.shape[1] == 0:
+        return [None, None], [None, None]
+    labels = list(res.meta["z_labels"])
+    nom, true = sc.nominal.system, sc.true.system
+    rows = np.arange(0, res.t.shape[0], EVERY)
+    rows = rows[res.time[rows] >= 1.0]
+    out, size = [], []
+    for k in (1, 4):
+        col = labels.index(f"z{k + 1}_1")
+        err, lump = [], []
+        for j in rows:
+            x, v = res.x[j], res.u_applied[j]
+            lumped = true.rhs(x, v)[k] + res.d[j, k] - nom.rhs(x, v)[k]
+            err.append(res.z[j, col] - lumped)
+            lump.append(lumped)
+        out.append(float(np.sqrt(np.mean(np.square(err)))))
+        size.append(float(np.sqrt(np.mean(np.square(lump)))))
+    return out, size
+
+
+def _case_numbers(res: SimulationResult, sc: Any) -> dict[str, Any]:
+    e = _errors(res)
+    keep = res.time >= RMS_FROM - 1e-12
+    rms = np.sqrt(np.mean(e[keep] ** 2, axis=0))
+    M = np.array(sc.nominal.system.limits)
+    ce, lumped = coupling_estimate(res, sc)
+    return {
+        "status": res.meta["status"],
+        "rms_error": [float(v) for v in rms],
+        "max_abs_error": [float(v) for v in np.max(np.abs(e[keep]), axis=0)],
+        "max_abs_u": [float(v) for v in np.max(np.abs(res.u), axis=0)],
+        "saturated_fraction": [float(v) for v in np.mean(np.abs(res.u) >= M, axis=0)],
+        "coupling_estimate_rms": ce,
+        "lumped_rms": lumped,
+    }
+
+
+def measure(traces: dict[str, Any] | None = None,
+            progress: Callable[[str, int, int], None] | None = None,
+            start: int = 0, total: int = 0) -> dict[str, Any]:
+    """Every case of :data:`CASES` and the payload sweep; decimated traces of the tracking
+    cases into ``traces`` (for :func:`figures`)."""
+    say = progress or (lambda label, k, n: None)
+    out: dict[str, Any] = {"cases": {}, "payload_sweep": {}}
+    for k, (key, (name, design, extra)) in enumerate(CASES.items()):
+        say(f"two-link: {key}", start + k, total)
+        sc = load(name, _overrides(design, extra))
+        res = run_scenario(sc)
+        if res.meta.get("status") == "interrupted":
+            raise KeyboardInterrupt
+        out["cases"][key] = {"scenario": name, "design": design, "overrides": extra,
+                             **_case_numbers(res, sc)}
+        if traces is not None and key in ("track_coupled", "track_decentralized", "track_abb"):
+            step = max(1, res.t.shape[0] // 4000)
+            traces[key] = {"t": res.time[::step].copy(), "e": _errors(res)[::step].copy()}
+    say("two-link: payload sweep", start + len(CASES), total)
+    for design in DESIGNS:
+        rows = []
+        for mp in PAYLOADS:
+            sc = load("two_link_track", _overrides(design, {"plant.kind": "analytic",
+                                                            "plant.constants": {"mp": mp}}))
+            res = run_scenario(sc)
+            if res.meta.get("status") == "interrupted":
+                raise KeyboardInterrupt
+            e = _errors(res)
+            keep = res.time >= RMS_FROM - 1e-12
+            worst = (float(np.max(np.sqrt(np.mean(e[keep] ** 2, axis=0))))
+                     if res.meta["status"] == "ok" else math.inf)
+            rows.append({"mp": mp, "status": res.meta["status"], "worst_rms_error": worst})
+        out["payload_sweep"][design] = rows
+    return out
+
+
+def steps() -> int:
+    """Progress steps :func:`measure` reports."""
+    return len(CASES) + 1
+
+
+def _g(v: Any, digits: int = 3) -> str:
+    if v is None:
+        return "-"
+    if isinstance(v, list):
+        return " / ".join(_g(e, digits) for e in v)
+    return f"{v:.{digits}g}"
+
+
+def _last_tracked(rows: list[dict[str, Any]]) -> str:
+    held = [r["mp"] for r in rows if r["status"] == "ok" and r["worst_rms_error"] <= LOST]
+    lost = [r["mp"] for r in rows if not (r["status"] == "ok" and r["worst_rms_error"] <= LOST)]
+    if not lost:
+        return f"tracks every payload up to {max(PAYLOADS):g} kg"
+    first = min(lost)
+    return (f"tracks up to {max([m for m in held if m < first], default=0):g} kg, lost from "
+            f"{first:g} kg")
+
+
+def claims(n: dict[str, Any]) -> list[tuple[str, str, str]]:
+    """(question, what this code measures, verdict) of the multi-input section."""
+    c = n["cases"]
+    tc, tm, ts = c["track_coupled"], c["track_coupled_mujoco"], c["track_coupled_sign"]
+    td, ta, tda = c["track_decentralized"], c["track_abb"], c["track_decentralized_abb"]
+    mc, md = c["mismatch_coupled"], c["mismatch_decentralized"]
+    sc_, scl = c["saturating_coupled"], c["saturating_clamp"]
+    out = []
+    ok = max(tc["rms_error"]) < LOST and max(tc["max_abs_u"]) < 12.0
+    out.append((
+        "`two_link_track`: both joints track their sinusoids within the 12 V limits "
+        "(coupled FADI)",
+        f"RMS error (q1 / q2) {_g(tc['rms_error'])} rad over [2, 10] s, peak voltages "
+        f"{_g(tc['max_abs_u'])} V, saturated {_g(tc['saturated_fraction'])} of the time",
+        "holds" if ok else "does not hold"))
+    gap = max(abs(a - b) for a, b in zip(tc["rms_error"], tm["rms_error"], strict=True))
+    out.append((
+        "MuJoCo and the analytic model give the same closed loop",
+        f"RMS error on MuJoCo {_g(tm['rms_error'])} rad against {_g(tc['rms_error'])} "
+        f"analytic: {gap:.2g} rad apart",
+        "holds" if gap < 1e-4 else f"does not hold: {gap:.2g} rad apart"))
+    better = td["rms_error"][1] > 1.2 * tc["rms_error"][1]
+    out.append((
+        "A nominal model with the coupling (M(q), Coriolis, gravity of both links) tracks "
+        "better than a decentralized one",
+        f"q2: {_g(tc['rms_error'][1])} rad coupled, {_g(td['rms_error'][1])} decentralized; "
+        f"q1: {_g(tc['rms_error'][0])} and {_g(td['rms_error'][0])}",
+        ("holds for the elbow (q2); the shoulder (q1) is as good decentralized" if better
+         and abs(td["rms_error"][0] - tc["rms_error"][0]) < 0.05 * tc["rms_error"][0]
+         else "holds" if better else "does not hold: decentralized is as good")))
+    rel = max(abs(a - b) / a for a, b in zip(tc["rms_error"], ts["rms_error"], strict=True))
+    out.append((
+        "The Jacobian (polar-factor) coupling of the fast states beats per-channel signs",
+        f"RMS error {_g(tc['rms_error'])} rad with it, {_g(ts['rms_error'])} with sigma per "
+        f"channel: {100 * rel:.2g} % apart",
+        "does not hold here: no measurable difference (M^-1 K is close to diagonal; "
+        "docs/MIMO.md)" if rel < 0.01 else "holds"))
+    ce, lump = td["coupling_estimate_rms"], td["lumped_rms"]
+    rel_ce = [e / s for e, s in zip(ce, lump, strict=True)]
+    out.append((
+        "The FTDOs of the decentralized design estimate the coupling it leaves out",
+        f"z^k_1 against the lumped f_true,k + d_k - f_nom,k at the rate channels (joints 1 / "
+        f"2, t >= 1 s): RMS error {_g(ce)} rad/s^2 of a lumped term of RMS {_g(lump)} "
+        f"decentralized; coupled: {_g(tc['coupling_estimate_rms'])} of "
+        f"{_g(tc['lumped_rms'])}",
+        "holds" if max(rel_ce) < 0.1 else
+        f"partly holds: joint 1's to {100 * rel_ce[0]:.2g} %, joint 2's only to "
+        f"{100 * rel_ce[1]:.2g} % of its lumped term (which carries the shoulder motor's "
+        f"current through M^-1 K, a fast signal; why the observer misses it is not analysed "
+        f"here); joint 2 still tracks"
+        if rel_ce[0] < 0.1 else "does not hold"))
+    out.append((
+        "ABB (no observers) against FADI",
+        f"RMS error {_g(ta['rms_error'])} rad coupled ABB, {_g(tda['rms_error'])} "
+        f"decentralized ABB, against FADI's {_g(tc['rms_error'])} / {_g(td['rms_error'])}",
+        "FADI is not better here: these disturbances are mild and slow, and ABB's fast "
+        "states absorb them" if max(ta["rms_error"]) <= max(tc["rms_error"]) else
+        "FADI is better"))
+    sw = n["payload_sweep"]
+    out.append((
+        "A payload unknown to the model (0.5 kg against 0.1 kg), and where each design loses "
+        "the arm",
+        f"0.5 kg: RMS {_g(mc['rms_error'])} rad coupled, {_g(md['rms_error'])} decentralized. "
+        "Sweep of the payload (worst-joint RMS <= 0.1 rad counts as tracking): "
+        + "; ".join(f"{d}: {_last_tracked(rows)}" for d, rows in sw.items()),
+        "holds at 0.5 kg" if max(mc["rms_error"]) < LOST else "does not hold at 0.5 kg"))
+    out.append((
+        "Per-input saturation compensation (omega) holds the arm when the references need "
+        "more than the limits (`two_link_saturating`)",
+        f"RMS error {_g(sc_['rms_error'])} rad, raw inputs at the limit "
+        f"{_g(sc_['saturated_fraction'])} of the time; with clamp anti-windup "
+        f"{_g(scl['rms_error'])} rad",
+        "does not hold: the arm is lost with every variant (the virtual controls wind up "
+        "too)" if min(sc_["rms_error"]) > LOST else "holds"))
+    return out
+
+
+#: The section's figures: number -> title.
+FIGURES = {
+    17: "Fig. 17 (beyond the paper): two-link joint errors, coupled and decentralized FADI, ABB",
+    18: "Fig. 18 (beyond the paper): worst-joint RMS error against the payload",
+}
+
+
+def figures(n: dict[str, Any], traces: dict[str, Any], plot_axes: Callable[..., Any],
+            folder: Path, fmt: str) -> list[Path]:
+    """Figures 17 and 18; ``plot_axes(num, draw)`` makes, labels and saves one figure of the
+    report's style, ``draw(ax)`` filling it."""
+    paths = []
+
+    def errors(ax: Any) -> None:
+        for key, label, style in (("track_coupled", "coupled FADI", "-"),
+                                  ("track_decentralized", "decentralized FADI", "--"),
+                                  ("track_abb", "coupled ABB", ":")):
+            tr = traces[key]
+            for j in range(2):
+                ax.plot(tr["t"], tr["e"][:, j], style, linewidth=1.0,
+                        label=f"$q_{j + 1} - q_{{{j + 1},r}}$ ({label})")
+        ax.set_ylim(-0.1, 0.1)
+        ax.set_xlabel("$t$ [s]")
+        ax.set_ylabel("error [rad]")
+
+    def sweep(ax: Any) -> None:
+        for design, rows in n["payload_sweep"].items():
+            ax.semilogy([r["mp"] for r in rows],
+                        [min(r["worst_rms_error"], 1e3) for r in rows], "o-", label=design)
+        ax.axhline(LOST, color="0.5", linestyle="--", linewidth=0.8, label="0.1 rad (lost)")
+        ax.set_xlabel("true payload $m_p$ [kg] (model: 0.1 kg)")
+        ax.set_ylabel("worst-joint RMS error [rad]")
+
+    paths.append(plot_axes(17, errors))
+    paths.append(plot_axes(18, sweep))
+    return paths
