@@ -55,10 +55,22 @@ def _trust(p: argparse.ArgumentParser) -> None:
     p.add_argument("--trust-code", action="store_true", help=TRUST_HELP)
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse's parser, except that what it prints (``--help``, ``--version``, usage) must
+    land: argparse swallows an OSError of that write, so ``--version > /dev/full`` would exit
+    0 with nothing written; here the error reaches :func:`main` (one line, exit 2)."""
+
+    def _print_message(self, message: str, file: Any = None) -> None:
+        if message:
+            out = file or sys.stderr
+            out.write(message)
+            out.flush()
+
+
 def _parser() -> argparse.ArgumentParser:
     from ._version import __version__
 
-    p = argparse.ArgumentParser(
+    p = _Parser(
         prog="fadi-mj",
         description="FTDO-based approximate dynamic inversion (Yang & Pei 2020) on MuJoCo "
                     "physics and on the analytic model.",
@@ -621,8 +633,9 @@ def cmd_compare(args: argparse.Namespace) -> int:
               f"{_fmt(s['max_abs_u']):>11} {_fmt(s['saturated_fraction']):>9}")
     for pair, d in cmp.pairs.items():
         first = next(iter(d))
+        du = max(v["max"] for k, v in d.items() if k == "u" or k.startswith("u_"))
         print(f"  {pair}: max |d {first}| = {d[first]['max']:.3g}, "
-              f"max |d u| = {d['u']['max']:.3g}")
+              f"max |d u| = {du:.3g}" + ("" if "u" in d else " (over the inputs)"))
     if cmp.analysis.get("summary"):
         print(f"  {cmp.analysis['summary']}")
     if args.no_record:
@@ -901,7 +914,14 @@ COMMANDS = {"bench": cmd_bench, "compare": cmd_compare, "report": cmd_report, "r
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``fadi-mj``; returns the exit code."""
     parser = _parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except OSError as err:  # --help or --version to a closed or full stdout (_Parser)
+        _drop_stdout()
+        if err.errno == errno.EPIPE:
+            return EXIT_PIPE
+        print(f"fadi-mj: cannot write to standard output: {err.strerror}", file=sys.stderr)
+        return EXIT_INPUT
     if args.command is None:
         parser.print_help()
         return EXIT_INPUT

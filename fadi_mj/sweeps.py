@@ -679,10 +679,15 @@ class _Worker:
     """One spawned worker process of the local engine and the task it runs."""
 
     def __init__(self, ctx: Any) -> None:
+        from .simulation import deferred_signals
+
         parent, child = ctx.Pipe()
         self.proc = ctx.Process(target=_serve, args=(child,), daemon=True,
                                 name="fadi-mj-sweep-worker")
-        self.proc.start()
+        # an interrupt in the middle of start() would cut the data a spawned child reads
+        # at its start, and it would print a traceback of its own: held until it is sent
+        with deferred_signals():
+            self.proc.start()
         child.close()
         self.conn = parent
         self.task: dict[str, Any] | None = None

@@ -537,6 +537,21 @@ def test_a_full_stdout_is_one_line(tmp_path):
     assert p.stderr == "fadi-mj: cannot write to standard output: No space left on device\n"
 
 
+@pytest.mark.parametrize("args", [["--version"], ["run", "--help"]])
+def test_help_and_version_to_a_full_stdout_are_one_line(args):
+    # argparse swallows the OSError of its own print: this was exit 0 with nothing written
+    import subprocess
+    import sys
+
+    from tests.conftest import ROOT
+
+    with open("/dev/full", "w") as full:
+        p = subprocess.run([sys.executable, "-m", "fadi_mj.cli", *args], cwd=ROOT,
+                           stdout=full, stderr=subprocess.PIPE, text=True, timeout=60)
+    assert p.returncode == 2
+    assert p.stderr == "fadi-mj: cannot write to standard output: No space left on device\n"
+
+
 @pytest.mark.parametrize("y", [
     "sin(" * 80 + "t" + ")" * 80,  # chain rule: the derivative's size grows as depth^2
     "*".join(["sin(t)"] * 280),  # product rule: 280 terms of 280 factors

@@ -8,6 +8,8 @@ the ordering the docs state (coupled against decentralized, jacobian against non
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 
@@ -150,3 +152,42 @@ def test_python_path_is_the_compiled_loop_on_mujoco():
 def test_bad_two_link_input_is_one_line_naming_the_key(over, match):
     with pytest.raises(ScenarioError, match=match):
         fadi_mj.load(TRACK, over)
+
+
+def test_recording_has_a_stream_per_joint_and_both_links(tmp_path):
+    # the two-link recording: per-output references, per-input raw/applied/limits, both
+    # motors' streams, both links posed in 3D (the elbow moving with link 1) and the trace
+    import rerun.chunk as rrc
+
+    from tests.conftest import run_cli
+
+    out = tmp_path / "r"
+    p = run_cli("run", "two_link_track", "--plant", "analytic", "--set", "horizon=0.2",
+                "--out", str(out))
+    assert p.returncode == 0, p.stderr
+    paths = {ch.entity_path for ch in rrc.RrdReader(str(out / "recording.rrd")).stream()}
+    expected = {"/output/y1_ref", "/output/y2_ref", "/input/V1/raw", "/input/V2/applied",
+                "/input/V2/limit_upper", "/controller/omega1", "/controller/omega2",
+                "/controller/alpha4", "/states/x6/true", "/disturbances/d5/estimate_z5_1",
+                "/motor1/voltage", "/motor2/torque", "/arm/link1", "/arm/link2",
+                "/arm/link2/payload", "/arm/payload_trace"}
+    assert expected <= paths, expected - paths
+    summary = json.loads((out / "summary.json").read_text())
+    # the worst joint's RMS is the scalar; each joint's in per_output
+    assert summary["rms_error"] is None  # 0.2 s: no sample in the [2 s, end] window
+    assert len(summary["per_output"]["max_abs_error"]) == 2
+    assert summary["max_abs_error"] == max(summary["per_output"]["max_abs_error"])
+
+
+def test_compare_differences_are_per_input_and_output():
+    from fadi_mj.comparison import pair_difference
+
+    a = fadi_mj.run(TRACK, {"horizon": 0.2, "plant.kind": "analytic"})
+    b = fadi_mj.run(TRACK, {"horizon": 0.2, "plant.kind": "mujoco"})
+    d = pair_difference(a, b)
+    assert {"u_1", "u_2", "tracking_error_1", "tracking_error_2"} <= set(d)
+    # the two plants integrate the same arm (MuJoCo's step against its analytic twin of the
+    # same scheme, with the controller's fast start-up on top): measured 4.6e-5 rad in these
+    # 0.2 s of start-up transient (3.8e-7 rad in the RMS over 10 s, the report's), and
+    # 0.10 V of V1's 8.7 V start-up peak
+    assert d["tracking_error_2"]["max"] < 1e-4 and d["u_1"]["max"] < 0.3
