@@ -26,7 +26,6 @@ DESIGNS = {
     "coupled FADI": ("coupled", "jacobian", "fadi"),
     "decentralized FADI": ("decentralized", "none", "fadi"),
     "coupled ABB": ("coupled", "jacobian", "abb"),
-    "decentralized ABB": ("decentralized", "none", "abb"),
 }
 #: The cases: key -> (scenario, design, extra overrides).
 CASES: dict[str, tuple[str, str, dict[str, Any]]] = {
@@ -36,8 +35,6 @@ CASES: dict[str, tuple[str, str, dict[str, Any]]] = {
                            {"plant.kind": "analytic", "controller.coupling": "none"}),
     "track_decentralized": ("two_link_track", "decentralized FADI", {"plant.kind": "analytic"}),
     "track_abb": ("two_link_track", "coupled ABB", {"plant.kind": "analytic"}),
-    "track_decentralized_abb": ("two_link_track", "decentralized ABB",
-                                {"plant.kind": "analytic"}),
     "mismatch_coupled": ("two_link_payload_mismatch", "coupled FADI",
                          {"plant.kind": "analytic"}),
     "mismatch_decentralized": ("two_link_payload_mismatch", "decentralized FADI",
@@ -168,7 +165,7 @@ def claims(n: dict[str, Any]) -> list[tuple[str, str, str]]:
     """(question, what this code measures, verdict) of the multi-input section."""
     c = n["cases"]
     tc, tm, ts = c["track_coupled"], c["track_coupled_mujoco"], c["track_coupled_sign"]
-    td, ta, tda = c["track_decentralized"], c["track_abb"], c["track_decentralized_abb"]
+    td, ta = c["track_decentralized"], c["track_abb"]
     mc, md = c["mismatch_coupled"], c["mismatch_decentralized"]
     sc_, scl = c["saturating_coupled"], c["saturating_clamp"]
     out = []
@@ -217,8 +214,8 @@ def claims(n: dict[str, Any]) -> list[tuple[str, str, str]]:
         if rel_ce[0] < 0.1 else "does not hold"))
     out.append((
         "ABB (no observers) against FADI",
-        f"RMS error {_g(ta['rms_error'])} rad coupled ABB, {_g(tda['rms_error'])} "
-        f"decentralized ABB, against FADI's {_g(tc['rms_error'])} / {_g(td['rms_error'])}",
+        f"RMS error {_g(ta['rms_error'])} rad coupled ABB, against coupled FADI's "
+        f"{_g(tc['rms_error'])} (decentralized FADI: {_g(td['rms_error'])})",
         "FADI is not better here: these disturbances are mild and slow, and ABB's fast "
         "states absorb them" if max(ta["rms_error"]) <= max(tc["rms_error"]) else
         "FADI is better"))

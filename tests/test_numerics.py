@@ -30,10 +30,11 @@ GOLDENS = json.loads((ROOT / "tests" / "data" / "goldens.json").read_text())["ca
 
 
 #: Multi-input scenarios differ from two_link_track only in numbers (the same loops), and
-#: every one of their variants compiles a loop of its own (about 20 s each on 2 cores): one
-#: scenario, the variants that exercise different code (the coupled implicit step is the
-#: scenario's own; the decentralized and ABB loops: tests/test_two_link_closed_loop.py).
-MULTI_INPUT = ("two_link_track", ("base", "random_noise", "taylor"))
+#: every variant of theirs compiles a loop of its own (about 20 s each on 2 cores, where the
+#: whole suite must stay under 10 minutes): one scenario, in the variant that is its own
+#: configuration (implicit observers and controller, the coupled steps), whose loops
+#: tests/test_two_link_closed_loop.py compiles anyway; compiled and Python path compared.
+MULTI_INPUT = ("two_link_track", ("implicit",))
 
 
 def _shipped_cases():
