@@ -103,36 +103,13 @@ def streams(meta: Mapping[str, Any], root: str = "") -> list[_Stream]:
     labels, units = _labels(meta)
     zl = list(meta.get("z_labels", []))
     unit_u = meta.get("input_unit", "-")
-    blue, light, red = (30, 100, 200), (120, 170, 230), (220, 80, 40)
     m = int(meta.get("m", 1))
     if m > 1:  # several outputs and inputs: one of each stream per chain (docs/MIMO.md)
         return _streams_multi(meta, pre, root, labels, units, zl)
     out = [_Stream(f"{pre}output/y_ref", f"y_r [{units[0]}]", _col("y_ref", 0), (120, 120, 120)),
            _Stream(f"{pre}output/dy_ref", f"dy_r/dt [{_per_s(units[0])}]", _col("dy_ref", 0),
                    (180, 180, 180))]
-    for i in range(n):
-        lab, unit = labels[i], units[i]
-        base = f"{pre}states/x{i + 1}"
-        out.append(_Stream(f"{base}/true", f"{lab} [{unit}] true", _col("x", i), blue))
-        out.append(_Stream(f"{base}/measured", f"{lab} [{unit}] measured",
-                           _col("x_meas", i), light))
-        if f"z{i + 1}_0" in zl:
-            out.append(_Stream(f"{base}/estimate_z{i + 1}_0", f"z{i + 1}_0 [{unit}] estimate",
-                               _col("z", zl.index(f"z{i + 1}_0")), red))
-        out.append(_Stream(f"{pre}errors/e{i + 1}", f"e{i + 1} [{unit}]", _col("e", i)))
-        dbase = f"{pre}disturbances/d{i + 1}"
-        out.append(_Stream(f"{dbase}/true", f"d{i + 1} [{_per_s(unit)}] true", _col("d", i),
-                           blue))
-        for j in range(1, n - i + 1):
-            name = f"z{i + 1}_{j}"
-            if name not in zl:
-                continue
-            order = j - 1
-            what = f"d{i + 1}" if order == 0 else f"d{i + 1}^({order})"
-            sub = "estimate" if order == 0 else f"derivative_{order}/estimate"
-            out.append(_Stream(f"{dbase}/{sub}_{name}",
-                               f"{name} ~ {what} [{_per_s(unit, order + 1)}]",
-                               _col("z", zl.index(name)), red))
+    out += _state_streams(meta, pre, labels, units, zl)
     out.append(_Stream(f"{pre}input/u_raw", f"u raw [{unit_u}]", _col("u", 0), (160, 60, 160)))
     out.append(_Stream(f"{pre}input/u_applied", f"u applied [{unit_u}]", _col("u_applied", 0),
                        (30, 150, 60)))

@@ -304,12 +304,7 @@ def coupled_evaluate(P, alpha, u, omega, xh, S, fc, fsat, yr, dyr, e, dalpha, du
     """
     m = P.cstart.shape[0]
     n = P.clen[0]
-    Q = CW[0]
-    a_prev = CW[1]
-    da_prev = CW[2]
-    U = CW[3:3 + m]
-    T = CW[3 + m:3 + 2 * m]
-    w = CW[3 + 2 * m:3 + 3 * m]
+    Q, a_prev, da_prev, U, T, w = coupling_views(CW, m)
     for c in range(m):
         a_prev[c] = yr[c]
         da_prev[c] = dyr[c]
@@ -341,6 +336,14 @@ def coupled_evaluate(P, alpha, u, omega, xh, S, fc, fsat, yr, dyr, e, dalpha, du
                 domega[c] = ((fsat[c] + S[k]) - (fc[k] + S[k]) - omega[c]) / P.eps1
             else:
                 domega[c] = 0.0
+
+
+@kernel
+def coupling_views(CW, m):
+    """The parts of the coupling's scratch ``CW`` (:func:`coupling_scratch`): the level's Q,
+    alpha_{l-1} and dalpha_{l-1} per chain, and the polar factor U with its two scratch
+    blocks."""
+    return (CW[0], CW[1], CW[2], CW[3:3 + m], CW[3 + m:3 + 2 * m], CW[3 + 2 * m:3 + 3 * m])
 
 
 def coupling_scratch(m: int, n_levels: int) -> tuple[np.ndarray, np.ndarray]:
@@ -469,12 +472,7 @@ def coupled_implicit(P, dt, xm, S, xh, fc, yr, dyr, alpha, u, omega, s, pc, J, C
     diagonal: a chain's top f reads its own input only)."""
     m = P.cstart.shape[0]
     n = P.clen[0]
-    Q = CW[0]
-    a_prev = CW[1]
-    da_prev = CW[2]
-    U = CW[3:3 + m]
-    T = CW[3 + m:3 + 2 * m]
-    w = CW[3 + 2 * m:3 + 3 * m]
+    Q, a_prev, da_prev, U, T, w = coupling_views(CW, m)
     for c in range(m):
         a_prev[c] = yr[c]
         da_prev[c] = dyr[c]
