@@ -577,8 +577,9 @@ def divergence_message(what: str, value: float, t: float, ctrl: ADIController,
                 f"likely cause: the step is too large for the fast dynamics (dt = {dt:g} s, "
                 f"eps = {eps:g}: explicit Euler needs dt well below eps/|df/ds|); use a "
                 f"smaller plant.dt or controller.discretization = 'implicit'")
-    M = ctrl.system.M
-    if ctrl.saturate_output and abs(ctrl.u) >= M:
+    limits = ctrl.system.limits
+    if ctrl.saturate_output and ctrl.saturated():
+        at = "/".join(f"{v:g}" for v in limits)  # the limit of each input
         aw = getattr(ctrl, "antiwindup", None)
         aw_kind = aw.kind if aw is not None else "none"
         if aw_kind == "none":
@@ -590,7 +591,7 @@ def divergence_message(what: str, value: float, t: float, ctrl: ADIController,
         also = ("; the 'virtual' reading may itself be unstable here: try 'measured'"
                 if ctrl.gains.reading == "virtual" else "")
         return (f"{what} {kind} at t = {t:.6g} s; likely cause: the input is saturated at "
-                f"|u| = {M:g} and cannot hold the plant, so {why}{also}")
+                f"|u| = {at} and cannot hold the plant, so {why}{also}")
     hint = (f"likely cause: the step is too large for the fast dynamics (eps = "
             f"{eps:g}; explicit Euler needs dt well below eps / |df/d(slot)|; "
             f"controller.discretization = 'implicit' does not), or the "

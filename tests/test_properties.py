@@ -176,3 +176,41 @@ def test_grid_syntax_errors_are_sweep_errors(spec):
     # Parsing alone: a SweepError (one line, exit 2), never another exception.
     with pytest.raises(sweeps.SweepError):
         sweeps.parse_grid(spec)
+
+
+#: Tokens of the expression language and some that are not in it.
+_TOKENS = ["t", "x1", "x2", "x9", "u", "pi", "e", "1", "0", "2.5", "1e308", "-", "+", "*", "/",
+           "**", "(", ")", ",", "sin", "cos", "exp", "log", "sqrt", "abs", "sign", "tanh",
+           "atan2", "min", "max", "randn()", "rand()", "__import__", "os", ".", "[", "]", "lambda",
+           "'", " "]
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.sampled_from(_TOKENS), min_size=1, max_size=12).map("".join))
+def test_any_token_string_parses_or_is_one_expression_error(text):
+    # The grammar's whole contract: an ExpressionError (a ValueError naming the key, one
+    # line) or an expression whose value and derivative evaluate without another exception
+    # (IEEE results: inf and nan are values, not errors).
+    import math
+
+    from fadi_mj import expr
+
+    try:
+        e = expr.parse(text, 2, "disturbance.d[0]", allow_random=True)
+    except expr.ExpressionError as exc:
+        msg = str(exc)
+        assert msg.startswith("disturbance.d[0]") and "\n" not in msg
+        return
+    import random
+
+    try:
+        v = e.compile(random.Random(0))(0.5, (0.25, -1.0))
+    except (OverflowError, ZeroDivisionError, ValueError) as exc:  # Python's float errors,
+        # which the compiled loop turns into IEEE inf/nan; never a NameError or TypeError
+        assert not isinstance(exc, expr.ExpressionError)
+        v = math.nan
+    assert isinstance(v, float)
+    try:
+        e.derivative()
+    except expr.ExpressionError as exc:
+        assert "\n" not in str(exc)

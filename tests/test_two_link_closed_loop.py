@@ -191,3 +191,13 @@ def test_compare_differences_are_per_input_and_output():
     # 0.2 s of start-up transient (3.8e-7 rad in the RMS over 10 s, the report's), and
     # 0.10 V of V1's 8.7 V start-up peak
     assert d["tracking_error_2"]["max"] < 1e-4 and d["u_1"]["max"] < 0.3
+
+
+def test_a_saturated_multi_input_divergence_names_each_limit():
+    # the message's saturation branch with two inputs (it compared an array with a tuple)
+    from fadi_mj.simulation import divergence_message
+
+    ctrl = fadi_mj.load(TRACK).make_controller()
+    ctrl.u = [50.0, 0.0]  # V1 past its 12 V limit
+    msg = divergence_message("input u1", 1e7, 5.0, ctrl, 1e-4)
+    assert "the input is saturated at |u| = 12/12 and cannot hold the plant" in msg
