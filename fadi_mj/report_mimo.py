@@ -178,9 +178,10 @@ def claims(n: dict[str, Any]) -> list[tuple[str, str, str]]:
         "holds" if ok else "does not hold"))
     gap = max(abs(a - b) for a, b in zip(tc["rms_error"], tm["rms_error"], strict=True))
     out.append((
-        "MuJoCo and the analytic model give the same closed loop",
+        "MuJoCo and the analytic plant (RK4 of the six-state f) give the same tracking",
         f"RMS error on MuJoCo {_g(tm['rms_error'])} rad against {_g(tc['rms_error'])} "
-        f"analytic: {gap:.2g} rad apart",
+        f"analytic: {gap:.2g} rad apart (the trajectories part by up to 5.6e-4 rad in the "
+        f"start-up, two discretizations of the same arm; docs/MIMO.md)",
         "holds" if gap < 1e-4 else f"does not hold: {gap:.2g} rad apart"))
     better = td["rms_error"][1] > 1.2 * tc["rms_error"][1]
     out.append((
@@ -196,8 +197,9 @@ def claims(n: dict[str, Any]) -> list[tuple[str, str, str]]:
         "The Jacobian (polar-factor) coupling of the fast states beats per-channel signs",
         f"RMS error {_g(tc['rms_error'])} rad with it, {_g(ts['rms_error'])} with sigma per "
         f"channel: {100 * rel:.2g} % apart",
-        "does not hold here: no measurable difference (M^-1 K is close to diagonal; "
-        "docs/MIMO.md)" if rel < 0.01 else "holds"))
+        "does not hold here: no measurable difference (sigma = (1, 1) is stable for this "
+        "M^-1 K, and the direction shapes only the fast O(eps) transient; docs/MIMO.md)"
+        if rel < 0.01 else "holds"))
     ce, lump = td["coupling_estimate_rms"], td["lumped_rms"]
     rel_ce = [e / s for e, s in zip(ce, lump, strict=True)]
     out.append((

@@ -183,7 +183,9 @@ class SimulationResult:
         ax = axes[0]
         for j, c in enumerate(self.output_columns):
             ax.plot(t, self.x[:, c], label=f"${_tex(self.output_labels[j])}$")
-            ax.plot(t, self.y_ref[:, j], "--", label=r"$y_r$")
+            ax.plot(t, self.y_ref[:, j], "--",
+                    label=r"$y_r$" if len(self.output_columns) == 1 else
+                    rf"$y_{{r,{j + 1}}}$")
         ax.set_ylabel(f"output [{units['x'][self.output_columns[0]]}]")
         ax.legend(loc="best", fontsize="small")
         ax = axes[1]
@@ -196,13 +198,18 @@ class SimulationResult:
         ax.set_ylabel("disturbances")
         ax.legend(loc="best", fontsize="small", ncol=2)
         ax = axes[2]
-        M = float(self.meta.get("M", math.inf))
-        ax.plot(t, self.u[:, 0], label="$u$ (raw)")
-        ax.plot(t, self.u_applied[:, 0], label="applied")
-        if math.isfinite(M):
+        limits = np.atleast_1d(np.asarray(self.meta.get("M", math.inf), dtype=float))
+        m = self.u.shape[1]
+        names = self.input_labels
+        for c in range(m):  # each input, raw and applied, with its own limit
+            tag = "" if m == 1 else f" {names[c].removesuffix('_applied')}"
+            line, = ax.plot(t, self.u[:, c], label=f"$u${tag} (raw)")
+            ax.plot(t, self.u_applied[:, c], ":" if m > 1 else "-",
+                    color=line.get_color() if m > 1 else None, label=f"applied{tag}")
+        for M in sorted({float(v) for v in limits if math.isfinite(v)}):
             ax.axhline(M, color="0.5", lw=0.8, ls="--")
             ax.axhline(-M, color="0.5", lw=0.8, ls="--")
-        ax.set_ylabel(f"input [{units['u'][0]}]")
+        ax.set_ylabel(f"input [{'/'.join(dict.fromkeys(units['u']))}]")
         ax.set_xlabel("$t$ [s]")
         ax.legend(loc="best", fontsize="small")
         fig.suptitle(f"{self.meta.get('scenario', '')} ({self.meta.get('plant', '')}, "

@@ -69,9 +69,9 @@ def test_two_inputs_run_through_every_layer():
 
 @pytest.mark.slow
 def test_coupled_fadi_tracks_on_both_plants_alike():
-    # Measured: 5.30e-3 and 1.244e-2 rad on either plant (MuJoCo's RK4 and the analytic twin
-    # integrate the same arm; they differ by 4e-7 rad here), within 73 % and 35 % of M
-    # (8.8 V and 4.15 V of 12 V)
+    # Measured: 5.30e-3 and 1.244e-2 rad on either plant (MuJoCo and the analytic plant's RK4
+    # of the six-state f, two discretizations of the same arm: their RMS errors 4e-7 rad
+    # apart), within 73 % and 35 % of M (8.8 V and 4.15 V of 12 V)
     an = _run(**{"plant.kind": "analytic"})
     mj = _run(**{"plant.kind": "mujoco"})
     for r in (an, mj):
@@ -87,8 +87,8 @@ def test_the_coupled_model_helps_joint_2_and_the_polar_factor_adds_nothing_here(
     # Measured on the analytic plant: joint 2's RMS 2.20e-2 rad decentralized, 1.244e-2 with
     # the coupled model: the observers alone leave the coupling's fast part in the error.
     # Joint 1 is the same (5.30e-3) either way. With the coupled model, the jacobian coupling
-    # and the per-channel sigma differ by 0.13 % (joint 1) and 0.002 % (joint 2): the slot
-    # Jacobian M^-1 K is close enough to diagonal that its polar factor is close to I
+    # and the per-channel sigma differ by 0.13 % (joint 1) and 0.002 % (joint 2): sigma = (1, 1)
+    # is stable for this M^-1 K and the direction shapes only the fast O(eps) transient
     # (docs/MIMO.md says so); 0.5 % holds that with room.
     coupled = _rms(_run(**{"plant.kind": "analytic"}))
     dec = _rms(_run(**{"plant.kind": "analytic", "system.nominal": "decentralized",
@@ -186,8 +186,9 @@ def test_compare_differences_are_per_input_and_output():
     b = fadi_mj.run(TRACK, {"horizon": 0.2, "plant.kind": "mujoco"})
     d = pair_difference(a, b)
     assert {"u_1", "u_2", "tracking_error_1", "tracking_error_2"} <= set(d)
-    # the two plants integrate the same arm (MuJoCo's step against its analytic twin of the
-    # same scheme, with the controller's fast start-up on top): measured 4.6e-5 rad in these
+    # the two plants integrate the same arm by two discretizations (MuJoCo's split step,
+    # the analytic plant's RK4 of the six-state f), the controller's fast start-up on top:
+    # measured 4.6e-5 rad in these
     # 0.2 s of start-up transient (3.8e-7 rad in the RMS over 10 s, the report's), and
     # 0.10 V of V1's 8.7 V start-up peak
     assert d["tracking_error_2"]["max"] < 1e-4 and d["u_1"]["max"] < 0.3
@@ -201,3 +202,30 @@ def test_a_saturated_multi_input_divergence_names_each_limit():
     ctrl.u = [50.0, 0.0]  # V1 past its 12 V limit
     msg = divergence_message("input u1", 1e7, 5.0, ctrl, 1e-4)
     assert "the input is saturated at |u| = 12/12 and cannot hold the plant" in msg
+
+
+@pytest.mark.extras
+def test_plot_draws_every_input_and_output():
+    pytest.importorskip("matplotlib")
+    import matplotlib
+
+    matplotlib.use("Agg")
+    r = fadi_mj.run(TRACK, {"horizon": 0.05, "plant.kind": "analytic"})
+    axes = r.plot().get_axes()
+    labels = [ln.get_label() for ln in axes[2].get_lines()]
+    assert "$u$ V1 (raw)" in labels and "applied V2" in labels
+    assert "$y_{r,2}$" in [ln.get_label() for ln in axes[0].get_lines()]
+    assert axes[2].get_ylabel() == "input [V]"
+
+
+def test_a_singular_jacobian_falls_back_to_the_channels_signs():
+    # J_l singular (here zero): no polar factor; the level moves along diag(sigma_k), the
+    # 'none' coupling's law, instead of along whatever the iteration left
+    from fadi_mj.core.adi import level_direction
+
+    P = fadi_mj.load(TRACK).make_controller().params
+    J = np.zeros((3, 2, 2))
+    U, T, w = np.full((2, 2), 7.0), np.zeros((2, 2)), np.zeros((2, 4))
+    assert not polar_factor(J[1], U.copy(), T, w)
+    level_direction(P, J, 1, U, T, w)
+    assert np.array_equal(U, np.diag([P.sigma[1], P.sigma[4]]))

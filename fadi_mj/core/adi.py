@@ -180,7 +180,8 @@ def polar_factor(A, U, T, w):
     """The orthogonal polar factor U of a nonsingular A (A = U H, H symmetric positive
     definite), by Newton's scaled iteration U <- (z U + U^-T / z) / 2 (Higham 1986), in
     place on ``U``; ``T`` (m, m) and ``w`` (m, 2m) are scratch. For m = 1 it is sign(A).
-    False where A is singular (U then holds the last iterate)."""
+    False where A is singular or the iteration has not converged in :data:`POLAR_ITERS`
+    steps (U then holds the last iterate)."""
     m = A.shape[0]
     for i in range(m):
         for j in range(m):
@@ -203,7 +204,21 @@ def polar_factor(A, U, T, w):
                 U[i, j] = new
         if change <= POLAR_TOL * POLAR_TOL * m:
             return True
-    return True
+    return False
+
+
+@kernel
+def level_direction(P, J, lv, U, T, w):
+    """U_l of :func:`coupled_evaluate` for level ``lv``: the polar factor of ``J[lv]``, or,
+    where it has none (J_l singular, or Newton's iteration not converged), the channels' own
+    signs diag(sigma_k) (the ``none`` coupling's law for this step)."""
+    m = P.cstart.shape[0]
+    if polar_factor(J[lv], U, T, w):
+        return
+    for c in range(m):
+        for c2 in range(m):
+            U[c, c2] = 0.0
+        U[c, c] = P.sigma[P.cstart[c] + lv]
 
 
 @kernel
@@ -316,7 +331,7 @@ def coupled_evaluate(P, alpha, u, omega, xh, S, fc, fsat, yr, dyr, e, dalpha, du
             Q[c] = P.k[k] * e[k] + (fc[k] + S[k]) - da_prev[c]
             if top:
                 Q[c] += omega[c]
-        polar_factor(J[lv], U[:m, :m], T[:m, :m], w[:m, :2 * m])
+        level_direction(P, J, lv, U[:m, :m], T[:m, :m], w[:m, :2 * m])
         for c in range(m):
             acc = 0.0
             for c2 in range(m):
@@ -480,7 +495,7 @@ def coupled_implicit(P, dt, xm, S, xh, fc, yr, dyr, alpha, u, omega, s, pc, J, C
         for c in range(m):
             k = P.cstart[c] + lv
             Q[c] = P.k[k] * (xh[k] - a_prev[c]) + (fc[k] + S[k]) - da_prev[c]
-        polar_factor(J[lv], U[:m, :m], T[:m, :m], w[:m, :2 * m])
+        level_direction(P, J, lv, U[:m, :m], T[:m, :m], w[:m, :2 * m])
         for c in range(m):
             acc = 0.0
             for c2 in range(m):
@@ -591,6 +606,8 @@ class ADIController:
                              f"{list(system.chain_lengths)}")
         u0s = [float(v) for v in np.atleast_1d(np.asarray(u0, dtype=np.float64))]
         w0s = [float(v) for v in np.atleast_1d(np.asarray(omega0, dtype=np.float64))]
+        if len(u0s) == 1 and m > 1:  # one value for every input, as for omega
+            u0s = u0s * m
         if len(w0s) == 1 and m > 1:
             w0s = w0s * m
         for what, vals in (("u", u0s), ("omega", w0s)):

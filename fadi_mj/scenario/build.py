@@ -299,6 +299,9 @@ def make_controller(spec: ScenarioSpec, nominal: Model) -> ADIController:
             aw.check_step(spec.plant.dt)
     except ValueError as exc:
         raise ValueError(f"controller.{exc}") from None
+    if c.coupling == "jacobian" and nominal.system.kernel is None:  # as the loop would say
+        raise ValueError("controller.coupling: 'jacobian' needs a system given as a kernel "
+                         "(a built-in domain or expressions), not a Python function")
     alpha0 = list(ini.alpha) or [0.0] * (n - m)
     u0 = ini.u if isinstance(ini.u, tuple) else (ini.u,) * m
     w0 = ini.omega if isinstance(ini.omega, tuple) else (ini.omega,) * m
