@@ -42,8 +42,9 @@ BLOCKS = ("t", "x", "x_meas", "y_ref", "dy_ref", "u", "u_applied", "d", "z", "al
           "omega", "e", "extras")
 
 #: Constants of a run: step [s], index of the last step, divergence bound, whether noise is
-#: drawn, whether z starts from the first measurement (docs/ALGORITHM.md defaults).
-RunParams = namedtuple("RunParams", ["dt", "N", "bound", "has_noise", "init_z"])
+#: drawn, whether z starts from the first measurement (docs/ALGORITHM.md defaults), and
+#: whether the plant holds the updated u over a step (``controller.applied = "updated"``).
+RunParams = namedtuple("RunParams", ["dt", "N", "bound", "has_noise", "init_z", "updated"])
 #: The controller's state, advanced in place: observers' estimates, virtual controls, inputs,
 #: omega, and what the implicit observers keep (:class:`fadi_mj.core.ftdo.ObserverMemory`).
 ControllerState = namedtuple("ControllerState", ["z", "alpha", "u", "omega", "obs"])
@@ -145,9 +146,13 @@ def closed_loop(k0, k1, R, P, CS, PL, EX, RS, W, out, O, info):
     -----
     At t_k the controller reads x_meas(t_k) = x(t_k) + noise; the observers and fast states
     advance by one step with the derivatives evaluated there, and the plant goes from t_k to
-    t_k + dt with the input held (docs/ALGORITHM.md, "Discretization"). omega needs f_n at
-    sat(u): the observers evaluate exactly that (a chain's top f_n reads only its own input,
-    eq. 1), so it is taken from them (FADI always has observers; ABB has no omega).
+    t_k + dt with the input held (docs/ALGORITHM.md, "Discretization"): sat(u(t_k)), or with
+    ``R.updated`` sat(u) after the fast states' step (the row's ``u_applied`` and extras are
+    then rewritten with it; the last row keeps sat(u(t_k))). The explicit observers advance
+    after the controller's step: it reads xh and S, not z, so the order changes no number.
+    omega needs f_n at sat(u): the observers evaluate exactly that (a chain's top f_n reads
+    only its own input, eq. 1), so it is taken from them (FADI always has observers; ABB has
+    no omega).
     """
     n = W.x.shape[0]
     m = CS.u.shape[0]
@@ -182,7 +187,8 @@ def closed_loop(k0, k1, R, P, CS, PL, EX, RS, W, out, O, info):
                 W.fo[i] = sys_f(i, xm, W.so, EX.pc)
             for c in range(m):  # a chain's top f reads its own input only: f(sat u) is there
                 W.fsat[c] = W.fo[P.cstart[c] + P.clen[c] - 1]
-            observer_sample(CS.obs, W.fo, W.v)
+            if not R.updated:
+                observer_sample(CS.obs, W.fo, W.v)
         controller_eval(P, CS, W, xm, EX)
         dist(t, x, dv, EX.cd, RS)
         record_row(out, j, O, t, x, xm, W.yr, W.dyr, CS.u, W.v, dv, CS.z, CS.alpha, CS.omega,
@@ -194,9 +200,19 @@ def closed_loop(k0, k1, R, P, CS, PL, EX, RS, W, out, O, info):
             return j, ST_DIVERGED
         if k == R.N:
             return j, ST_END
+        controller_step(P, R.dt, xm, W, CS, EX)
+        if R.updated:  # the plant holds sat(u) of the step just taken; the row says so
+            applied_input(P, CS.u, W.v)
+            for c in range(m):
+                out[j - 1, O[6] + c] = W.v[c]
+            plant_extras(PL, out, j - 1, O[12], t, x, W.v, dv)
+            if P.has_obs:  # the observers' f with the input the plant holds
+                observer_slots(P, xm, W.v, W.so)
+                for i in range(n):
+                    W.fo[i] = sys_f(i, xm, W.so, EX.pc)
+                observer_sample(CS.obs, W.fo, W.v)
         if P.has_obs:
             observer_after(P, CS.z, xm, W, R.dt)
-        controller_step(P, R.dt, xm, W, CS, EX)
         plant_step(PL, t, R.dt, W.v, x, dv, EX, RS, W)
     return j, ST_OK
 

@@ -209,7 +209,8 @@ class Loop:
         c = self.lm.constants
         self.args = (
             RunParams(float(meta["dt"]), self.N, float(divergence_bound),
-                      plant.noise is not None, bool(getattr(controller, "init_z", False))),
+                      plant.noise is not None, bool(getattr(controller, "init_z", False)),
+                      getattr(controller, "applied", "sampled") == "updated"),
             controller.params,
             ControllerState(controller.z_state, controller.alpha_state, controller.u_state,
                             controller.omega_state, controller.observer_memory),

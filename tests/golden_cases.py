@@ -34,6 +34,8 @@ VARIANTS: dict[str, list[str]] = {
     "random_noise": ["noise.seed=3"],  # + noise.n drawing randn() and rand(), see cases()
     # added after the goldens were recorded (no golden: compiled and Python path compared)
     "implicit": ["observer.discretization=implicit", "controller.discretization=implicit"],
+    "updated": ["observer.discretization=implicit", "controller.discretization=implicit",
+                "controller.applied=updated"],
 }
 #: Horizon [s] per system kind (others: the arm's).
 HORIZON = {"numerical": 0.02, "arm": 0.25}

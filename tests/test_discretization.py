@@ -46,13 +46,45 @@ def test_implicit_options_hold_example_1_at_10x_and_20x_the_step(dt):
     # 2e-4 (+65 %): at these steps u falls into a bounded 1 kHz limit cycle through the
     # saturation. Its cause is a loop the implicit step cannot see: in the 'measured' reading
     # dalpha_1/dt = -Q_1/eps moves with x_2 at a rate (df_1/dx_2)/eps of about 1.4e4 1/s near
-    # x_2 = -3, and that loop passes through the plant, advanced explicitly over the step
-    # (per-step gain ~1.4 at dt = 1e-4, 0.7 at 5e-5, where the cycle is gone).
+    # x_2 = -3, and that loop passes through the plant, which gets the new u a step late
+    # (stable iff dt (df_1/dx_2)/eps < 1: 1.4 at dt = 1e-4, 0.7 at 5e-5, where the cycle is
+    # gone). `controller.applied = "updated"` removes that delay (the test below).
     rel5 = got["5"] / CONVERGED["5"] - 1.0
     if dt == 1e-4:
         assert abs(rel5) < 0.2
     else:
         assert 0.3 < rel5 < 1.0
+
+
+@pytest.mark.parametrize("dt", [1e-4, 2e-4])
+def test_the_updated_input_holds_every_target_at_10x_and_20x_the_step(dt):
+    # The same implicit options with `controller.applied = "updated"`: the plant holds sat(u)
+    # of the step just taken instead of the sample's. Linearized near x_2 = -3 (b = df_2/du
+    # ~ 10, c = df_1/dx_2 ~ 14; beta = dt b/eps, gamma = dt^2 b c/eps^2) the fast loop
+    # u -> x_2 -> alpha_1 -> u is stable with the sampled input iff gamma < beta, i.e.
+    # dt < eps/c = 7e-5 s (the cycle above), and with the updated one iff
+    # gamma < 2 (2 + beta): up to about 2.6e-4 s. Measured against the converged run:
+    # |e|(5 s) +0.19 % at 1e-4 and +0.52 % at 2e-4; |e|(1 s), |e|(2 s), RMS within 0.1 %.
+    meta, s = run_summary(load("numerical", {"plant.dt": dt, **IMPLICIT,
+                                             "controller.applied": "updated"}))
+    assert meta["status"] == "ok" and s["bounded"]
+    got = _numbers(s)
+    for k in ("1", "2", "rms"):
+        assert got[k] == pytest.approx(CONVERGED[k], rel=0.01), k
+    assert got["5"] == pytest.approx(CONVERGED["5"], rel=0.02)  # the issue asks 20 %
+
+
+def test_the_updated_input_leaves_no_limit_cycle():
+    # At 2e-4 s with the sampled input u swings through the saturation (+-10) around its
+    # converged -0.27 at 5 s; with the updated one it moves by less than 1e-2 a step.
+    swings = {}
+    for applied in ("sampled", "updated"):
+        r = run_scenario(load("numerical", {"plant.dt": 2e-4, "horizon": 5.05, **IMPLICIT,
+                                            "controller.applied": applied}))
+        u = r.u[r.t[:, 0] >= 4.95, 0]
+        swings[applied] = float(np.max(np.abs(np.diff(u))))
+    assert swings["sampled"] > 10.0
+    assert swings["updated"] < 1e-2
 
 
 def test_explicit_euler_diverges_there_and_says_why(cli, tmp_path):

@@ -34,7 +34,7 @@ GOLDENS = json.loads((ROOT / "tests" / "data" / "goldens.json").read_text())["ca
 #: whole suite must stay under 10 minutes): one scenario, in the variant that is its own
 #: configuration (implicit observers and controller, the coupled steps), whose loops
 #: tests/test_two_link_closed_loop.py compiles anyway; compiled and Python path compared.
-MULTI_INPUT = ("two_link_track", ("implicit",))
+MULTI_INPUT = ("two_link_track", ("implicit", "updated"))
 
 
 def _shipped_cases():

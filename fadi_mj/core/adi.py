@@ -29,6 +29,11 @@ AW_NONE, AW_CLAMP, AW_BACKCALC = 0, 1, 2
 #: :func:`controller_implicit`).
 CONTROLLER_DISCRETIZATIONS = ("euler", "implicit")
 C_EULER, C_IMPLICIT = 0, 1
+#: Which value of u the plant holds over the step from t_k (:func:`fadi_mj.loops.closed_loop`):
+#: ``sampled``, sat(u(t_k)), the fast state at the sample (a step behind its own update), or
+#: ``updated``, sat(u) after the controller's step at t_k (the value implicit Euler holds
+#: over the step; no sample of delay in the loop through the plant).
+APPLIED = ("sampled", "updated")
 #: How the fast states of a multi-input system see the other inputs (docs/MIMO.md): ``none``
 #: (each chain its own sigma_k, the coupling left to the observers) or ``jacobian`` (the
 #: fast states of one backstepping level move together along U^T Q, U the orthogonal polar
@@ -577,8 +582,11 @@ class ADIController:
         antiwindup: AntiWindup | None = None,
         discretization: str = "euler",
         coupling: str = "none",
+        applied: str = "sampled",
     ) -> None:
         n, m = system.n, system.m
+        if applied not in APPLIED:
+            raise ValueError(f"applied: must be one of {', '.join(APPLIED)}, got {applied!r}")
         if coupling not in COUPLINGS:
             raise ValueError(f"coupling: must be one of {', '.join(COUPLINGS)}, got "
                              f"{coupling!r}")
@@ -644,6 +652,8 @@ class ADIController:
             cdisc=CONTROLLER_DISCRETIZATIONS.index(discretization),
             coupled=coupling == "jacobian")
         self.discretization = discretization
+        #: Which u the plant holds over a step (:data:`APPLIED`).
+        self.applied = applied
         # results of the last evaluate()
         self.e = np.zeros(n)
         self.dalpha_state = np.zeros(n - m)
@@ -785,16 +795,18 @@ def fadi_controller(
     antiwindup: AntiWindup | None = None,
     discretization: str = "euler",
     coupling: str = "none",
+    applied: str = "sampled",
 ) -> ADIController:
     """The paper's FADI controller: FTDOs, modified ADI and the omega compensator.
 
     ``compensate_saturation=False`` drops omega and ``antiwindup`` adds an anti-windup of u;
-    both are departures from the paper, as is ``discretization = "implicit"``.
+    both are departures from the paper, as are ``discretization = "implicit"`` and
+    ``applied = "updated"``.
     """
     return ADIController(system, gains, observers, alpha0, u0, omega0,
                          compensate_saturation=compensate_saturation, saturate_output=True,
                          antiwindup=antiwindup, discretization=discretization,
-                         coupling=coupling)
+                         coupling=coupling, applied=applied)
 
 
 def abb_controller(
@@ -805,10 +817,11 @@ def abb_controller(
     antiwindup: AntiWindup | None = None,
     discretization: str = "euler",
     coupling: str = "none",
+    applied: str = "sampled",
 ) -> ADIController:
     """ABB baseline: the same ADI backstepping, no observers, no omega, unsaturated input
     (an anti-windup other than ``none`` is refused: there is no saturation to wind up)."""
     return ADIController(system, gains, None, alpha0, u0, 0.0,
                          compensate_saturation=False, saturate_output=False,
                          antiwindup=antiwindup, discretization=discretization,
-                         coupling=coupling)
+                         coupling=coupling, applied=applied)

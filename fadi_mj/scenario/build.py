@@ -312,7 +312,8 @@ def make_controller(spec: ScenarioSpec, nominal: Model) -> ADIController:
     try:
         if c.kind == "abb":
             return abb_controller(nominal.system, gains, alpha0, u0, antiwindup=aw,
-                                  discretization=c.discretization, coupling=c.coupling)
+                                  discretization=c.discretization, coupling=c.coupling,
+                                  applied=c.applied)
     except ValueError as exc:
         raise ValueError(f"controller.{exc}") from None
     try:
@@ -325,7 +326,8 @@ def make_controller(spec: ScenarioSpec, nominal: Model) -> ADIController:
     try:
         return fadi_controller(nominal.system, gains, bank, alpha0, u0, w0,
                                compensate_saturation=c.omega, antiwindup=aw,
-                               discretization=c.discretization, coupling=c.coupling)
+                               discretization=c.discretization, coupling=c.coupling,
+                               applied=c.applied)
     except ValueError as exc:
         raise ValueError(f"controller.{exc}") from None
 

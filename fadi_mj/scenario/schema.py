@@ -21,7 +21,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
-from ..core.adi import ANTIWINDUPS, CONTROLLER_DISCRETIZATIONS, COUPLINGS, READINGS
+from ..core.adi import ANTIWINDUPS, APPLIED, CONTROLLER_DISCRETIZATIONS, COUPLINGS, READINGS
 from ..core.ftdo import DISCRETIZATIONS
 from ..keys import REQUIRED, declared, default_of, key
 
@@ -141,6 +141,13 @@ class ControllerSection:
                               "dt well below eps/|df/ds|) or `implicit` (implicit Euler, "
                               "Newton where the state sits in f's slot; not in the paper).",
                               choices=CONTROLLER_DISCRETIZATIONS)
+    applied: str = key("str", "sampled", "-",
+                       "Which u the plant holds over the step from t_k: `sampled` (sat u(t_k), "
+                       "the fast state at the sample, a step behind its update: the paper's "
+                       "loop) or `updated` (sat u after the controller's step at t_k, what "
+                       "implicit Euler holds over the step; with `implicit` it holds example "
+                       "1 at 20x the step; docs/ALGORITHM.md; not in the paper).",
+                       choices=APPLIED)
     coupling: str = key("str", "none", "-",
                         "Multi-input systems: `none` (each chain its own control directions "
                         "sigma_k; the coupling is left to the observers) or `jacobian` (the "
