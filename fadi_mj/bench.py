@@ -75,13 +75,40 @@ def _process_time(out: Path) -> float:
     return wall
 
 
+#: What every process that steps a numba-cached loop on MuJoCo pays before its first step:
+#: importing numpy, mujoco and numba, and loading one cached compiled function (numba's
+#: typing and target registries are set up on the first load in a process).
+_FLOOR = """
+import numpy, mujoco, numba
+@numba.njit(cache=True)
+def one(x):
+    return x + 1.0
+one(1.0)
+"""
+
+
+def _floor_time(folder: Path) -> float:
+    """Wall time [s] of a bare process doing :data:`_FLOOR` (its cache in ``folder``, filled
+    by an earlier call): the floor under ``run_process_s``."""
+    folder.mkdir(parents=True, exist_ok=True)
+    script = folder / "floor.py"
+    script.write_text(_FLOOR)
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(folder / "cache"))
+    t0 = time.perf_counter()
+    p = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, env=env)
+    wall = time.perf_counter() - t0
+    if p.returncode != 0:
+        raise RuntimeError(f"the floor process failed: {p.stderr.strip()[-300:]}")
+    return wall
+
+
 def run_bench(steps: int = 20_000, repeats: int = 3, python_steps: int = 2_000,
               record_horizon: float = 20.0,
               progress: Callable[[str, int, int], None] | None = None) -> dict[str, Any]:
     """Measure every case; returns the figures (seconds converted to microseconds).
 
     ``progress(label, done, total)`` is called before each case of each repeat (and before
-    the warm-up), ``total`` being ``2 + 12 * repeats``.
+    the warm-up), ``total`` being ``2 + 13 * repeats``.
 
     The recording overhead and the run overhead are measured on whole runs of
     ``record_horizon`` seconds (the default scenario's 20 s): opening and closing a
@@ -108,6 +135,7 @@ def run_bench(steps: int = 20_000, repeats: int = 3, python_steps: int = 2_000,
         ("whole_norec", "whole run", lambda: _run_time(whole, "mujoco")),
         ("whole_rec", "whole run + recording", lambda: _run_time(whole, "mujoco", rec_dir)),
         ("process", "fadi-mj run process", lambda: _process_time(rec_dir / "p")),
+        ("floor", "bare numpy + mujoco + numba process", lambda: _floor_time(rec_dir / "f")),
         ("mujoco_py", "MuJoCo, Python path", lambda: _kernel_time(arm_py, "mujoco", "python")),
         ("analytic_py", "analytic, Python path",
          lambda: _kernel_time(arm_py, "analytic", "python")),
@@ -125,6 +153,7 @@ def run_bench(steps: int = 20_000, repeats: int = 3, python_steps: int = 2_000,
         rec_dir = Path(tmp)
         say("starting a fadi-mj run process (caches warm)", 1, total)
         _process_time(rec_dir / "warm")
+        _floor_time(rec_dir / "f")
         done = 2
         for rep in range(repeats):
             for key, label, measure in cases:
@@ -132,10 +161,12 @@ def run_bench(steps: int = 20_000, repeats: int = 3, python_steps: int = 2_000,
                 samples[key].append(measure())
                 done += 1
     say("done", total, total)
-    us = {k: [v * 1e6 for v in vals] for k, vals in samples.items() if k != "process"}
+    us = {k: [v * 1e6 for v in vals] for k, vals in samples.items()
+          if k not in ("process", "floor")}
     med = {k: statistics.median(v) for k, v in us.items()}
     loop_s = med["mujoco"] * 1e-6 * round(record_horizon / 1e-4)
     process = statistics.median(samples["process"])
+    floor = statistics.median(samples["floor"])
     return {
         "bare_mj_step_us": med["bare"],
         "mujoco_closed_loop_step_us": med["mujoco"],
@@ -150,6 +181,8 @@ def run_bench(steps: int = 20_000, repeats: int = 3, python_steps: int = 2_000,
         "run_process_s": process,
         "run_loop_s": loop_s,
         "run_overhead_ratio": process / loop_s,
+        "run_floor_s": floor,
+        "run_floor_ratio": (floor + loop_s) / loop_s,
         "python_mujoco_closed_loop_step_us": med["mujoco_py"],
         "python_analytic_step_us": med["analytic_py"],
         "python_over_compiled": med["mujoco_py"] / med["mujoco"],
@@ -201,6 +234,10 @@ def format_table(r: dict[str, Any]) -> str:
         lines.append(f"  {name:<46} {us:9.3f} {us / r['two_link_bare_mj_step_us']:10.3f}")
     lines.append(f"  whole default run (fadi-mj run --no-record): {r['run_process_s']:.2f} s, "
                  f"its loop {r['run_loop_s']:.2f} s")
+    lines.append(f"  a bare process importing numpy, mujoco, numba and loading one cached "
+                 f"function: {r['run_floor_s']:.2f} s (run_floor_ratio "
+                 f"{r['run_floor_ratio']:.3f}: the least run_overhead_ratio a process with "
+                 f"these libraries can have)")
     for key, target in TARGETS.items():
         lines.append(f"  {key}: {r[key]:.3f} (target <= {target:g})")
     return "\n".join(lines)

@@ -23,6 +23,8 @@ def test_bench_prints_the_documented_json(cli):
     assert r["recording_overhead_ratio"] == pytest.approx(
         r["mujoco_whole_run_recording_step_us"] / r["mujoco_whole_run_step_us"])
     assert r["run_overhead_ratio"] == pytest.approx(r["run_process_s"] / r["run_loop_s"])
+    assert r["run_floor_ratio"] == pytest.approx(
+        (r["run_floor_s"] + r["run_loop_s"]) / r["run_loop_s"])
     assert r["user_system_over_builtin"] == pytest.approx(
         r["user_system_step_us"] / r["analytic_arm_step_us"])
     assert r["two_link_closed_loop_over_mj_step"] == pytest.approx(
