@@ -148,7 +148,8 @@ def closed_loop(k0, k1, R, P, CS, PL, EX, RS, W, out, O, info):
     advance by one step with the derivatives evaluated there, and the plant goes from t_k to
     t_k + dt with the input held (docs/ALGORITHM.md, "Discretization"): sat(u(t_k)), or with
     ``R.updated`` sat(u) after the fast states' step (the row's ``u_applied`` and extras are
-    then rewritten with it; the last row keeps sat(u(t_k))). The explicit observers advance
+    then rewritten with it, and a u beyond the divergence bound stops the run at that row
+    before the plant holds it; the last row keeps sat(u(t_k))). The explicit observers advance
     after the controller's step: it reads xh and S, not z, so the order changes no number.
     omega needs f_n at sat(u): the observers evaluate exactly that (a chain's top f_n reads
     only its own input, eq. 1), so it is taken from them (FADI always has observers; ABB has
@@ -206,6 +207,10 @@ def closed_loop(k0, k1, R, P, CS, PL, EX, RS, W, out, O, info):
             for c in range(m):
                 out[j - 1, O[6] + c] = W.v[c]
             plant_extras(PL, out, j - 1, O[12], t, x, W.v, dv)
+            for c in range(m):  # checked before the plant holds it (ABB's u is unsaturated)
+                if not (-R.bound < CS.u[c] < R.bound):
+                    info[0], info[1], info[2] = DV_U, c, CS.u[c]
+                    return j, ST_DIVERGED
             if P.has_obs:  # the observers' f with the input the plant holds
                 observer_slots(P, xm, W.v, W.so)
                 for i in range(n):

@@ -63,8 +63,8 @@ def test_the_updated_input_holds_every_target_at_10x_and_20x_the_step(dt):
     # ~ 10, c = df_1/dx_2 ~ 14; beta = dt b/eps, gamma = dt^2 b c/eps^2) the fast loop
     # u -> x_2 -> alpha_1 -> u is stable with the sampled input iff gamma < beta, i.e.
     # dt < eps/c = 7e-5 s (the cycle above), and with the updated one iff
-    # gamma < 2 (2 + beta): up to about 2.6e-4 s. Measured against the converged run:
-    # |e|(5 s) +0.19 % at 1e-4 and +0.52 % at 2e-4; |e|(1 s), |e|(2 s), RMS within 0.1 %.
+    # gamma < 2 (2 + beta): up to about 2.5e-4 s. Measured against the converged run:
+    # |e|(5 s) +0.20 % at 1e-4 and +0.53 % at 2e-4; |e|(1 s), |e|(2 s), RMS within 0.1 %.
     meta, s = run_summary(load("numerical", {"plant.dt": dt, **IMPLICIT,
                                              "controller.applied": "updated"}))
     assert meta["status"] == "ok" and s["bounded"]
@@ -75,8 +75,9 @@ def test_the_updated_input_holds_every_target_at_10x_and_20x_the_step(dt):
 
 
 def test_the_updated_input_leaves_no_limit_cycle():
-    # At 2e-4 s with the sampled input u swings through the saturation (+-10) around its
-    # converged -0.27 at 5 s; with the updated one it moves by less than 1e-2 a step.
+    # At 2e-4 s with the sampled input u swings through the saturation (M = 10; |u| up to
+    # ~17) around its converged -0.27 at 5 s; with the updated one it moves by less than 1e-2
+    # a step.
     swings = {}
     for applied in ("sampled", "updated"):
         r = run_scenario(load("numerical", {"plant.dt": 2e-4, "horizon": 5.05, **IMPLICIT,
@@ -85,6 +86,57 @@ def test_the_updated_input_leaves_no_limit_cycle():
         swings[applied] = float(np.max(np.abs(np.diff(u))))
     assert swings["sampled"] > 10.0
     assert swings["updated"] < 1e-2
+
+
+@pytest.mark.parametrize("name", ["numerical", "arm_as_printed"])
+def test_the_updated_input_is_what_the_row_and_the_plant_hold(name):
+    # Row k's u_applied is sat(u) of row k + 1 (the controller's step at t_k), exactly, the
+    # last row's its own sat(u); on the arm the motor voltage extra is that input plus
+    # L_a d_3 (to rounding: 1e-12 V).
+    sc = load(name, {"horizon": 0.2, **IMPLICIT, "controller.applied": "updated"})
+    r = run_scenario(sc)
+    M = sc.nominal.system.limits[0]
+    u, v = r.u[:, 0], r.u_applied[:, 0]
+    assert np.array_equal(v[:-1], np.clip(u[1:], -M, M))
+    assert v[-1] == np.clip(u[-1], -M, M)
+    if name == "arm_as_printed":
+        V = r.extras["motor"][:, 0]
+        assert np.max(np.abs(V - v - sc.true.params.L_a * r.d[:, 2])) < 1e-12
+
+
+def test_the_updated_input_is_checked_before_the_plant_holds_it():
+    # ABB's u is not saturated: at dt = 1e-4 s its explicit Euler diverges, and with the
+    # updated input the u beyond the bound (1e6) stops the run at the row whose u_applied
+    # holds it, before the plant steps with it.
+    sc = load("numerical", {"controller.kind": "abb", "plant.dt": 1e-4,
+                            "controller.applied": "updated"})
+    r = run_scenario(sc)
+    assert r.meta["status"] == "diverged"
+    assert abs(r.u_applied[-1, 0]) >= 1e6 > abs(r.u[-1, 0])
+    assert np.all(np.abs(r.x[-1]) < 1e6)
+    assert "input u" in r.meta["message"]
+
+
+def test_the_python_controller_gives_its_observers_the_updated_input():
+    # ADIController.advance with applied = "updated": the observers' known input is sat(u)
+    # after the fast step; with "sampled" the one before it. Same start, one step apart.
+    from fadi_mj.scenario import load as load_sc
+
+    zs = {}
+    for applied in ("sampled", "updated"):
+        sc = load_sc("numerical", {"controller.applied": applied,
+                                   "observer.discretization": "euler"})
+        ctrl = sc.make_controller()
+        assert ctrl.applied == applied
+        x = [10.0, -5.0]
+        ctrl.observers.state[:] = 0.0
+        ctrl.evaluate(0.0, x, 0.0, 0.0)
+        before = ctrl.applied_input()
+        ctrl.advance(1e-5)
+        zs[applied] = (before, ctrl.applied_input(), ctrl.observers.state.copy())
+    assert zs["sampled"][0] == zs["updated"][0] and zs["sampled"][1] == zs["updated"][1]
+    assert zs["sampled"][1] != zs["sampled"][0]  # u moved, so the two inputs differ
+    assert not np.array_equal(zs["sampled"][2], zs["updated"][2])
 
 
 def test_explicit_euler_diverges_there_and_says_why(cli, tmp_path):

@@ -756,16 +756,23 @@ ObserverMemory`; a stand-in without observers)."""
     def advance(self, dt: float) -> None:
         """Advance observers, alpha, u and omega by one step of ``dt`` [s] (:func:`ftdo_update`,
         :func:`controller_advance`), with the derivatives of the last :meth:`evaluate` and the
-        input applied over the step."""
-        P = self.params
+        input applied over the step: :meth:`applied_input` before this call (``applied =
+        "sampled"``) or after it (``"updated"``; the observers then take that input)."""
+        v = np.atleast_1d(np.asarray(self.applied_input(), dtype=np.float64))
+        self._advance_fast(float(dt))
         if self.observers is not None:
-            v = np.atleast_1d(np.asarray(self.applied_input(), dtype=np.float64))
+            if self.applied == "updated":
+                v = np.atleast_1d(np.asarray(self.applied_input(), dtype=np.float64))
             so = np.zeros(self.system.n)
-            observer_slots(P, self._xm, v, so)
+            observer_slots(self.params, self._xm, v, so)
             obs = self.observers
             scratch = np.zeros((2, self.system.n + 1))
             ftdo_update(obs.state, obs.zoff, obs.lam_flat, self._xm, self._f(self._xm, so),
                         float(dt), obs.code, scratch[0], scratch[1])
+
+    def _advance_fast(self, dt: float) -> None:
+        """alpha, u and omega by one step (the observers' state is not read)."""
+        P = self.params
         if self.discretization == "implicit":
             from ..kernel import controller_function  # the same step as the loop's
 

@@ -142,9 +142,10 @@ class ControllerSection:
                               "Newton where the state sits in f's slot; not in the paper).",
                               choices=CONTROLLER_DISCRETIZATIONS)
     applied: str = key("str", "sampled", "-",
-                       "Which u the plant holds over the step from t_k: `sampled` (sat u(t_k), "
-                       "the fast state at the sample, a step behind its update: the paper's "
-                       "loop) or `updated` (sat u after the controller's step at t_k, what "
+                       "Which u the plant holds over the step from t_k (sat u for FADI, u "
+                       "itself for ABB): `sampled` (u(t_k), the fast state at the sample, a "
+                       "step behind its update: the paper's loop) or `updated` (u after the "
+                       "controller's step at t_k, what "
                        "implicit Euler holds over the step; with `implicit` it holds example "
                        "1 at 20x the step; docs/ALGORITHM.md; not in the paper).",
                        choices=APPLIED)
