@@ -284,7 +284,16 @@ def test_a_real_signal_in_the_first_second(tmp_path, sig, code, wait):
     time.sleep(wait)
     proc.send_signal(sig)
     _, err = proc.communicate(timeout=120)
-    assert proc.returncode == code, err
+    # On a loaded machine the 2 s run (0.1 s of loop) can finish, files and all, before the
+    # signal lands: main() has put the original handlers back and the interpreter is exiting,
+    # so the signal takes its default action, which a shell reports as 128 + N too (seen once
+    # for SIGTERM in a full suite beside a cold compile). Every step is written then, and the
+    # run says nothing more.
+    if proc.returncode == -sig:
+        assert err == "", err
+        assert json.loads((out / "summary.json").read_text())["status"] == "ok"
+    else:
+        assert proc.returncode == code, err
     assert "Traceback" not in err
     _consistent(out, 200_001)  # 2 s at dt = 1e-5, both ends
 
