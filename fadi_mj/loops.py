@@ -237,7 +237,7 @@ ired_update`), with the increment of the known f over the step just ended: f at 
     for i in range(n):
         OM.fnew[i] = sys_f(i, xm, W.so, EX.pc)
     observer_increment(OM.fnew, OM.fprev, dt, OM.F)
-    ired_update(OM.zs, z, P.zoff, OM.kg, OM.an, OM.cof, OM.coff, xm, OM.F, dt, OM.g)
+    ired_update(OM.zs, z, P.zoff, OM.kg, OM.an, OM.kq, OM.cof, OM.coff, xm, OM.F, dt, OM.g)
 
 
 @template("observer_sample")

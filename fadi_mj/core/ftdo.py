@@ -185,7 +185,7 @@ def ired_root(an, o, r, B):
 
 
 @kernel
-def ired_update(zs, z, zoff, kg, an, cof, coff, xm, F, dt, g):
+def ired_update(zs, z, zoff, kg, an, kq, cof, coff, xm, F, dt, g):
     """One implicit (backward Euler) step of every observer on the new sample ``xm``.
 
     Parameters
@@ -197,6 +197,8 @@ def ired_update(zs, z, zoff, kg, an, cof, coff, xm, F, dt, g):
         estimate of x_i, z_j (j >= 1) of d_i^(j-1).
     kg, an : float arrays
         Non-recursive gains k_j (:func:`nonrecursive_gains`) and a_j = k_j / k_r^((j+1)/(r+1)).
+    kq : float array
+        k_r^(1/(r+1)) per observer (a constant of the step, computed once by the same ``pow``).
     cof, coff : arrays
         Output coefficients (:func:`output_coefficients`, row-major per observer) and offsets.
     xm : float array
@@ -236,7 +238,7 @@ def ired_update(zs, z, zoff, kg, an, cof, coff, xm, F, dt, g):
             g[r] = b / (Tl / dt)
         else:
             rho = ired_root(an, o, r, B)
-            sz = dt * kr ** (1.0 / (r + 1)) * rho
+            sz = dt * kq[i] * rho
             sg = 1.0 if b > 0.0 else -1.0
             pw = 1.0  # sz^(r-j), from j = r down
             for j in range(r, -1, -1):
@@ -293,7 +295,7 @@ def ftdo_derivative(z: Sequence[float], lam: Sequence[float], x: float, f: float
 #: last sample's f (with the input applied then) and that input, for the known input's
 #: increment; ``have`` is 1 once a sample is kept; ``F``, ``fnew``, ``g`` are scratch.
 ObserverMemory = namedtuple("ObserverMemory", [
-    "zs", "kg", "an", "cof", "coff", "fprev", "fnew", "vprev", "have", "F", "g"])
+    "zs", "kg", "an", "kq", "cof", "coff", "fprev", "fnew", "vprev", "have", "F", "g"])
 
 
 def observer_offsets(orders: Sequence[int]) -> np.ndarray:
@@ -379,17 +381,19 @@ class FTDOBank:
         self.memory = self._memory(n, len(self.chains))
 
     def _memory(self, n: int, m: int = 1) -> ObserverMemory:
-        kg, an, cof, coff = [], [], [], [0]
+        kg, an, kq, cof, coff = [], [], [], [], [0]
         for li in self.lam:
             r = len(li) - 1
             k = nonrecursive_gains(li)
             kg += k
             an += [k[j] / k[r] ** ((j + 1) / (r + 1)) for j in range(r + 1)]
+            kq.append(k[r] ** (1.0 / (r + 1)))  # the pow ired_update took on every step
             cof += [v for row in output_coefficients(r) for v in row]
             coff.append(len(cof))
         z = np.zeros
         return ObserverMemory(
-            zs=self.state.copy(), kg=np.array(kg), an=np.array(an), cof=np.array(cof),
+            zs=self.state.copy(), kg=np.array(kg), an=np.array(an), kq=np.array(kq),
+            cof=np.array(cof),
             coff=np.array(coff, dtype=np.int64), fprev=z(n), fnew=z(n), vprev=z(m),
             have=np.zeros(1, np.int64), F=z(n), g=z(n + 1))
 
@@ -401,7 +405,7 @@ class FTDOBank:
         mem = self.memory
         observer_increment(np.asarray(f, dtype=np.float64), np.asarray(f_prev, np.float64),
                            float(dt), mem.F)
-        ired_update(mem.zs, self.state, self.zoff, mem.kg, mem.an, mem.cof, mem.coff,
+        ired_update(mem.zs, self.state, self.zoff, mem.kg, mem.an, mem.kq, mem.cof, mem.coff,
                     np.asarray(x, dtype=np.float64), mem.F, float(dt), mem.g)
 
     @property
