@@ -510,6 +510,13 @@ class CodeGen:
     ``t`` is ``t``, ``x<k>`` is ``x[k-1]``, and ``names`` may map further variables.
     Nothing of the user's text reaches the source: only the tree's node kinds, the whitelisted
     function names and indices do.
+
+    Within one function (one list :attr:`lines`), a subtree met again is not computed again: it
+    reads the temporary of its first occurrence (``sin(5*t)`` in two disturbances is one call
+    of sin). Equal numbers (equal bits) share one entry of the constants array, so that equal
+    subtrees are recognised; the source then depends on which numbers are equal, not on their
+    values. Subtrees holding a random draw are always computed again (each draw is its own).
+    The values are those of the tree evaluated as written: the functions are pure.
     """
 
     def __init__(self, const: str = "c", names: dict[str, str] | None = None) -> None:
@@ -518,6 +525,24 @@ class CodeGen:
         self.constants: list[float] = []
         self.lines: list[str] = []
         self._n = 0
+        self._slots: dict[str, int] = {}  # a number's bits (float.hex) -> its entry
+        self._memo: dict[tuple[object, ...], str] = {}
+        self._memo_lines: list[str] | None = None  # the function the memo's names live in
+
+    def _key(self, node: Node) -> tuple[object, ...] | None:
+        """A key equal for equal subtrees (numbers by their entry), None where a subtree
+        draws random numbers."""
+        if isinstance(node, Num):
+            return ("n", self._slots.get(float(node.value).hex()))
+        if isinstance(node, Var):
+            return ("v", node.name)
+        if isinstance(node, Rand):
+            return None
+        if isinstance(node, (Neg, Fn)):
+            a = self._key(node.a)
+            return None if a is None else ("f", node.name if isinstance(node, Fn) else "-", a)
+        a, b = self._key(node.a), self._key(node.b)
+        return None if a is None or b is None else ("b", node.op, a, b)
 
     def _tmp(self, rhs: str) -> str:
         name = f"_v{self._n}"
@@ -526,10 +551,27 @@ class CodeGen:
         return name
 
     def emit(self, node: Node) -> str:
-        """Append the code of ``node``; returns the name holding its value."""
+        """Append the code of ``node`` (where not already in this function); returns the name
+        holding its value."""
         if isinstance(node, Num):
-            self.constants.append(float(node.value))
-            return f"{self.const}[{len(self.constants) - 1}]"
+            bits = float(node.value).hex()
+            if bits not in self._slots:
+                self.constants.append(float(node.value))
+                self._slots[bits] = len(self.constants) - 1
+            return f"{self.const}[{self._slots[bits]}]"
+        if isinstance(node, (Var, Rand)):
+            return self._emit(node)
+        if self._memo_lines is not self.lines:
+            self._memo, self._memo_lines = {}, self.lines
+        key = self._key(node)
+        if key is not None and key in self._memo:
+            return self._memo[key]
+        name = self._emit(node)
+        if key is not None:
+            self._memo[self._key(node)] = name  # numbers have their entries now
+        return name
+
+    def _emit(self, node: Node) -> str:
         if isinstance(node, Var):
             if node.name in self.names:
                 return self.names[node.name]

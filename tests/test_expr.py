@@ -100,3 +100,55 @@ def test_only_ever_raises_its_own_error(text):
     except (ValueError, OverflowError, ZeroDivisionError):  # math domain errors at run time
         return
     assert isinstance(v, (int, float))
+
+
+# ---------------------------------------------------------------- the generated code -------
+def _generated(texts, random=False):
+    """The source CodeGen writes for ``texts`` (one function, as a loop's ``dist``), its
+    constants, and the function itself run uncompiled."""
+    import numpy as np
+
+    from fadi_mj import expr_runtime
+    from fadi_mj.core.jit import pure
+    from fadi_mj.expr import CodeGen
+
+    gen = CodeGen("c")
+    trees = [parse(t, 2, "key", allow_random=random).tree for t in texts]
+    src = gen.function("dist", "t, x, out, c, rs", trees)
+    glb = {name: pure(getattr(expr_runtime, name)) for name in dir(expr_runtime)
+           if name.startswith(("f_", "randn", "rand"))}
+    exec(src, glb)  # the generated source of a trusted test input, as the loop compiles it
+    c = np.array(gen.constants or [0.0])
+
+    def run(t, x):
+        out = np.zeros(len(texts))
+        glb["dist"](t, np.asarray(x, dtype=np.float64), out, c, None)
+        return out
+
+    return src, gen.constants, run
+
+
+def test_a_subtree_met_again_is_computed_once():
+    # Example 1's disturbances share sin(5 t): one call of sin, the numbers 5 in one entry.
+    src, consts, run = _generated(["15 + x1 + sin(5*t)", "3 + 5*sin(5*t)"])
+    assert src.count("f_sin(") == 1
+    assert sorted(consts) == [3.0, 5.0, 15.0]
+    for t, x in [(0.0, (0.1, -0.2)), (1.7, (2.0, 1.0)), (13.3, (-3.0, 0.5))]:
+        # bit for bit the numbers of the tree evaluated as written (the interpreter's)
+        assert list(run(t, x)) == [parse("15 + x1 + sin(5*t)", 2).compile()(t, x),
+                                   parse("3 + 5*sin(5*t)", 2).compile()(t, x)]
+
+
+def test_numbers_are_shared_by_their_bits_only():
+    # 0.0 and -0.0 compare equal but are different numbers: x1/0.0 and x1/-0.0 are inf and
+    # -inf, so neither the numbers nor the divisions may be merged.
+    src, consts, run = _generated(["x1/0.0", "x1/(-0.0)"])
+    assert src.count("f_div(") == 2
+    assert [math.copysign(1.0, v) for v in consts] == [1.0, -1.0]
+    assert list(run(0.0, (2.0, 0.0))) == [math.inf, -math.inf]
+
+
+def test_random_draws_are_never_shared():
+    # randn() twice is two draws; the subtree around a draw is computed again as well.
+    src, _, _ = _generated(["randn() + randn()", "0.1*randn() + 0.1*randn()"], random=True)
+    assert src.count("randn(rs)") == 4
