@@ -78,6 +78,9 @@ class PlantCode:
 
     templates: tuple[Callable[..., Any], ...]
     system: PureFeedbackSystem | None = None
+    #: A ``plant_step`` that takes f at the step's start from the loop's observers (``W.fo``),
+    #: bound instead of the templates' own where that is the plant's f (:func:`build`).
+    observed_step: Callable[..., Any] | None = None
 
 
 def _system_source(system: PureFeedbackSystem, prefix: str, inject: dict[str, Any],
@@ -355,6 +358,19 @@ def steps(observers: str, controller: str, coupling: str = "none"
     return obs + ctrl + ((evaluate_coupled,) if coupled else (evaluate_uncoupled,))
 
 
+def _observed_is_plant_f(system: PureFeedbackSystem | None, plant: PlantCode, observers: str,
+                         functions: Functions) -> bool:
+    """True where the observers' f at the sample (``W.fo``: the controller's f at the measured
+    state, the applied input in the top slots) is, bit for bit, the plant's f at its state
+    with the input it holds: there are observers, the measurement is noise-free, and the plant
+    integrates the controller's own system kernel with constants of equal bits."""
+    if system is None or plant.system is None or observers == "none" or functions.noise:
+        return False
+    a, b = system.kernel, plant.system.kernel
+    return (a is not None and b is not None and a.source == b.source
+            and [float(v).hex() for v in a.params] == [float(v).hex() for v in b.params])
+
+
 def build(system: PureFeedbackSystem | None, plant: PlantCode, functions: Functions,
           with_loop: bool = True, observers: str = "euler", controller: str = "euler",
           coupling: str = "none") -> LoopModule:
@@ -387,6 +403,10 @@ def build(system: PureFeedbackSystem | None, plant: PlantCode, functions: Functi
 
     templates = list(plant.templates) + ([*steps(observers, controller, coupling), closed_loop]
                                          if with_loop else [])
+    if (with_loop and plant.observed_step is not None and _observed_is_plant_f(
+            system, plant, observers, functions)):
+        templates = [plant.observed_step if getattr(t, "__fadi_template__", "") == "plant_step"
+                     else t for t in templates]
     parts += [template_source(t) for t in templates]
     body = "\n\n".join(parts)
     cacheable = not inject and (system is None or system.kernel is None or

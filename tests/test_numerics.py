@@ -120,6 +120,33 @@ def test_python_path_equals_the_golden(cid, name, sets):
     assert _compare(res, GOLDENS[cid]) == {}
 
 
+@pytest.mark.parametrize("name,sets,plant,observed", [
+    ("numerical", [], None, True),
+    ("arm_as_printed", [], "analytic", True),
+    ("arm_expressions", [], "analytic", True),
+    ("numerical_noise", [], None, False),            # xm is not x: f at xm is not the plant's
+    ("numerical", ["controller.kind=abb"], None, False),  # no observers, no W.fo
+    ("arm_payload_mismatch", [], "analytic", False),  # the plant's constants differ
+])
+def test_rk4_takes_its_first_f_from_the_observers_only_where_it_is_the_same(
+        name, sets, plant, observed):
+    # RK4's first stage needs the plant's f at (x(t_k), the held input): where the observers
+    # evaluated exactly that (the goldens pin the bits of every shipped case), the loop reuses
+    # it; anywhere else the plant evaluates its own.
+    import inspect
+
+    from fadi_mj.runner import _prepare
+    from fadi_mj.simulation import Loop, run_meta
+
+    sc = load(name, ["horizon=0.01", *sets])
+    p, ctrl, meta = _prepare(sc, plant)
+    loop = Loop(p, ctrl, sc.ref, run_meta(p, ctrl, sc.horizon, sc.dt, meta), 1e6, 16, "python")
+    step = loop.lm.module.plant_step
+    src = inspect.getsource(getattr(step, "py_func", step))
+    assert ("W.fo[i] + dv[i]" in src) == observed
+    assert ("plant_f(i, X, PL.s, EX.pp)" in src) == (not observed)
+
+
 @needs_numba
 def test_divergence_is_reported_the_same_way_on_both_paths():
     sc = load("numerical", ["horizon=1.5", "controller.reading=virtual"])

@@ -58,11 +58,30 @@ def analytic_rhs(PL, t, xs, v, EX, RS, out):
 def analytic_step(PL, t, dt, v, x, dv, EX, RS, W):
     """Advance from t to t + dt [s] by one classical RK4 step with the input held."""
     X = PL.x
+    analytic_slots(PL, X, v)
+    for i in range(X.shape[0]):  # the loop evaluated d at (t, x) already: dv
+        PL.k1[i] = plant_f(i, X, PL.s, EX.pp) + dv[i]
+    analytic_stages(PL, t, dt, v, EX, RS)
+
+
+@template("plant_step")
+def analytic_step_observed(PL, t, dt, v, x, dv, EX, RS, W):
+    """:func:`analytic_step` with RK4's first f taken from the loop: the observers' f at the
+    sample with the input held (``W.fo``), which is the plant's f at its state when the
+    controller's model is the plant's system with the same constants and the measurement has
+    no noise (:func:`fadi_mj.kernel.build` binds it only then): the same numbers, bit for bit,
+    with one evaluation of f fewer per step."""
+    for i in range(PL.x.shape[0]):
+        PL.k1[i] = W.fo[i] + dv[i]
+    analytic_stages(PL, t, dt, v, EX, RS)
+
+
+@template()
+def analytic_stages(PL, t, dt, v, EX, RS):
+    """RK4's stages 2-4 from ``PL.k1`` and the step's update of the state."""
+    X = PL.x
     n = X.shape[0]
     h2 = 0.5 * dt
-    analytic_slots(PL, X, v)
-    for i in range(n):  # the loop evaluated d at (t, x) already: dv
-        PL.k1[i] = plant_f(i, X, PL.s, EX.pp) + dv[i]
     for i in range(n):
         PL.xs[i] = X[i] + h2 * PL.k1[i]
     analytic_rhs(PL, t + h2, PL.xs, v, EX, RS, PL.k2)
@@ -144,9 +163,9 @@ arm_analytic_extras`).
         """The templates this plant adds to the closed loop (:class:`fadi_mj.kernel.PlantCode`)."""
         from ..kernel import PlantCode
 
-        return PlantCode((analytic_read, analytic_slots, analytic_rhs, analytic_step,
-                          self._extras_template),
-                         self.system)
+        return PlantCode((analytic_read, analytic_slots, analytic_rhs, analytic_stages,
+                          analytic_step, self._extras_template),
+                         self.system, observed_step=analytic_step_observed)
 
     def loop_data(self) -> AnalyticData:
         """The arrays the templates read and advance (the state :attr:`x` among them)."""
