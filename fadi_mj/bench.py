@@ -108,7 +108,11 @@ def run_bench(steps: int = 20_000, repeats: int = 3, python_steps: int = 2_000,
     """Measure every case; returns the figures (seconds converted to microseconds).
 
     ``progress(label, done, total)`` is called before each case of each repeat (and before
-    the warm-up), ``total`` being ``2 + 13 * repeats``.
+    the warm-up), ``total`` being ``2 + 15 * repeats``.
+
+    ``analytic_step_us`` and ``analytic_arm_step_us`` time the first ``steps`` steps (the
+    start-up, where the numerical example's implicit observers never slide: their costliest
+    part); ``*_whole_step_us`` the shipped scenarios' whole horizons (10 s and 20 s).
 
     The recording overhead and the run overhead are measured on whole runs of
     ``record_horizon`` seconds (the default scenario's 20 s): opening and closing a
@@ -126,11 +130,16 @@ def run_bench(steps: int = 20_000, repeats: int = 3, python_steps: int = 2_000,
     user = load("arm_expressions", [f"horizon={steps * 1e-4:g}"])
     whole = load("arm_as_printed", [f"horizon={record_horizon:g}"])
     two = load("two_link_track", [f"horizon={steps * 1e-4:g}"])
+    num_whole, arm_whole = load("numerical"), load("arm_as_printed")
     cases: list[tuple[str, str, Callable[[], float]]] = [
         ("bare", "bare mj_step", lambda: bare_step_time(arm.true.params, steps) / steps),
         ("mujoco", "MuJoCo closed loop", lambda: _kernel_time(arm, "mujoco")),
         ("analytic_num", "analytic, numerical", lambda: _kernel_time(num, None)),
         ("analytic_arm", "analytic, arm", lambda: _kernel_time(arm, "analytic")),
+        ("analytic_num_whole", f"analytic, numerical, whole {num_whole.horizon:g} s",
+         lambda: _kernel_time(num_whole, None)),
+        ("analytic_arm_whole", f"analytic, arm, whole {arm_whole.horizon:g} s",
+         lambda: _kernel_time(arm_whole, "analytic")),
         ("user", "arm as expressions", lambda: _kernel_time(user, None)),
         ("whole_norec", "whole run", lambda: _run_time(whole, "mujoco")),
         ("whole_rec", "whole run + recording", lambda: _run_time(whole, "mujoco", rec_dir)),
@@ -173,6 +182,8 @@ def run_bench(steps: int = 20_000, repeats: int = 3, python_steps: int = 2_000,
         "closed_loop_over_mj_step": med["mujoco"] / med["bare"],
         "analytic_step_us": med["analytic_num"],
         "analytic_arm_step_us": med["analytic_arm"],
+        "analytic_whole_step_us": med["analytic_num_whole"],
+        "analytic_arm_whole_step_us": med["analytic_arm_whole"],
         "user_system_step_us": med["user"],
         "user_system_over_builtin": med["user"] / med["analytic_arm"],
         "mujoco_whole_run_step_us": med["whole_norec"],
@@ -219,6 +230,8 @@ def format_table(r: dict[str, Any]) -> str:
          r["mujoco_whole_run_recording_step_us"]),
         ("analytic closed loop, numerical example", r["analytic_step_us"]),
         ("analytic closed loop, arm", r["analytic_arm_step_us"]),
+        ("  numerical example, its whole 10 s", r["analytic_whole_step_us"]),
+        ("  arm, its whole 20 s", r["analytic_arm_whole_step_us"]),
         ("  the arm written as expressions (user system)", r["user_system_step_us"]),
         ("MuJoCo closed loop, Python reference path", r["python_mujoco_closed_loop_step_us"]),
         ("analytic arm, Python reference path", r["python_analytic_step_us"]),

@@ -14,6 +14,7 @@ def test_bench_prints_the_documented_json(cli):
     assert p.returncode == 0, p.stderr
     r = json.loads(p.stdout)
     for key in ("closed_loop_over_mj_step", "analytic_step_us", "analytic_arm_step_us",
+                "analytic_whole_step_us", "analytic_arm_whole_step_us",
                 "mujoco_closed_loop_step_us", "bare_mj_step_us", "recording_overhead_ratio",
                 "run_overhead_ratio", "python_over_compiled", "user_system_over_builtin",
                 "two_link_closed_loop_over_mj_step"):
