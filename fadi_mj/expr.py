@@ -506,17 +506,17 @@ class CodeGen:
     Each node becomes one assignment to a fresh temporary, in the order Python evaluates the
     tree (left operand first), so random draws happen in the same order as the interpreter's.
     Numbers are read from the constants array ``c`` (their values go to :attr:`constants`,
-    not into the source: scenarios that differ only in numbers share one compiled module);
-    ``t`` is ``t``, ``x<k>`` is ``x[k-1]``, and ``names`` may map further variables.
-    Nothing of the user's text reaches the source: only the tree's node kinds, the whitelisted
-    function names and indices do.
+    not into the source: scenarios whose numbers differ, but are equal or unequal in the same
+    places, share one compiled module); ``t`` is ``t``, ``x<k>`` is ``x[k-1]``, and ``names``
+    may map further variables. Nothing of the user's text reaches the source: only the tree's
+    node kinds, the whitelisted function names and indices do.
 
     Within one function (one list :attr:`lines`), a subtree met again is not computed again: it
     reads the temporary of its first occurrence (``sin(5*t)`` in two disturbances is one call
-    of sin). Equal numbers (equal bits) share one entry of the constants array, so that equal
-    subtrees are recognised; the source then depends on which numbers are equal, not on their
-    values. Subtrees holding a random draw are always computed again (each draw is its own).
-    The values are those of the tree evaluated as written: the functions are pure.
+    of sin). Equal numbers (equal bits: 0.0 and -0.0 differ) share one entry of the constants
+    array, so that equal subtrees are recognised; the source therefore depends on which
+    numbers are equal. Subtrees holding a random draw are always computed again (each draw is
+    its own). The values are those of the tree evaluated as written: the functions are pure.
     """
 
     def __init__(self, const: str = "c", names: dict[str, str] | None = None) -> None:
@@ -529,21 +529,6 @@ class CodeGen:
         self._memo: dict[tuple[object, ...], str] = {}
         self._memo_lines: list[str] | None = None  # the function the memo's names live in
 
-    def _key(self, node: Node) -> tuple[object, ...] | None:
-        """A key equal for equal subtrees (numbers by their entry), None where a subtree
-        draws random numbers."""
-        if isinstance(node, Num):
-            return ("n", self._slots.get(float(node.value).hex()))
-        if isinstance(node, Var):
-            return ("v", node.name)
-        if isinstance(node, Rand):
-            return None
-        if isinstance(node, (Neg, Fn)):
-            a = self._key(node.a)
-            return None if a is None else ("f", node.name if isinstance(node, Fn) else "-", a)
-        a, b = self._key(node.a), self._key(node.b)
-        return None if a is None or b is None else ("b", node.op, a, b)
-
     def _tmp(self, rhs: str) -> str:
         name = f"_v{self._n}"
         self._n += 1
@@ -553,42 +538,47 @@ class CodeGen:
     def emit(self, node: Node) -> str:
         """Append the code of ``node`` (where not already in this function); returns the name
         holding its value."""
+        if self._memo_lines is not self.lines:
+            self._memo, self._memo_lines = {}, self.lines
+        return self._gen(node)[0]
+
+    def _gen(self, node: Node) -> tuple[str, tuple[object, ...] | None]:
+        """The name of ``node``'s value and its key: equal for equal subtrees (numbers by their
+        entry), None where the subtree draws random numbers (one frame per level of the tree,
+        as the parser's and the interpreter's recursion)."""
         if isinstance(node, Num):
             bits = float(node.value).hex()
             if bits not in self._slots:
                 self.constants.append(float(node.value))
                 self._slots[bits] = len(self.constants) - 1
-            return f"{self.const}[{self._slots[bits]}]"
-        if isinstance(node, (Var, Rand)):
-            return self._emit(node)
-        if self._memo_lines is not self.lines:
-            self._memo, self._memo_lines = {}, self.lines
-        key = self._key(node)
-        if key is not None and key in self._memo:
-            return self._memo[key]
-        name = self._emit(node)
-        if key is not None:
-            self._memo[self._key(node)] = name  # numbers have their entries now
-        return name
-
-    def _emit(self, node: Node) -> str:
+            return f"{self.const}[{self._slots[bits]}]", ("n", self._slots[bits])
         if isinstance(node, Var):
             if node.name in self.names:
-                return self.names[node.name]
+                return self.names[node.name], ("v", node.name)
             if node.name == "t":
-                return "t"
-            return f"x[{int(node.name[1:]) - 1}]"
+                return "t", ("v", "t")
+            return f"x[{int(node.name[1:]) - 1}]", ("v", node.name)
         if isinstance(node, Rand):
-            return self._tmp(f"{RUNTIME_NAMES[node.kind]}(rs)")
-        if isinstance(node, Neg):
-            return self._tmp(f"-{self.emit(node.a)}")
-        if isinstance(node, Fn):
-            return self._tmp(f"{RUNTIME_NAMES[node.name]}({self.emit(node.a)})")
-        a = self.emit(node.a)
-        b = self.emit(node.b)
-        if node.op in ("+", "-", "*"):
-            return self._tmp(f"{a} {node.op} {b}")
-        return self._tmp(f"{RUNTIME_NAMES[node.op]}({a}, {b})")
+            return self._tmp(f"{RUNTIME_NAMES[node.kind]}(rs)"), None
+        if isinstance(node, (Neg, Fn)):
+            a, ka = self._gen(node.a)
+            op = node.name if isinstance(node, Fn) else "-"
+            key = None if ka is None else ("f", op, ka)
+            if key in self._memo:
+                return self._memo[key], key
+            rhs = f"-{a}" if isinstance(node, Neg) else f"{RUNTIME_NAMES[node.name]}({a})"
+        else:
+            a, ka = self._gen(node.a)
+            b, kb = self._gen(node.b)
+            key = None if ka is None or kb is None else ("b", node.op, ka, kb)
+            if key in self._memo:
+                return self._memo[key], key
+            rhs = (f"{a} {node.op} {b}" if node.op in ("+", "-", "*")
+                   else f"{RUNTIME_NAMES[node.op]}({a}, {b})")
+        name = self._tmp(rhs)
+        if key is not None:
+            self._memo[key] = name
+        return name, key
 
     def function(self, name: str, args: str, trees: list[Node], out: str = "out") -> str:
         """Source of ``def name(args)`` writing ``out[i]`` = value of ``trees[i]``."""

@@ -8,7 +8,10 @@ function decorated with :func:`fadi_mj.core.jit.kernel`. The module is named by 
 source and of the package's source, written under the cache folder (``FADI_MJ_CACHE_DIR``, or
 ``~/.cache/fadi-mj``) and imported; numba caches its compiled code beside it, so a second
 process starts stepping at once. Numbers (constants of the system, of the expressions) are
-arguments, not source: scenarios that differ only in numbers share one module.
+arguments, not source: scenarios that differ only in numbers share one module, as long as the
+same numbers are equal in both (equal numbers share one constant, so that the expressions'
+equal subtrees are computed once; and the plant's first RK4 stage reuses the observers' f only
+where the plant's constants equal the controller's).
 
 The pure-Python reference path runs the same module's functions uncompiled
 (:func:`fadi_mj.core.jit.pure`). Python functions given by a user (a system's ``f``, a
@@ -363,11 +366,13 @@ def _observed_is_plant_f(system: PureFeedbackSystem | None, plant: PlantCode, ob
     """True where the observers' f at the sample (``W.fo``: the controller's f at the measured
     state, the applied input in the top slots) is, bit for bit, the plant's f at its state
     with the input it holds: there are observers, the measurement is noise-free, and the plant
-    integrates the controller's own system kernel with constants of equal bits."""
+    integrates the controller's own system kernel, with the same chains (so the same slots)
+    and constants of equal bits."""
     if system is None or plant.system is None or observers == "none" or functions.noise:
         return False
     a, b = system.kernel, plant.system.kernel
     return (a is not None and b is not None and a.source == b.source
+            and system.chain_lengths == plant.system.chain_lengths  # the same slots
             and [float(v).hex() for v in a.params] == [float(v).hex() for v in b.params])
 
 

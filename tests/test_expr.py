@@ -152,3 +152,19 @@ def test_random_draws_are_never_shared():
     # randn() twice is two draws; the subtree around a draw is computed again as well.
     src, _, _ = _generated(["randn() + randn()", "0.1*randn() + 0.1*randn()"], random=True)
     assert src.count("randn(rs)") == 4
+
+
+def test_the_deepest_accepted_expression_generates_well_inside_the_stack():
+    # The generator takes one frame per level of the tree, as the parser does: a sum of 450
+    # terms of t (a tree 450 deep; the parser refuses from about 500) generates with 400
+    # frames of callers above it.
+    from fadi_mj.expr import CodeGen
+
+    tree = parse("+".join(["t"] * 450), 2, "key").tree
+
+    def below(n):
+        return CodeGen("c").function("dist", "t, x, out, c, rs", [tree]) if n == 0 \
+            else below(n - 1)
+
+    src = below(400)
+    assert src.count(" = ") == 450  # 449 sums and the output (no two subtrees are equal)

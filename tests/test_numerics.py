@@ -147,6 +147,27 @@ def test_rk4_takes_its_first_f_from_the_observers_only_where_it_is_the_same(
     assert ("plant_f(i, X, PL.s, EX.pp)" in src) == (not observed)
 
 
+def test_the_first_stage_reuse_needs_the_same_kernel_chains_and_constants():
+    # The rule itself (kernel._observed_is_plant_f), for systems the scenarios do not ship:
+    # the same kernel with other chains puts other values in the slots, other constants
+    # give another f; no observers or any noise and W.fo is not the plant's f.
+    import dataclasses
+
+    from fadi_mj import kernel as K
+    from fadi_mj.domains.numerical.model import numerical_system
+
+    s = numerical_system()
+    chains = dataclasses.replace(s, chains=(1, 1), M=(10.0, 10.0), input_label=("u1", "u2"),
+                                 input_unit=("1", "1"))
+    consts = dataclasses.replace(s, kernel=dataclasses.replace(s.kernel, params=(2.5, 1.7)))
+    quiet, noisy = K.Functions((), (), None), K.Functions((), (), ("0.01*randn()",))
+    assert K._observed_is_plant_f(s, K.PlantCode((), s), "implicit", quiet)
+    assert not K._observed_is_plant_f(s, K.PlantCode((), chains), "implicit", quiet)
+    assert not K._observed_is_plant_f(s, K.PlantCode((), consts), "implicit", quiet)
+    assert not K._observed_is_plant_f(s, K.PlantCode((), s), "none", quiet)
+    assert not K._observed_is_plant_f(s, K.PlantCode((), s), "euler", noisy)
+
+
 @needs_numba
 def test_divergence_is_reported_the_same_way_on_both_paths():
     sc = load("numerical", ["horizon=1.5", "controller.reading=virtual"])
