@@ -6,13 +6,16 @@ Example 1 as shipped (``numerical``: implicit observers, explicit-Euler fast sta
 sampled input, RK4 plant, dt = 1e-5 s) written by hand as one numba function over scalars:
 the two observers (orders 2 and 1), the reconstruction (eq. 11), the controller (eqs. 14-32),
 the disturbances and RK4, every operation in the order fadi-mj's kernels take it, and the
-same 20 values stored per step. Before timing, the script checks that both loops give the
-same numbers bit for bit (x, u, the observers' z, alpha, d) over the first 20,000 steps; it
-stops if they do not. Both loops are then timed alternately in this one process (best of 5),
-over the first 0.2 s (the start-up, where the observer of x1 never slides) and the whole 10 s.
+same 20 values stored per step. It leaves out what the general loop does besides that
+arithmetic: the divergence checks, the reference's evaluation (it is 0), the rows-written
+counter and the (empty) plant extras. Before timing, the script checks that both loops give
+the same numbers bit for bit (x, u, d, the observers' z, alpha) at every step of the whole
+10 s; it stops if they do not. Both loops are then timed alternately in this one process
+(best of 5), over the first 0.2 s (the start-up, where the observer of x1 never slides) and
+the whole 10 s.
 
-This is a reference for the issue of the general loop's cost only: it holds one system, one
-set of options and no divergence checks, and it is not part of the package.
+This is a reference for the general loop's cost only: it holds one system and one set of
+options, and it is not part of the package.
 """
 
 from __future__ import annotations
@@ -75,7 +78,7 @@ def _root2(a0, a1, a2, B):
 
 @numba.njit(error_model="numpy")
 def hand_loop(N, out, x0, x1, kg, an, kq, cof, c, dt, g1, g2, M, K0, K1, eps, eps1):
-    """Steps 0 .. N - 1 of example 1; row k % 65536 of ``out`` holds step k."""
+    """Steps 0 .. N - 1 of example 1; row k % len(out) of ``out`` holds step k."""
     za0, za1, za2, zb0, zb1 = x0, 0.0, 0.0, x1, 0.0  # estimates
     sa0, sa1, sa2, sb0, sb1 = x0, 0.0, 0.0, x1, 0.0  # the implicit observers' states
     alpha = u = omega = 0.0
@@ -149,7 +152,7 @@ def hand_loop(N, out, x0, x1, kg, an, kq, cof, c, dt, g1, g2, M, K0, K1, eps, ep
         sn = math.sin(c[1] * t)
         d0 = c[0] + x0 + sn
         d1 = c[2] + c[1] * sn
-        j = k & 65535
+        j = k % out.shape[0]
         out[j, 0], out[j, 1], out[j, 2], out[j, 3], out[j, 4] = t, x0, x1, xm0, xm1
         out[j, 5], out[j, 6], out[j, 7], out[j, 8], out[j, 9] = 0.0, 0.0, u, v, d0
         out[j, 10], out[j, 11], out[j, 12], out[j, 13], out[j, 14] = d1, za0, za1, za2, zb0
@@ -196,21 +199,22 @@ def _arguments(sc):
 def main() -> None:
     sc = load("numerical")
     args = _arguments(sc)
-    out = np.zeros((65536, 20))
-    steps = 20_000
+    steps = round(sc.horizon / sc.dt)
+    out = np.zeros((steps, 20))
     hand_loop(steps, out, *args)
-    res = run_scenario(load("numerical", [f"horizon={(steps - 0.5) * sc.dt:g}"]),
-                       kernel="compiled")
+    res = run_scenario(sc, kernel="compiled")
     for name, ours, cols in (("x", res.x, slice(1, 3)), ("u", res.u[:, :1], slice(7, 8)),
                              ("d", res.d, slice(9, 11)), ("z", res.z, slice(11, 16)),
                              ("alpha", res.alpha, slice(16, 17))):
-        if not np.array_equal(ours[:steps], out[:steps, cols]):
+        if not np.array_equal(ours[:steps], out[:, cols]):
             raise SystemExit(f"the hand-written loop's {name} differs from fadi-mj's")
     print(f"The hand-written loop and fadi-mj's give the same x, u, d, z and alpha bit for bit "
-          f"over {steps} steps.\n")
+          f"at all {steps} steps.\n")
+    del res
+    out = np.zeros((65536, 20))
     print("| steps | fadi-mj's loop [us/step] | hand-written [us/step] | ratio |")
     print("|---|---|---|---|")
-    for n, label in ((steps, "first 0.2 s"), (round(sc.horizon / sc.dt), "whole 10 s")):
+    for n, label in ((20_000, "first 0.2 s"), (steps, "whole 10 s")):
         short = load("numerical", [f"horizon={n * sc.dt:g}"])
         _kernel_time(load("numerical", ["horizon=0.01"]), None)
         ours, hand = [], []

@@ -202,6 +202,7 @@ def run_bench(steps: int = 20_000, repeats: int = 3, python_steps: int = 2_000,
         "two_link_closed_loop_over_mj_step": med["two_link"] / med["bare2"],
         "min_max_us": {k: (min(v), max(v)) for k, v in us.items()},
         "steps": steps,
+        "whole_horizons_s": [num_whole.horizon, arm_whole.horizon],
         "python_steps": python_steps,
         "record_horizon_s": record_horizon,
         "repeats": repeats,
@@ -229,17 +230,18 @@ def format_table(r: dict[str, Any]) -> str:
         (f"  whole {r['record_horizon_s']:g} s run + recording",
          r["mujoco_whole_run_recording_step_us"]),
         ("analytic closed loop, numerical example", r["analytic_step_us"]),
+        (f"  over its whole {r['whole_horizons_s'][0]:g} s", r["analytic_whole_step_us"]),
         ("analytic closed loop, arm", r["analytic_arm_step_us"]),
-        ("  numerical example, its whole 10 s", r["analytic_whole_step_us"]),
-        ("  arm, its whole 20 s", r["analytic_arm_whole_step_us"]),
-        ("  the arm written as expressions (user system)", r["user_system_step_us"]),
+        (f"  over its whole {r['whole_horizons_s'][1]:g} s", r["analytic_arm_whole_step_us"]),
+        ("the arm written as expressions (user system)", r["user_system_step_us"]),
         ("MuJoCo closed loop, Python reference path", r["python_mujoco_closed_loop_step_us"]),
         ("analytic arm, Python reference path", r["python_analytic_step_us"]),
     ]
     two = [("bare mj_step, two-link (Python loop)", r["two_link_bare_mj_step_us"]),
            ("MuJoCo closed loop, two-link (coupled FADI)", r["two_link_closed_loop_step_us"])]
-    lines = [f"{r['scenario']}; medians of {r['repeats']} repeats of {r['steps']} steps "
-             f"({r['python_steps']} on the Python path); {r['machine']}",
+    lines = [f"{r['scenario']}; medians of {r['repeats']} repeats of the first {r['steps']} "
+             f"steps ({r['python_steps']} on the Python path; the whole rows and runs: as "
+             f"said); {r['machine']}",
              f"  {'case':<46} {'us/step':>9} {'x mj_step':>10}"]
     for name, us in rows:
         lines.append(f"  {name:<46} {us:9.3f} {us / bare:10.3f}")
