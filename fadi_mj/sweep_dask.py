@@ -53,14 +53,27 @@ def scheduler_address(scheduler: str | None = None) -> str | None:
     return os.environ.get(ADDRESS_VARIABLE, "").strip() or None
 
 
+class _ShutdownHeartbeat(logging.Filter):
+    """Drops the one record a worker of the embedded cluster logs when its heartbeat finds
+    the scheduler gone: that scheduler lives in the sweep's own process and goes only when
+    the sweep closes the cluster (after the last point, or on Ctrl-C), so the record and its
+    traceback are shutdown noise, never a failure of a point (those come back through the
+    futures)."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        return record.getMessage() != "Failed to communicate with scheduler during heartbeat."
+
+
 def dask_setup(worker: Any) -> None:
-    """Preload of the embedded cluster's workers: ignore SIGINT.
+    """Preload of the embedded cluster's workers: ignore SIGINT, and drop the heartbeat's
+    shutdown noise (:class:`_ShutdownHeartbeat`).
 
     Ctrl-C reaches the whole process group, worker processes included; the sweep (the
     parent) alone decides what it means (keep the finished rows, cancel the rest, close the
     cluster), as the local engine's workers do.
     """
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    logging.getLogger("distributed.worker").addFilter(_ShutdownHeartbeat())
 
 
 def _killed_worker(exc: BaseException) -> str | None:

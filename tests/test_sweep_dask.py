@@ -232,3 +232,21 @@ def test_a_scheduler_that_cannot_be_reached_is_bad_input(capsys):
     err = capsys.readouterr().err
     assert err.startswith("fadi-mj: --scheduler tcp://127.0.0.1:9: cannot connect")
     assert err.count("\n") == 1
+
+
+def test_only_the_heartbeat_of_a_closing_cluster_is_dropped():
+    # The embedded cluster's workers drop the one record their heartbeat logs when the
+    # sweep has closed the scheduler (a traceback on stderr at every shutdown under load);
+    # any other record of theirs still goes through.
+    import logging
+
+    from fadi_mj.sweep_dask import _ShutdownHeartbeat
+
+    def record(msg):
+        return logging.LogRecord("distributed.worker", logging.ERROR, __file__, 1, msg, (),
+                                 None)
+
+    f = _ShutdownHeartbeat()
+    assert not f.filter(record("Failed to communicate with scheduler during heartbeat."))
+    assert f.filter(record("Unexpected exception during heartbeat. Closing worker."))
+    assert f.filter(record("Compute Failed"))
