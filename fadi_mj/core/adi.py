@@ -30,9 +30,10 @@ AW_NONE, AW_CLAMP, AW_BACKCALC = 0, 1, 2
 CONTROLLER_DISCRETIZATIONS = ("euler", "implicit")
 C_EULER, C_IMPLICIT = 0, 1
 #: Which value of u the plant holds over the step from t_k (:func:`fadi_mj.loops.closed_loop`):
-#: ``sampled``, sat(u(t_k)), the fast state at the sample (a step behind its own update), or
-#: ``updated``, sat(u) after the controller's step at t_k (the value implicit Euler holds
-#: over the step; no sample of delay in the loop through the plant).
+#: ``sampled``, the applied input (sat u for FADI, u itself for ABB, :func:`applied_input`) of
+#: u(t_k), the fast state at the sample (a step behind its own update), or ``updated``, that
+#: of u after the controller's step at t_k (the value implicit Euler holds over the step; no
+#: sample of delay in the loop through the plant).
 APPLIED = ("sampled", "updated")
 #: How the fast states of a multi-input system see the other inputs (docs/MIMO.md): ``none``
 #: (each chain its own sigma_k, the coupling left to the observers) or ``jacobian`` (the
