@@ -68,9 +68,9 @@ def analytic_step(PL, t, dt, v, x, dv, EX, RS, W):
 def analytic_step_observed(PL, t, dt, v, x, dv, EX, RS, W):
     """:func:`analytic_step` with RK4's first f taken from the loop: the observers' f at the
     sample with the input held (``W.fo``), which is the plant's f at its state when the
-    controller's model is the plant's system with the same constants and the measurement has
-    no noise (:func:`fadi_mj.kernel.build` binds it only then): the same numbers, bit for bit,
-    with one evaluation of f fewer per step."""
+    controller's model is the plant's system (the same kernel, chains and constants) and the
+    measurement has no noise (:func:`fadi_mj.kernel.build` binds it only then): the same
+    numbers, bit for bit, with one evaluation of f fewer per step."""
     for i in range(PL.x.shape[0]):
         PL.k1[i] = W.fo[i] + dv[i]
     analytic_stages(PL, t, dt, v, EX, RS)
