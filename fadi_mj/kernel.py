@@ -11,7 +11,12 @@ process starts stepping at once. Numbers (constants of the system, of the expres
 arguments, not source: scenarios that differ only in numbers share one module, as long as the
 same numbers are equal in both (equal numbers share one constant, so that the expressions'
 equal subtrees are computed once; and the plant's first RK4 stage reuses the observers' f only
-where the plant's constants equal the controller's).
+where the plant's constants equal the controller's). The integers that fix the loop's shape are
+source (:func:`structure`: the chains and the observers' offsets, which follow from the system):
+with them constant, and the loop compiled ``noalias`` where its plant's arrays are all its own
+(the analytic plant, not MuJoCo's), LLVM resolves every slot and every f_i at compile time and
+computes a call the step makes twice with equal arguments once (the same bits: only integer
+arithmetic is folded, and libm's functions are pure).
 
 The pure-Python reference path runs the same module's functions uncompiled
 (:func:`fadi_mj.core.jit.pure`). Python functions given by a user (a system's ``f``, a
@@ -46,7 +51,8 @@ from .loops import Work
 
 #: Names the generated module defines itself (never imported from a template's module).
 BOUND_NAMES = ("sys_f", "sys_dfds", "sys_dfdsj", "plant_f", "plant_dfds", "dist", "noise",
-               "reference", "plant_read", "plant_step", "plant_extras")
+               "reference", "plant_read", "plant_step", "plant_extras", "fixed_params",
+               "plant_cstart", "plant_clen")
 
 _INJECTED: dict[str, dict[str, Any]] = {}
 _MODULES: dict[str, ModuleType] = {}
@@ -84,6 +90,10 @@ class PlantCode:
     #: A ``plant_step`` that takes f at the step's start from the loop's observers (``W.fo``),
     #: bound instead of the templates' own where that is the plant's f (:func:`build`).
     observed_step: Callable[..., Any] | None = None
+    #: True where the plant's data are numpy arrays reached only through the loop's arguments
+    #: (not memory handed to C, as MuJoCo's): its loops are compiled ``noalias``
+    #: (:func:`fadi_mj.core.jit.kernel`).
+    own_memory: bool = False
 
 
 def _system_source(system: PureFeedbackSystem, prefix: str, inject: dict[str, Any],
@@ -128,6 +138,46 @@ def _difference_dfdsj(prefix: str, call: str) -> str:
             f"    s[j] = s0 + h\n    hi = {call}\n"
             f"    s[j] = s0 - h\n    lo = {call}\n"
             f"    s[j] = s0\n    return (hi - lo) / (2.0 * h)\n")
+
+
+def structure(system: PureFeedbackSystem | None, plant: PlantCode, observers: str
+              ) -> dict[str, tuple[int, ...]]:
+    """The integers that fix a loop's shape, as constants of its module: the controller's
+    chains (``cstart``, ``clen``) and observer offsets (``zoff``: r_i + 1 states per channel,
+    eq. 9; n + 1 zeros without observers), and the plant's chains (``plant_cstart``,
+    ``plant_clen``). With them constant, numba's LLVM unrolls the loops over channels and
+    chains, resolves every slot and every f_i at compile time, and computes a call that two
+    steps of the loop make with equal arguments once (the same numbers: only integer
+    arithmetic is folded)."""
+    from .core.ftdo import FTDOBank, observer_offsets
+
+    out: dict[str, tuple[int, ...]] = {}
+    if system is not None:
+        n, chains = system.n, list(system.chain_lengths)
+        out["cstart"] = tuple(int(c) for c in system.cstart)
+        out["clen"] = tuple(int(c) for c in chains)
+        out["zoff"] = (tuple(int(o) for o in observer_offsets(FTDOBank.orders(n, chains)))
+                       if observers != "none" else (0,) * (n + 1))
+    if plant.system is not None:
+        out["plant_cstart"] = tuple(int(c) for c in plant.system.cstart)
+        out["plant_clen"] = tuple(int(c) for c in plant.system.chain_lengths)
+    return out
+
+
+def _structure_source(shape: dict[str, tuple[int, ...]]) -> str:
+    """The constants of :func:`structure` and ``fixed_params(P)``: the controller's
+    parameters with those constants in place of its arrays."""
+    from .core.adi import ControllerParams
+
+    lines = [f"{k.upper() if not k.startswith('plant_') else k} = {v!r}"
+             for k, v in shape.items()]
+    if "cstart" in shape:
+        fields = ", ".join(k.upper() if k in shape else f"P.{k}"
+                           for k in ControllerParams._fields)
+        lines += ["", "", "@KERNEL", "def fixed_params(P):",
+                  '    """P with its chains and observer offsets constants of this module."""',
+                  f"    return ControllerParams({fields})"]
+    return "from fadi_mj.core.adi import ControllerParams\n\n" + "\n".join(lines) + "\n"
 
 
 def _functions_source(name: str, args: str, items: Sequence[Any], call: str,
@@ -261,12 +311,18 @@ class LoopModule:
         False where the module holds a user's Python functions.
     path : Path
         The generated file.
+    structure : dict
+        The integers the module holds as constants (:func:`structure`).
+    noalias : bool
+        True where its functions are compiled ``noalias``.
     """
 
     def __init__(self, module: ModuleType, constants: dict[str, np.ndarray],
                  cacheable: bool) -> None:
         self.module, self.constants, self.cacheable = module, constants, cacheable
         self.path = Path(module.__file__)
+        self.structure: dict[str, tuple[int, ...]] = {}
+        self.noalias = False
 
     def get(self, name: str, pure: bool = False) -> Callable[..., Any]:
         """Function ``name`` of the module, compiled (where numba is) or its pure reference."""
@@ -389,7 +445,8 @@ def build(system: PureFeedbackSystem | None, plant: PlantCode, functions: Functi
     LoopModule
     """
     inject: dict[str, Any] = {}
-    parts = []
+    shape = structure(system, plant, observers)
+    parts = [_structure_source(shape)]
     if system is not None:
         parts.append(_system_source(system, "sys", inject, jacobian=coupling == "jacobian"))
     if plant.system is not None:
@@ -417,7 +474,10 @@ def build(system: PureFeedbackSystem | None, plant: PlantCode, functions: Functi
     cacheable = not inject and (system is None or system.kernel is None or
                                 system.kernel.cacheable)
     constants = {k: np.array(g.constants or [0.0]) for k, g in gens.items()}
-    return LoopModule(_load(body, templates, inject, cacheable), constants, cacheable)
+    noalias = plant.own_memory and with_loop
+    lm = LoopModule(_load(body, templates, inject, cacheable, noalias), constants, cacheable)
+    lm.structure, lm.noalias = shape, noalias and jit.NOALIAS
+    return lm
 
 
 def controller_function(system: PureFeedbackSystem) -> Fallback:
@@ -444,8 +504,9 @@ def system_function(kern: SystemKernel, n: int) -> Callable[[int, Any, float], f
 
 
 def _load(body: str, templates: Sequence[Callable[..., Any]], inject: dict[str, Any],
-          cacheable: bool) -> ModuleType:
-    """Write (where new) and import the module of ``body`` and ``templates``."""
+          cacheable: bool, noalias: bool = False) -> ModuleType:
+    """Write (where new) and import the module of ``body`` and ``templates`` (its functions
+    compiled ``noalias`` with ``noalias``)."""
     runtime = expr.runtime_calls(body)
     head = [
         '"""Generated by fadi_mj.kernel: a closed loop of fadi-mj. Do not edit."""',
@@ -459,7 +520,8 @@ def _load(body: str, templates: Sequence[Callable[..., Any]], inject: dict[str, 
     if runtime:
         head.append(f"from fadi_mj.expr_runtime import {', '.join(runtime)}")
     head.append(_template_imports(templates))
-    decorator = "kernel" if cacheable else "kernel(cache=False)"
+    opts = ([] if cacheable else ["cache=False"]) + (["noalias=True"] if noalias else [])
+    decorator = f"kernel({', '.join(opts)})" if opts else "kernel"
     source = "\n".join(head) + f"\nKERNEL = {decorator}\n\n\n" + body
     key = hashlib.sha256((source + _source_digest(source)).encode()).hexdigest()[:20]
     if cacheable and key in _MODULES:

@@ -26,7 +26,7 @@ from .core.jit import kernel, template
 
 # Bound per system by fadi_mj.kernel (placeholders so the names exist here): the system, the
 # expressions, the plant, and the steps of the discretizations the run uses (below).
-sys_f = dist = noise = reference = plant_read = plant_step = plant_extras = None
+sys_f = dist = noise = reference = plant_read = plant_step = plant_extras = fixed_params = None
 observer_before = observer_sample = observer_after = controller_step = None
 controller_implicit = controller_eval = coupled_implicit = sys_dfdsj = None
 
@@ -111,7 +111,7 @@ def diverged(B, x, u, z, alpha, dv, yr, dyr, info):
 
 
 @template()
-def closed_loop(k0, k1, R, P, CS, PL, EX, RS, W, out, O, info):
+def closed_loop(k0, k1, R, P0, CS, PL, EX, RS, W, out, O, info):
     """Steps ``k0 .. k1 - 1`` of the closed loop, one row of ``out`` each from row 0.
 
     Parameters
@@ -119,8 +119,10 @@ def closed_loop(k0, k1, R, P, CS, PL, EX, RS, W, out, O, info):
     k0, k1 : int
         First step and one past the last; step k samples at t = k dt.
     R : RunParams
-    P : ControllerParams
-        The controller (:class:`fadi_mj.core.adi.ControllerParams`).
+    P0 : ControllerParams
+        The controller (:class:`fadi_mj.core.adi.ControllerParams`); the loop runs it with its
+        chains and observer offsets replaced by the module's constants (``fixed_params``:
+        :func:`fadi_mj.kernel.structure`), which equal them.
     CS : ControllerState
         Its state, advanced in place.
     PL : tuple
@@ -155,8 +157,9 @@ def closed_loop(k0, k1, R, P, CS, PL, EX, RS, W, out, O, info):
     only its own input, eq. 1), so it is taken from them (FADI always has observers; ABB has
     no omega).
     """
-    n = W.x.shape[0]
-    m = CS.u.shape[0]
+    P = fixed_params(P0)
+    m = len(P.cstart)
+    n = P.cstart[m - 1] + P.clen[m - 1]
     x, xm, dv = W.x, W.xm, W.dv
     j = 0
     for k in range(k0, k1):
@@ -237,7 +240,7 @@ ired_update`), with the increment of the known f over the step just ended: f at 
     for i in range(n):
         OM.fnew[i] = sys_f(i, xm, W.so, EX.pc)
     observer_increment(OM.fnew, OM.fprev, dt, OM.F)
-    ired_update(OM.zs, z, P.zoff, OM.kg, OM.an, OM.kq, OM.cof, OM.coff, xm, OM.F, dt, OM.g)
+    ired_update(OM.zs, z, P.zoff, OM.kg, OM.an, OM.kq, OM.cof, xm, OM.F, dt, OM.g)
 
 
 @template("observer_sample")
@@ -311,7 +314,7 @@ def evaluate_coupled(P, CS, W, xm, EX):
     (:func:`fadi_mj.core.adi.coupled_evaluate`), after the slot Jacobian of every level of the
     chains, ``J[l, c, c2] = df_k/ds_k2`` at the controller's slots, k and k2 the level-l
     channels of chains c and c2."""
-    m = P.cstart.shape[0]
+    m = len(P.cstart)
     for lv in range(P.clen[0]):
         for c in range(m):
             k = P.cstart[c] + lv

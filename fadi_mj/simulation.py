@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 import signal
 import threading
@@ -163,6 +164,34 @@ def _uses_random(items: Any) -> bool:
     return any(isinstance(e, Expression) and e.uses_random() for e in items or ())
 
 
+def _check_structure(shape: dict[str, tuple[int, ...]], params: Any) -> None:
+    """The loop module's constant chains and observer offsets are the controller's."""
+    for key in ("cstart", "clen", "zoff"):
+        have = tuple(int(v) for v in getattr(params, key))
+        if key in shape and have != shape[key]:
+            raise RuntimeError(f"the loop module's {key} {shape[key]} is not the controller's "
+                               f"{have}")
+
+
+def _arrays(obj: Any) -> list[np.ndarray]:
+    if isinstance(obj, np.ndarray):
+        return [obj]
+    if isinstance(obj, tuple):
+        return [a for item in obj for a in _arrays(item)]
+    return []
+
+
+def _check_distinct(args: tuple[Any, ...]) -> None:
+    """No two arrays a ``noalias`` loop is given overlap in memory (the promise its compiled
+    code rests on, :func:`fadi_mj.core.jit.kernel`)."""
+    from numpy.lib.array_utils import byte_bounds
+
+    spans = sorted(byte_bounds(a) for a in _arrays(args) if a.nbytes)
+    for (_, hi), (lo, _) in itertools.pairwise(spans):
+        if lo < hi:
+            raise RuntimeError("two arrays of a noalias loop overlap in memory")
+
+
 class Loop:
     """The closed loop of one plant and controller, compiled (where it can be) and ready to
     run chunk by chunk: :meth:`run` fills a buffer and returns (rows, status).
@@ -222,6 +251,9 @@ class Loop:
                           controller.system.chain_lengths[0]),
         )
         self.info = np.zeros(INFO_SIZE)
+        _check_structure(self.lm.structure, controller.params)
+        if self.lm.noalias:
+            _check_distinct((*self.args, self.buf, self.O, self.info))
 
     def run(self, k0: int, k1: int) -> tuple[int, int]:
         """Steps k0 .. k1 - 1 into the buffer from row 0: (rows written, status). On an

@@ -168,6 +168,54 @@ def test_the_first_stage_reuse_needs_the_same_kernel_chains_and_constants():
     assert not K._observed_is_plant_f(s, K.PlantCode((), s), "euler", noisy)
 
 
+@pytest.mark.parametrize("name, sets, plant, noalias", [
+    ("numerical", [], None, True),
+    ("numerical", ["controller.kind=abb"], None, True),          # no observers: zoff all 0
+    ("arm_as_printed", ["observer.discretization=taylor"], "analytic", True),
+    ("arm_as_printed", [], "mujoco", False),  # mj_step writes MjData through its own pointers
+    ("two_link_track", [], "mujoco", False),
+])
+def test_a_loop_holds_its_shape_as_constants(name, sets, plant, noalias):
+    # The chains and observer offsets are constants of the loop's module (kernel.structure:
+    # LLVM then folds every slot index and each f_i, and computes a call made twice with
+    # equal arguments once); they must be the controller's own, and only a loop whose
+    # arrays are all its own may be compiled noalias.
+    from fadi_mj import kernel as K
+    from fadi_mj.core import jit
+    from fadi_mj.runner import _prepare
+    from fadi_mj.simulation import Loop, run_meta
+
+    sc = load(name, ["horizon=0.01", *sets])
+    p, ctrl, meta = _prepare(sc, plant)
+    loop = Loop(p, ctrl, sc.ref, run_meta(p, ctrl, sc.horizon, sc.dt, meta), 1e6, 16, "python")
+    shape, P, mod = loop.lm.structure, ctrl.params, loop.lm.module
+    for key in ("cstart", "clen", "zoff"):
+        assert shape[key] == tuple(int(v) for v in getattr(P, key))
+        assert getattr(mod, key.upper()) == shape[key]
+    if plant == "analytic" or (plant is None and sc.plant.kind == "analytic"):
+        assert (mod.plant_cstart, mod.plant_clen) == (shape["cstart"], shape["clen"])
+    fixed = jit.pure(mod.fixed_params)(P)
+    assert fixed.cstart == shape["cstart"] and fixed.lam is P.lam
+    assert loop.lm.noalias == (noalias and jit.NOALIAS)
+    assert ("noalias=True" in loop.lm.path.read_text()) == (noalias and jit.NOALIAS)
+    assert K.structure(ctrl.system, p.loop_code(), "none")["zoff"] == (0,) * (ctrl.system.n + 1)
+
+
+def test_a_loop_refuses_a_shape_or_arrays_that_break_its_promises():
+    # The module's constant shape against another controller's arrays, and two arrays of a
+    # noalias loop that overlap, are the package's bugs: they stop the run before it steps.
+    from fadi_mj.simulation import _check_distinct, _check_structure
+
+    P = load("numerical").make_controller().params
+    _check_structure({"cstart": (0,), "clen": (2,), "zoff": (0, 3, 5)}, P)
+    with pytest.raises(RuntimeError, match=r"clen \(3,\) is not the controller's \(2,\)"):
+        _check_structure({"cstart": (0,), "clen": (3,)}, P)
+    buf = np.zeros(10)
+    _check_distinct((buf[:5], (buf[5:], np.zeros(0)), np.zeros(3)))
+    with pytest.raises(RuntimeError, match="overlap in memory"):
+        _check_distinct((buf[:6], (np.zeros(2), buf[5:])))
+
+
 @needs_numba
 def test_divergence_is_reported_the_same_way_on_both_paths():
     sc = load("numerical", ["horizon=1.5", "controller.reading=virtual"])

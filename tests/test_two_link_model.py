@@ -95,13 +95,12 @@ def _plain_rk4_plant(x0):
     six-state f, with the two chains' slots."""
     pk = two_link_params(P)
     system = PureFeedbackSystem(
-        n=6, f=kernel_channel_function(two_link_f, pk, 6), sigma=(1,) * 6, M=P.M,
-        state_labels=STATE_LABELS, state_units=STATE_UNITS, name="two_link",
+        n=6, f=kernel_channel_function(two_link_f, pk, 6), sigma=(1,) * 6, M=(P.M, P.M),
+        state_labels=STATE_LABELS, state_units=STATE_UNITS, input_label=("V1", "V2"),
+        input_unit=("V", "V"), name="two_link", chains=(3, 3),
         kernel=SystemKernel("from fadi_mj.domains.two_link.model import two_link_f as sys_f, "
                             "two_link_dfds as sys_dfds", pk))
-    plant = AnalyticPlant(system, [expr.parse(0)] * 6, x0)
-    plant._data = plant._data._replace(cstart=np.array([0, 3]), clen=np.array([3, 3]))
-    return plant
+    return AnalyticPlant(system, [expr.parse(0)] * 6, x0)
 
 
 def test_split_twin_integrates_what_mujoco_integrates():

@@ -218,7 +218,7 @@ def level_direction(P, J, lv, U, T, w):
     """U_l of :func:`coupled_evaluate` for level ``lv``: the polar factor of ``J[lv]``, or,
     where it has none (J_l singular, or Newton's iteration not converged), the channels' own
     signs diag(sigma_k) (the ``none`` coupling's law for this step)."""
-    m = P.cstart.shape[0]
+    m = len(P.cstart)
     if polar_factor(J[lv], U, T, w):
         return
     for c in range(m):
@@ -235,7 +235,7 @@ def controller_slots(P, z, alpha, u, xm, S, xh, s):
     ``virtual`` one; fh_k(xh, xi) = f_k(x, xi - S_k) + S_k), and ``s = u`` at the top."""
     offsets(z, P.zoff, P.cstart, P.clen, P.has_obs, S)
     reconstruct(xm, S, P.cstart, P.clen, xh)
-    for c in range(P.cstart.shape[0]):
+    for c in range(len(P.cstart)):
         s0 = P.cstart[c]
         n = P.clen[c]
         for kk in range(n - 1):
@@ -277,7 +277,7 @@ def controller_evaluate(P, alpha, u, omega, xh, S, fc, fsat, yr, dyr, e, dalpha,
     dy_r/dt. ``backcalc`` anti-windup adds -(u - sat u)/T_t to du/dt. The ``jacobian``
     coupling is :func:`coupled_evaluate` (a loop holds one or the other).
     """
-    for c in range(P.cstart.shape[0]):
+    for c in range(len(P.cstart)):
         s0 = P.cstart[c]
         n = P.clen[c]
         alpha_prev = yr[c]
@@ -323,7 +323,7 @@ def coupled_evaluate(P, alpha, u, omega, xh, S, fc, fsat, yr, dyr, e, dalpha, du
     the coupling, as sigma_k = sign(df_k/ds_k) makes it for m = 1 (where U = sign J). ``CW``:
     rows 0-2 the chains' Q, alpha_{l-1}, dalpha_{l-1}; the rest scratch of the factor.
     """
-    m = P.cstart.shape[0]
+    m = len(P.cstart)
     n = P.clen[0]
     Q, a_prev, da_prev, U, T, w = coupling_views(CW, m)
     for c in range(m):
@@ -383,7 +383,7 @@ def applied_input(P, u, v):
 def observer_slots(P, xm, v, s):
     """The slots the observers evaluate f at (eq. 9): the measured x_{k+1}, and the applied
     input at the top of each chain."""
-    for c in range(P.cstart.shape[0]):
+    for c in range(len(P.cstart)):
         s0 = P.cstart[c]
         n = P.clen[c]
         for kk in range(n - 1):
@@ -426,7 +426,7 @@ def controller_implicit(P, dt, xm, S, xh, fc, yr, dyr, alpha, u, omega, s, pc):
 
     The ``jacobian`` coupling's step is :func:`coupled_implicit`.
     """
-    for c in range(P.cstart.shape[0]):
+    for c in range(len(P.cstart)):
         s0 = P.cstart[c]
         n = P.clen[c]
         a_prev = yr[c]
@@ -491,7 +491,7 @@ def coupled_implicit(P, dt, xm, S, xh, fc, yr, dyr, alpha, u, omega, s, pc, J, C
     explicit one, each level below the top moving along -U_l^T Q_l (:func:`coupled_evaluate`);
     the inputs take the Newton steps of :func:`implicit_input` (the top channels' Jacobian is
     diagonal: a chain's top f reads its own input only)."""
-    m = P.cstart.shape[0]
+    m = len(P.cstart)
     n = P.clen[0]
     Q, a_prev, da_prev, U, T, w = coupling_views(CW, m)
     for c in range(m):

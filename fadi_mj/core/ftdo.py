@@ -112,7 +112,7 @@ def ftdo_update(z, zoff, lam, xm, f, dt, disc, dz, old):
     dz, old : float arrays
         Scratch of at least max(r) + 1 entries.
     """
-    for i in range(zoff.shape[0] - 1):
+    for i in range(len(zoff) - 1):
         o = zoff[i]
         r = zoff[i + 1] - o - 1
         ftdo_rhs(z, o, r, lam, xm[i], f[i], dz)
@@ -185,7 +185,7 @@ def ired_root(an, o, r, B):
 
 
 @kernel
-def ired_update(zs, z, zoff, kg, an, kq, cof, coff, xm, F, dt, g):
+def ired_update(zs, z, zoff, kg, an, kq, cof, xm, F, dt, g):
     """One implicit (backward Euler) step of every observer on the new sample ``xm``.
 
     Parameters
@@ -199,8 +199,9 @@ def ired_update(zs, z, zoff, kg, an, kq, cof, coff, xm, F, dt, g):
         Non-recursive gains k_j (:func:`nonrecursive_gains`) and a_j = k_j / k_r^((j+1)/(r+1)).
     kq : float array
         k_r^(1/(r+1)) per observer (a constant of the step, computed once by the same ``pow``).
-    cof, coff : arrays
-        Output coefficients (:func:`output_coefficients`, row-major per observer) and offsets.
+    cof : float array
+        Output coefficients (:func:`output_coefficients`), (r + 1) x (r + 1) row-major per
+        observer, one after the other.
     xm : float array
         Measured x at the end of the step.
     F : float array
@@ -221,7 +222,8 @@ def ired_update(zs, z, zoff, kg, an, kq, cof, coff, xm, F, dt, g):
     combinations: no discretization chattering, no O(dt) lag, and the accuracy order of
     Levant's continuous differentiator, |y_i - w^(i)| = O(L dt^(r+1-i)).
     """
-    for i in range(zoff.shape[0] - 1):
+    c0 = 0  # where observer i's coefficients start in cof
+    for i in range(len(zoff) - 1):
         o = zoff[i]
         r = zoff[i + 1] - o - 1
         acc = 0.0
@@ -248,7 +250,6 @@ def ired_update(zs, z, zoff, kg, an, kq, cof, coff, xm, F, dt, g):
         for j in range(r - 1, -1, -1):
             zs[o + j] = zs[o + j] + dt * zs[o + j + 1] + g[j]
         zs[o] += F[i]
-        c0 = coff[i]
         for a in range(r + 1):
             y = 0.0
             Tp = 1.0
@@ -256,6 +257,7 @@ def ired_update(zs, z, zoff, kg, an, kq, cof, coff, xm, F, dt, g):
                 y += cof[c0 + a * (r + 1) + j] * Tp * zs[o + j]
                 Tp *= dt
             z[o + a] = y
+        c0 += (r + 1) * (r + 1)
 
 
 @kernel
@@ -275,7 +277,7 @@ def observer_increment(fnew, fprev, dt, F):
 @kernel
 def ftdo_init(z, zoff, xm):
     """The default initial observer state: z^i_0 = measured x_i(0), z^i_j = 0 (j >= 1)."""
-    for i in range(zoff.shape[0] - 1):
+    for i in range(len(zoff) - 1):
         z[zoff[i]] = xm[i]
         for q in range(zoff[i] + 1, zoff[i + 1]):
             z[q] = 0.0
@@ -295,7 +297,7 @@ def ftdo_derivative(z: Sequence[float], lam: Sequence[float], x: float, f: float
 #: last sample's f (with the input applied then) and that input, for the known input's
 #: increment; ``have`` is 1 once a sample is kept; ``F``, ``fnew``, ``g`` are scratch.
 ObserverMemory = namedtuple("ObserverMemory", [
-    "zs", "kg", "an", "kq", "cof", "coff", "fprev", "fnew", "vprev", "have", "F", "g"])
+    "zs", "kg", "an", "kq", "cof", "fprev", "fnew", "vprev", "have", "F", "g"])
 
 
 def observer_offsets(orders: Sequence[int]) -> np.ndarray:
@@ -381,7 +383,7 @@ class FTDOBank:
         self.memory = self._memory(n, len(self.chains))
 
     def _memory(self, n: int, m: int = 1) -> ObserverMemory:
-        kg, an, kq, cof, coff = [], [], [], [], [0]
+        kg, an, kq, cof = [], [], [], []
         for li in self.lam:
             r = len(li) - 1
             k = nonrecursive_gains(li)
@@ -389,12 +391,10 @@ class FTDOBank:
             an += [k[j] / k[r] ** ((j + 1) / (r + 1)) for j in range(r + 1)]
             kq.append(k[r] ** (1.0 / (r + 1)))  # the pow ired_update took on every step
             cof += [v for row in output_coefficients(r) for v in row]
-            coff.append(len(cof))
         z = np.zeros
         return ObserverMemory(
             zs=self.state.copy(), kg=np.array(kg), an=np.array(an), kq=np.array(kq),
-            cof=np.array(cof),
-            coff=np.array(coff, dtype=np.int64), fprev=z(n), fnew=z(n), vprev=z(m),
+            cof=np.array(cof), fprev=z(n), fnew=z(n), vprev=z(m),
             have=np.zeros(1, np.int64), F=z(n), g=z(n + 1))
 
     def update_implicit(self, x: Sequence[float], f: Sequence[float], f_prev: Sequence[float],
@@ -405,7 +405,7 @@ class FTDOBank:
         mem = self.memory
         observer_increment(np.asarray(f, dtype=np.float64), np.asarray(f_prev, np.float64),
                            float(dt), mem.F)
-        ired_update(mem.zs, self.state, self.zoff, mem.kg, mem.an, mem.kq, mem.cof, mem.coff,
+        ired_update(mem.zs, self.state, self.zoff, mem.kg, mem.an, mem.kq, mem.cof,
                     np.asarray(x, dtype=np.float64), mem.F, float(dt), mem.g)
 
     @property

@@ -45,6 +45,29 @@ else:
 JIT_OPTIONS: dict[str, Any] = {"cache": True, "nogil": True, "error_model": "numpy",
                                "inline": "always", "_nrt": False}
 
+
+def _noalias_option() -> bool:
+    """Teach numba's CPU target the ``noalias`` option (its compiler flag of that name marks
+    every pointer argument of the compiled function ``noalias``; numba has the flag but no
+    option for it). False where this numba lacks the flag: kernels then compile without it,
+    with the same numbers."""
+    try:
+        from numba.core.compiler import Flags
+        from numba.core.cpu import CPUTargetOptions
+        from numba.core.options import TargetOptions
+
+        if not hasattr(Flags, "noalias"):
+            return False
+        if not hasattr(CPUTargetOptions, "noalias"):
+            CPUTargetOptions.noalias = TargetOptions.Mapping("noalias")
+        return True
+    except Exception:  # pragma: no cover - a numba without these internals
+        return False
+
+
+#: True where :func:`kernel` can mark arguments ``noalias``.
+NOALIAS = numba is not None and _noalias_option()
+
 _PURE_OVERRIDE: dict[int, Callable[..., Any]] = {}
 _PURE_MEMO: dict[int, Callable[..., Any]] = {}
 
@@ -55,7 +78,7 @@ def available() -> bool:
 
 
 def kernel(fn: Callable[..., Any] | None = None, *, pure: Callable[..., Any] | None = None,
-           cache: bool = True) -> Any:
+           cache: bool = True, noalias: bool = False) -> Any:
     """Compile ``fn`` with numba where it is installed (``@kernel`` or ``@kernel(...)``).
 
     Parameters
@@ -68,12 +91,20 @@ def kernel(fn: Callable[..., Any] | None = None, *, pure: Callable[..., Any] | N
         pointer). Without numba it is the kernel.
     cache : bool
         Cache the compiled code on disk (False for code that holds process-specific objects).
+    noalias : bool
+        Promise that no two arrays passed to the function share memory, and that nothing it
+        calls reaches them by another way (so LLVM may keep their values in registers across
+        stores to other arrays and compute equal calls once). Only for a function whose
+        arrays are all its own, never for one that hands memory to C (MuJoCo).
     """
 
     def wrap(f: Callable[..., Any]) -> Any:
         if numba is None:
             return pure if pure is not None else f
-        d = numba.njit(**{**JIT_OPTIONS, "cache": cache})(f)
+        opts = {**JIT_OPTIONS, "cache": cache}
+        if noalias and NOALIAS:
+            opts["noalias"] = True
+        d = numba.njit(**opts)(f)
         if pure is not None:
             _PURE_OVERRIDE[id(d)] = pure
         return d

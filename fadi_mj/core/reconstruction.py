@@ -19,7 +19,7 @@ def offsets(z, zoff, cstart, clen, has_obs, S):
     cstart[c] + clen[c] - 1``; observer q's states sit at ``z[zoff[q]..]``. Without observers
     (``has_obs`` False, the ABB baseline) S = 0.
     """
-    for c in range(cstart.shape[0]):
+    for c in range(len(cstart)):
         s0 = cstart[c]
         for kk in range(clen[c]):
             k = s0 + kk
@@ -33,7 +33,7 @@ def offsets(z, zoff, cstart, clen, has_obs, S):
 @kernel
 def reconstruct(xm, S, cstart, clen, xh):
     """xh of eq. (11): ``xh_1 = x_1``, ``xh_{k+1} = x_{k+1} + S_k`` along each chain."""
-    for c in range(cstart.shape[0]):
+    for c in range(len(cstart)):
         s0 = cstart[c]
         xh[s0] = xm[s0]
         for kk in range(clen[c] - 1):

@@ -13,30 +13,30 @@ from ..core.jit import template
 from ..core.system import PureFeedbackSystem
 from ..loops import no_extras
 
-# Bound per system by fadi_mj.kernel:
-plant_f = dist = None
+# Bound per system by fadi_mj.kernel: the true system's f, the disturbances, and its chains
+# (first channel and length of each: constants of the generated module).
+plant_f = dist = plant_cstart = plant_clen = None
 
-#: The analytic plant's data in the loop: its state ``x`` (advanced in place), the chains
-#: (``cstart``, ``clen``), the constants of its extra streams ``ec``, RK4's scratch, and
-#: ``fault`` = (channel, value) of the first disturbance that became non-finite inside a step
-#: (channel -1: none).
-AnalyticData = namedtuple("AnalyticData", ["x", "cstart", "clen", "ec", "k1", "k2", "k3", "k4",
-                                           "xs", "s", "dv", "fault"])
+#: The analytic plant's data in the loop: its state ``x`` (advanced in place), the constants
+#: of its extra streams ``ec``, RK4's scratch, and ``fault`` = (channel, value) of the first
+#: disturbance that became non-finite inside a step (channel -1: none).
+AnalyticData = namedtuple("AnalyticData", ["x", "ec", "k1", "k2", "k3", "k4", "xs", "s", "dv",
+                                           "fault"])
 
 
 @template("plant_read")
 def analytic_read(PL, x):
     """The true state."""
-    for i in range(x.shape[0]):
+    for i in range(plant_cstart[-1] + plant_clen[-1]):
         x[i] = PL.x[i]
 
 
 @template()
 def analytic_slots(PL, xs, v):
     """The slots of f in the plant: x_{k+1}, and the input at the top of each chain."""
-    for c in range(PL.cstart.shape[0]):
-        s0 = PL.cstart[c]
-        n = PL.clen[c]
+    for c in range(len(plant_cstart)):
+        s0 = plant_cstart[c]
+        n = plant_clen[c]
         for kk in range(n - 1):
             PL.s[s0 + kk] = xs[s0 + kk + 1]
         PL.s[s0 + n - 1] = v[c]
@@ -47,7 +47,7 @@ def analytic_rhs(PL, t, xs, v, EX, RS, out):
     """``dx/dt = f(x, v) + d(t, x)`` (eq. 1) at ``xs``, input ``v`` held."""
     analytic_slots(PL, xs, v)
     dist(t, xs, PL.dv, EX.cd, RS)
-    for i in range(xs.shape[0]):
+    for i in range(plant_cstart[-1] + plant_clen[-1]):
         if PL.fault[0] < 0.0 and not math.isfinite(PL.dv[i]):  # say which, and where
             PL.fault[0] = i
             PL.fault[1] = PL.dv[i]
@@ -59,7 +59,7 @@ def analytic_step(PL, t, dt, v, x, dv, EX, RS, W):
     """Advance from t to t + dt [s] by one classical RK4 step with the input held."""
     X = PL.x
     analytic_slots(PL, X, v)
-    for i in range(X.shape[0]):  # the loop evaluated d at (t, x) already: dv
+    for i in range(plant_cstart[-1] + plant_clen[-1]):  # the loop evaluated d at (t, x): dv
         PL.k1[i] = plant_f(i, X, PL.s, EX.pp) + dv[i]
     analytic_stages(PL, t, dt, v, EX, RS)
 
@@ -71,7 +71,7 @@ def analytic_step_observed(PL, t, dt, v, x, dv, EX, RS, W):
     controller's model is the plant's system (the same kernel, chains and constants) and the
     measurement has no noise (:func:`fadi_mj.kernel.build` binds it only then): the same
     numbers, bit for bit, with one evaluation of f fewer per step."""
-    for i in range(PL.x.shape[0]):
+    for i in range(plant_cstart[-1] + plant_clen[-1]):
         PL.k1[i] = W.fo[i] + dv[i]
     analytic_stages(PL, t, dt, v, EX, RS)
 
@@ -80,7 +80,7 @@ def analytic_step_observed(PL, t, dt, v, x, dv, EX, RS, W):
 def analytic_stages(PL, t, dt, v, EX, RS):
     """RK4's stages 2-4 from ``PL.k1`` and the step's update of the state."""
     X = PL.x
-    n = X.shape[0]
+    n = plant_cstart[-1] + plant_clen[-1]
     h2 = 0.5 * dt
     for i in range(n):
         PL.xs[i] = X[i] + h2 * PL.k1[i]
@@ -152,9 +152,7 @@ arm_analytic_extras`).
         self.extra_labels = dict(labels)
         z = np.zeros
         self.m = system.m
-        self._data = AnalyticData(self.x, np.array(system.cstart, np.int64),
-                                  np.array(system.chain_lengths, np.int64),
-                                  np.array(consts or [0.0], dtype=np.float64), z(n), z(n),
+        self._data = AnalyticData(self.x, np.array(consts or [0.0], dtype=np.float64), z(n), z(n),
                                   z(n), z(n), z(n), z(n), z(n), np.array([-1.0, 0.0]))
         self._standalone: Any = None
 
@@ -165,7 +163,7 @@ arm_analytic_extras`).
 
         return PlantCode((analytic_read, analytic_slots, analytic_rhs, analytic_stages,
                           analytic_step, self._extras_template),
-                         self.system, observed_step=analytic_step_observed)
+                         self.system, observed_step=analytic_step_observed, own_memory=True)
 
     def loop_data(self) -> AnalyticData:
         """The arrays the templates read and advance (the state :attr:`x` among them)."""
