@@ -52,7 +52,7 @@ from .loops import Work
 #: Names the generated module defines itself (never imported from a template's module).
 BOUND_NAMES = ("sys_f", "sys_dfds", "sys_dfdsj", "plant_f", "plant_dfds", "dist", "noise",
                "reference", "plant_read", "plant_step", "plant_extras", "fixed_params",
-               "plant_cstart", "plant_clen")
+               "plant_cstart", "plant_clen", "ired_fixed")
 
 _INJECTED: dict[str, dict[str, Any]] = {}
 _MODULES: dict[str, ModuleType] = {}
@@ -141,18 +141,24 @@ def _difference_dfdsj(prefix: str, call: str) -> str:
 
 
 def structure(system: PureFeedbackSystem | None, plant: PlantCode, observers: str
-              ) -> dict[str, tuple[int, ...]]:
-    """The integers that fix a loop's shape, as constants of its module: the controller's
-    chains (``cstart``, ``clen``) and observer offsets (``zoff``: r_i + 1 states per channel,
-    eq. 9; n + 1 zeros without observers), and the plant's chains (``plant_cstart``,
-    ``plant_clen``). With them constant, numba's LLVM unrolls the loops over channels and
-    chains, resolves every slot and every f_i at compile time, and computes a call that two
-    steps of the loop make with equal arguments once (the same numbers: only integer
-    arithmetic is folded)."""
+              ) -> dict[str, Any]:
+    """What fixes a loop's shape, as constants of its module: the controller's chains
+    (``cstart``, ``clen``), observer offsets (``zoff``: r_i + 1 states per channel, eq. 9;
+    n + 1 zeros without observers) and whether it has observers (``has_obs``), and the
+    plant's chains (``plant_cstart``, ``plant_clen``); all of them follow from the system and
+    the observers' discretization, which name the module anyway. With them constant, numba's
+    LLVM unrolls the loops over channels and chains, resolves every slot and every f_i at
+    compile time, and computes a call that two parts of a step make with equal arguments once
+    (the same numbers: only integer arithmetic and branches are folded).
+
+    Options that would add modules stay run-time values: ``controller.applied`` as a
+    constant spared one ``tanh`` a step in example 1, but gave the test suite 17 more loops
+    to compile (about 5 minutes of compiling on 2 cores)."""
     from .core.ftdo import FTDOBank, observer_offsets
 
-    out: dict[str, tuple[int, ...]] = {}
+    out: dict[str, Any] = {}
     if system is not None:
+        out["has_obs"] = observers != "none"
         n, chains = system.n, list(system.chain_lengths)
         out["cstart"] = tuple(int(c) for c in system.cstart)
         out["clen"] = tuple(int(c) for c in chains)
@@ -164,20 +170,43 @@ def structure(system: PureFeedbackSystem | None, plant: PlantCode, observers: st
     return out
 
 
-def _structure_source(shape: dict[str, tuple[int, ...]]) -> str:
-    """The constants of :func:`structure` and ``fixed_params(P)``: the controller's
-    parameters with those constants in place of its arrays."""
+def _structure_source(shape: dict[str, Any], observers: str) -> str:
+    """The constants of :func:`structure`, ``fixed_params(P)`` (the controller's parameters
+    with those constants in place of its arrays) and, for ``implicit`` observers,
+    ``ired_fixed``: :func:`fadi_mj.core.ftdo.ired_update` as one call of
+    :func:`~fadi_mj.core.ftdo.ired_observer` per observer, its offsets and order written in
+    (LLVM does not unroll ired_update's loop over observers: its body is too large)."""
     from .core.adi import ControllerParams
 
-    lines = [f"{k.upper() if not k.startswith('plant_') else k} = {v!r}"
-             for k, v in shape.items()]
+    lines = ["from fadi_mj.core.adi import ControllerParams",
+             "from fadi_mj.core.ftdo import ired_observer", ""]
+    lines += [f"{k.upper() if not k.startswith('plant_') else k} = {v!r}"
+              for k, v in shape.items()]
     if "cstart" in shape:
         fields = ", ".join(k.upper() if k in shape else f"P.{k}"
                            for k in ControllerParams._fields)
         lines += ["", "", "@KERNEL", "def fixed_params(P):",
-                  '    """P with its chains and observer offsets constants of this module."""',
+                  '    """P with its shape (chains, observers) constants of this module."""',
                   f"    return ControllerParams({fields})"]
-    return "from fadi_mj.core.adi import ControllerParams\n\n" + "\n".join(lines) + "\n"
+    if "zoff" in shape and observers == "implicit":
+        lines += ["", "", "@KERNEL", "def ired_fixed(zs, z, zoff, kg, an, kq, cof, xm, F, dt, g):",
+                  '    """ired_update over this module\'s observers (zoff is ZOFF), those of one',
+                  '    order in one loop (the observers are independent: any order of them',
+                  '    gives the same numbers)."""']
+        zoff = shape["zoff"]
+        orders = [zoff[i + 1] - zoff[i] - 1 for i in range(len(zoff) - 1)]
+        c0 = [sum((r + 1) * (r + 1) for r in orders[:i]) for i in range(len(orders))]
+        for r in dict.fromkeys(orders):  # each order once, in first appearance
+            idx = [i for i, ri in enumerate(orders) if ri == r]
+            if len(idx) == 1:
+                i = idx[0]
+                lines.append(f"    ired_observer(zs, z, {zoff[i]}, {r}, {c0[i]}, kg, an, "
+                             f"kq[{i}], cof, xm[{i}], F[{i}], dt, g)")
+            else:
+                lines += [f"    for i, o, c in {tuple((i, zoff[i], c0[i]) for i in idx)!r}:",
+                          f"        ired_observer(zs, z, o, {r}, c, kg, an, kq[i], cof, xm[i], "
+                          "F[i], dt, g)"]
+    return "\n".join(lines) + "\n"
 
 
 def _functions_source(name: str, args: str, items: Sequence[Any], call: str,
@@ -321,7 +350,7 @@ class LoopModule:
                  cacheable: bool) -> None:
         self.module, self.constants, self.cacheable = module, constants, cacheable
         self.path = Path(module.__file__)
-        self.structure: dict[str, tuple[int, ...]] = {}
+        self.structure: dict[str, Any] = {}
         self.noalias = False
 
     def get(self, name: str, pure: bool = False) -> Callable[..., Any]:
@@ -446,7 +475,7 @@ def build(system: PureFeedbackSystem | None, plant: PlantCode, functions: Functi
     """
     inject: dict[str, Any] = {}
     shape = structure(system, plant, observers)
-    parts = [_structure_source(shape)]
+    parts = [_structure_source(shape, observers)]
     if system is not None:
         parts.append(_system_source(system, "sys", inject, jacobian=coupling == "jacobian"))
     if plant.system is not None:

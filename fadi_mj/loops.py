@@ -21,14 +21,14 @@ from .core.adi import (
     coupled_evaluate,
     observer_slots,
 )
-from .core.ftdo import ftdo_init, ftdo_update, ired_update, observer_increment
+from .core.ftdo import ftdo_init, ftdo_update, observer_increment
 from .core.jit import kernel, template
 
 # Bound per system by fadi_mj.kernel (placeholders so the names exist here): the system, the
 # expressions, the plant, and the steps of the discretizations the run uses (below).
 sys_f = dist = noise = reference = plant_read = plant_step = plant_extras = fixed_params = None
 observer_before = observer_sample = observer_after = controller_step = None
-controller_implicit = controller_eval = coupled_implicit = sys_dfdsj = None
+controller_implicit = controller_eval = coupled_implicit = sys_dfdsj = ired_fixed = None
 
 #: Status codes of :func:`closed_loop`.
 ST_OK, ST_END, ST_DIVERGED = 0, 1, 2
@@ -172,11 +172,11 @@ def closed_loop(k0, k1, R, P0, CS, PL, EX, RS, W, out, O, info):
         else:
             for i in range(n):
                 xm[i] = x[i]
-        if k == 0 and R.init_z:
+        start = k == 0 and R.init_z
+        if start:
             ftdo_init(CS.z, P.zoff, xm)
             ftdo_init(CS.obs.zs, P.zoff, xm)
-        elif CS.obs.have[0] >= 1:
-            observer_before(P, CS.obs, xm, W, EX, R.dt, CS.z)
+        observer_before(P, CS.obs, xm, W, EX, R.dt, CS.z, not start and CS.obs.have[0] >= 1)
         reference(t, W.r, EX.cr)
         for c in range(m):
             W.yr[c] = W.r[2 * c]
@@ -230,17 +230,23 @@ def closed_loop(k0, k1, R, P0, CS, PL, EX, RS, W, out, O, info):
 # one of these each (fadi_mj.kernel.STEPS), so a loop holds only the code its run uses.
 
 @template("observer_before")
-def observer_implicit(P, OM, xm, W, EX, dt, z):
+def observer_implicit(P, OM, xm, W, EX, dt, z, update):
     """The implicit observers' step on the new sample ``xm`` (:func:`fadi_mj.core.ftdo.\
-ired_update`), with the increment of the known f over the step just ended: f at its end
-    (``xm``) and at its start, both with the input held over it
-    (:func:`fadi_mj.core.ftdo.observer_increment`). The estimates go to ``z``."""
-    n = xm.shape[0]
+ired_update`, bound as ``ired_fixed``: one call per observer, their offsets and orders
+    written in, :func:`fadi_mj.kernel.structure`), with the increment of the known f over the
+    step just ended: f at its end (``xm``) and at its start, both with the input held over it
+    (:func:`fadi_mj.core.ftdo.observer_increment`). The estimates go to ``z``, with
+    ``update`` only (not before a sample is kept, nor at the first sample with
+    ``init_z``); f at the end is evaluated on every step, so that the step computes what it
+    shares with the controller's f and the observers' f at the sample once (with the
+    structure constant, :func:`fadi_mj.kernel.structure`)."""
+    n = len(P.zoff) - 1
     observer_slots(P, xm, OM.vprev, W.so)
     for i in range(n):
         OM.fnew[i] = sys_f(i, xm, W.so, EX.pc)
-    observer_increment(OM.fnew, OM.fprev, dt, OM.F)
-    ired_update(OM.zs, z, P.zoff, OM.kg, OM.an, OM.kq, OM.cof, xm, OM.F, dt, OM.g)
+    if update:
+        observer_increment(OM.fnew, OM.fprev, dt, OM.F)
+        ired_fixed(OM.zs, z, P.zoff, OM.kg, OM.an, OM.kq, OM.cof, xm, OM.F, dt, OM.g)
 
 
 @template("observer_sample")
@@ -255,7 +261,7 @@ def remember_sample(OM, fo, v):
 
 
 @template("observer_before")
-def no_observer_before(P, OM, xm, W, EX, dt, z):
+def no_observer_before(P, OM, xm, W, EX, dt, z, update):
     """Explicit observers update at the step's end (:func:`observer_explicit`)."""
     return 0
 

@@ -164,10 +164,12 @@ def _uses_random(items: Any) -> bool:
     return any(isinstance(e, Expression) and e.uses_random() for e in items or ())
 
 
-def _check_structure(shape: dict[str, tuple[int, ...]], params: Any) -> None:
-    """The loop module's constant chains and observer offsets are the controller's."""
-    for key in ("cstart", "clen", "zoff"):
-        have = tuple(int(v) for v in getattr(params, key))
+def _check_structure(shape: dict[str, Any], params: Any) -> None:
+    """The loop module's constant chains, observer offsets and has_obs are the
+    controller's."""
+    for key in ("cstart", "clen", "zoff", "has_obs"):
+        value = getattr(params, key)
+        have = bool(value) if key == "has_obs" else tuple(int(v) for v in value)
         if key in shape and have != shape[key]:
             raise RuntimeError(f"the loop module's {key} {shape[key]} is not the controller's "
                                f"{have}")

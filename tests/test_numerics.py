@@ -174,6 +174,7 @@ def test_the_first_stage_reuse_needs_the_same_kernel_chains_and_constants():
     ("arm_as_printed", ["observer.discretization=taylor"], "analytic", True),
     ("arm_as_printed", [], "mujoco", False),  # mj_step writes MjData through its own pointers
     ("two_link_track", [], "mujoco", False),
+    ("numerical", ["controller.applied=updated"], None, True),
 ])
 def test_a_loop_holds_its_shape_as_constants(name, sets, plant, noalias):
     # The chains and observer offsets are constants of the loop's module (kernel.structure:
@@ -196,9 +197,48 @@ def test_a_loop_holds_its_shape_as_constants(name, sets, plant, noalias):
         assert (mod.plant_cstart, mod.plant_clen) == (shape["cstart"], shape["clen"])
     fixed = jit.pure(mod.fixed_params)(P)
     assert fixed.cstart == shape["cstart"] and fixed.lam is P.lam
+    assert mod.HAS_OBS is bool(P.has_obs) is fixed.has_obs
     assert loop.lm.noalias == (noalias and jit.NOALIAS)
     assert ("noalias=True" in loop.lm.path.read_text()) == (noalias and jit.NOALIAS)
     assert K.structure(ctrl.system, p.loop_code(), "none")["zoff"] == (0,) * (ctrl.system.n + 1)
+
+
+@needs_numba
+@pytest.mark.parametrize("chains", [(6,), (3, 3), (2, 2, 2)])
+def test_the_unrolled_implicit_observers_are_ired_update_bit_for_bit(chains):
+    # A loop runs the implicit observers as ired_observer calls with their offsets and orders
+    # written in, those of one order in one loop (kernel._structure_source); the goldens
+    # cover the shipped orders (1 to 3, each once a chain, and the two-link arm's 3, 2, 1
+    # twice). Here orders 1 to 6, and repeated orders across chains, compiled both ways, on
+    # states drawn so that both branches (exact sliding and the root) are taken: every word
+    # equal.
+    from fadi_mj import kernel as K
+    from fadi_mj.core import jit
+    from fadi_mj.core.ftdo import FTDOBank, ired_update, observer_offsets
+
+    orders = FTDOBank.orders(6, chains)  # (6 .. 1), (3, 2, 1) twice, (2, 1) three times
+    zoff = tuple(int(v) for v in observer_offsets(orders))
+    ns = {"KERNEL": jit.kernel(cache=False)}
+    exec(K._structure_source({"zoff": zoff, "cstart": (0,), "clen": (6,)}, "implicit"), ns)
+    lam = [[2.0 + j for j in range(r + 1)] for r in orders]
+    mem = FTDOBank(6, lam, [1.0] * 6, [[0.0] * (r + 1) for r in orders], chains=chains).memory
+    rng = np.random.default_rng(7)
+    branches = set()
+    for trial in range(200):
+        scale = 10.0 ** rng.uniform(-12, 1)
+        zs = rng.normal(0.0, scale, zoff[-1])
+        xm, F = rng.normal(0.0, scale, 6), rng.normal(0.0, scale, 6)
+        out = []
+        for fn in (ired_update, ns["ired_fixed"]):
+            a, z, g = zs.copy(), np.zeros(zoff[-1]), np.zeros(8)
+            fn(a, z, np.array(zoff), mem.kg, mem.an, mem.kq, mem.cof, xm, F, 1e-3, g)
+            out.append(np.concatenate([a, z]).view(np.uint64))
+        assert np.array_equal(out[0], out[1]), trial
+        for i, r in enumerate(orders):  # which branch observer i took (B <= 1: sliding)
+            o = zoff[i]
+            b = xm[i] - F[i] - sum(1e-3 ** j * zs[o + j] for j in range(r + 1))
+            branches.add(abs(b) / (mem.kg[o + r] * 1e-3 ** (r + 1)) <= 1.0)
+    assert branches == {True, False}
 
 
 def test_a_loop_refuses_a_shape_or_arrays_that_break_its_promises():

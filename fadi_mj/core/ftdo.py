@@ -226,38 +226,48 @@ def ired_update(zs, z, zoff, kg, an, kq, cof, xm, F, dt, g):
     for i in range(len(zoff) - 1):
         o = zoff[i]
         r = zoff[i + 1] - o - 1
-        acc = 0.0
-        Tl = 1.0
-        for j in range(r + 1):
-            acc += Tl * zs[o + j]
-            Tl *= dt
-        b = xm[i] - F[i] - acc  # Tl = dt^(r+1) now
-        kr = kg[o + r]
-        B = abs(b) / (kr * Tl)
-        if B <= 1.0:  # exact sliding: the sign takes its interior value
-            for j in range(r):
-                g[j] = 0.0
-            g[r] = b / (Tl / dt)
-        else:
-            rho = ired_root(an, o, r, B)
-            sz = dt * kq[i] * rho
-            sg = 1.0 if b > 0.0 else -1.0
-            pw = 1.0  # sz^(r-j), from j = r down
-            for j in range(r, -1, -1):
-                g[j] = sg * dt * kg[o + j] * pw
-                pw *= sz
-        zs[o + r] += g[r]
-        for j in range(r - 1, -1, -1):
-            zs[o + j] = zs[o + j] + dt * zs[o + j + 1] + g[j]
-        zs[o] += F[i]
-        for a in range(r + 1):
-            y = 0.0
-            Tp = 1.0
-            for j in range(a, r + 1):
-                y += cof[c0 + a * (r + 1) + j] * Tp * zs[o + j]
-                Tp *= dt
-            z[o + a] = y
+        ired_observer(zs, z, o, r, c0, kg, an, kq[i], cof, xm[i], F[i], dt, g)
         c0 += (r + 1) * (r + 1)
+
+
+@kernel
+def ired_observer(zs, z, o, r, c0, kg, an, kq, cof, x, F, dt, g):
+    """The step of :func:`ired_update` for one observer: its states at ``o .. o + r``
+    (order r), its output coefficients from ``cof[c0]``, ``kq`` its k_r^(1/(r+1)), ``x`` its
+    measured state and ``F`` its known input's increment. A loop module calls it once per
+    observer with o, r and c0 constants of its code (:func:`fadi_mj.kernel.structure`), so
+    that every loop over the order has a known length."""
+    acc = 0.0
+    Tl = 1.0
+    for j in range(r + 1):
+        acc += Tl * zs[o + j]
+        Tl *= dt
+    b = x - F - acc  # Tl = dt^(r+1) now
+    kr = kg[o + r]
+    B = abs(b) / (kr * Tl)
+    if B <= 1.0:  # exact sliding: the sign takes its interior value
+        for j in range(r):
+            g[j] = 0.0
+        g[r] = b / (Tl / dt)
+    else:
+        rho = ired_root(an, o, r, B)
+        sz = dt * kq * rho
+        sg = 1.0 if b > 0.0 else -1.0
+        pw = 1.0  # sz^(r-j), from j = r down
+        for j in range(r, -1, -1):
+            g[j] = sg * dt * kg[o + j] * pw
+            pw *= sz
+    zs[o + r] += g[r]
+    for j in range(r - 1, -1, -1):
+        zs[o + j] = zs[o + j] + dt * zs[o + j + 1] + g[j]
+    zs[o] += F
+    for a in range(r + 1):
+        y = 0.0
+        Tp = 1.0
+        for j in range(a, r + 1):
+            y += cof[c0 + a * (r + 1) + j] * Tp * zs[o + j]
+            Tp *= dt
+        z[o + a] = y
 
 
 @kernel
