@@ -58,51 +58,67 @@ Work = namedtuple("Work", ["x", "xm", "nv", "dv", "r", "yr", "dyr", "S", "xh", "
 
 
 @kernel
-def record_row(out, j, O, t, x, xm, yr, dyr, u, v, dv, z, alpha, omega, e):
-    """Row ``j`` of the results: the values at the start of the step, u held over it."""
+def record_row(out, j, O, t, x, xm, yr, dyr, u, v, dv, z, alpha, omega, e, n, m, nz, na):
+    """Row ``j`` of the results: the values at the start of the step, u held over it (n
+    channels, m inputs, nz observer states, na virtual controls)."""
     out[j, O[0]] = t
-    for i in range(x.shape[0]):
+    for i in range(n):
         out[j, O[1] + i] = x[i]
         out[j, O[2] + i] = xm[i]
         out[j, O[7] + i] = dv[i]
         out[j, O[11] + i] = e[i]
-    for c in range(u.shape[0]):
+    for c in range(m):
         out[j, O[3] + c] = yr[c]
         out[j, O[4] + c] = dyr[c]
         out[j, O[5] + c] = u[c]
         out[j, O[6] + c] = v[c]
         out[j, O[10] + c] = omega[c]
-    for q in range(z.shape[0]):
+    for q in range(nz):
         out[j, O[8] + q] = z[q]
-    for a in range(alpha.shape[0]):
+    for a in range(na):
         out[j, O[9] + a] = alpha[a]
 
 
 @kernel
-def diverged(B, x, u, z, alpha, dv, yr, dyr, info):
+def diverged(B, x, u, z, alpha, dv, yr, dyr, info, n, m, nz, na):
     """True (and what, which, value in ``info``) if a state, u, an observer state or alpha is
-    non-finite or beyond ``B``, or a disturbance or the reference is non-finite."""
-    for i in range(x.shape[0]):
+    non-finite or beyond ``B``, or a disturbance or the reference is non-finite (n channels,
+    m inputs, nz observer states, na virtual controls). One pass without branches first: on
+    the steps that find nothing (all but the last) it is the only one."""
+    bad = False
+    for i in range(n):
+        bad |= not (-B < x[i] < B)
+        bad |= not math.isfinite(dv[i])
+    for c in range(m):
+        bad |= not (-B < u[c] < B)
+        bad |= not (math.isfinite(yr[c]) and math.isfinite(dyr[c]))
+    for q in range(nz):
+        bad |= not (-B < z[q] < B)
+    for a in range(na):
+        bad |= not (-B < alpha[a] < B)
+    if not bad:
+        return False
+    for i in range(n):
         if not (-B < x[i] < B):
             info[0], info[1], info[2] = DV_STATE, i, x[i]
             return True
-    for c in range(u.shape[0]):
+    for c in range(m):
         if not (-B < u[c] < B):
             info[0], info[1], info[2] = DV_U, c, u[c]
             return True
-    for q in range(z.shape[0]):
+    for q in range(nz):
         if not (-B < z[q] < B):
             info[0], info[1], info[2] = DV_Z, q, z[q]
             return True
-    for a in range(alpha.shape[0]):
+    for a in range(na):
         if not (-B < alpha[a] < B):
             info[0], info[1], info[2] = DV_ALPHA, a, alpha[a]
             return True
-    for i in range(dv.shape[0]):
+    for i in range(n):
         if not math.isfinite(dv[i]):
             info[0], info[1], info[2] = DV_DIST, i, dv[i]
             return True
-    for c in range(yr.shape[0]):
+    for c in range(m):
         if not (math.isfinite(yr[c]) and math.isfinite(dyr[c])):
             info[0], info[1] = DV_REF, c
             info[2] = yr[c] if not math.isfinite(yr[c]) else dyr[c]
@@ -160,6 +176,7 @@ def closed_loop(k0, k1, R, P0, CS, PL, EX, RS, W, out, O, info):
     P = fixed_params(P0)
     m = len(P.cstart)
     n = P.cstart[m - 1] + P.clen[m - 1]
+    nz = P.zoff[n]  # the observers' states (none without observers: zoff is all 0)
     x, xm, dv = W.x, W.xm, W.dv
     j = 0
     for k in range(k0, k1):
@@ -196,11 +213,11 @@ def closed_loop(k0, k1, R, P0, CS, PL, EX, RS, W, out, O, info):
         controller_eval(P, CS, W, xm, EX)
         dist(t, x, dv, EX.cd, RS)
         record_row(out, j, O, t, x, xm, W.yr, W.dyr, CS.u, W.v, dv, CS.z, CS.alpha, CS.omega,
-                   W.e)
+                   W.e, n, m, nz, n - m)
         plant_extras(PL, out, j, O[12], t, x, W.v, dv)
         j += 1
         info[3] = j
-        if diverged(R.bound, x, CS.u, CS.z, CS.alpha, dv, W.yr, W.dyr, info):
+        if diverged(R.bound, x, CS.u, CS.z, CS.alpha, dv, W.yr, W.dyr, info, n, m, nz, n - m):
             return j, ST_DIVERGED
         if k == R.N:
             return j, ST_END
