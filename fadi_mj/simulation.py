@@ -259,7 +259,11 @@ class Loop:
 
     def run(self, k0: int, k1: int) -> tuple[int, int]:
         """Steps k0 .. k1 - 1 into the buffer from row 0: (rows written, status). On an
-        exception (an interrupt among them) ``self.info[INFO_ROWS]`` holds the rows written."""
+        exception (an interrupt among them) ``self.info[INFO_ROWS]`` holds the rows written.
+        At most one buffer of steps a call (the compiled loop does not check its bounds)."""
+        if not 0 <= k0 <= k1 or k1 - k0 > self.buf.shape[0]:
+            raise ValueError(f"Loop.run: steps {k0} .. {k1 - 1} do not fit the buffer of "
+                             f"{self.buf.shape[0]} rows")
         self.info[INFO_ROWS] = 0
         return self.fn(k0, k1, *self.args, self.buf, self.O, self.info)
 

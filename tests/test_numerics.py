@@ -241,6 +241,20 @@ def test_the_unrolled_implicit_observers_are_ired_update_bit_for_bit(chains):
     assert branches == {True, False}
 
 
+def test_a_loop_runs_no_more_steps_than_its_buffer_holds():
+    # The compiled loop writes rows without bounds checks: a call for more steps than the
+    # buffer has rows is refused before it runs (the runner's chunks always fit).
+    from fadi_mj.runner import _prepare
+    from fadi_mj.simulation import Loop, run_meta
+
+    sc = load("numerical", ["horizon=0.001"])
+    p, ctrl, meta = _prepare(sc, None)
+    loop = Loop(p, ctrl, sc.ref, run_meta(p, ctrl, sc.horizon, sc.dt, meta), 1e6, 16, "auto")
+    with pytest.raises(ValueError, match=r"steps 0 \.\. 16 do not fit the buffer of 16 rows"):
+        loop.run(0, 17)
+    assert loop.run(0, 16) == (16, 0)
+
+
 def test_a_loop_refuses_a_shape_or_arrays_that_break_its_promises():
     # The module's constant shape against another controller's arrays, and two arrays of a
     # noalias loop that overlap, are the package's bugs: they stop the run before it steps.
