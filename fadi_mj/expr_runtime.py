@@ -184,8 +184,15 @@ def f_div(a, b):
 
 
 def _pow_py(a: float, b: float) -> float:
-    with np.errstate(all="ignore"):
-        return float(np.power(np.float64(a), np.float64(b)))
+    """The C library's pow, as the compiled path calls it (numpy's power is not: it squares
+    for an exponent of 2, which differs from glibc's pow in the last bit for about one base
+    in 1,300); numpy's IEEE results where Python's math.pow raises instead (a negative base
+    with a non-integer exponent, overflow, a zero base with a negative exponent)."""
+    try:
+        return math.pow(a, b)
+    except (ValueError, OverflowError):
+        with np.errstate(all="ignore"):
+            return float(np.power(np.float64(a), np.float64(b)))
 
 
 @kernel(pure=_pow_py)

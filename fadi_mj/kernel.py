@@ -15,8 +15,11 @@ where the plant's constants equal the controller's). The integers that fix the l
 source (:func:`structure`: the chains and the observers' offsets, which follow from the system):
 with them constant, and the loop compiled ``noalias`` where its plant's arrays are all its own
 (the analytic plant, not MuJoCo's), LLVM resolves every slot and every f_i at compile time and
-computes a call the step makes twice with equal arguments once (the same bits: only integer
-arithmetic is folded, and libm's functions are pure).
+computes a call the step makes twice with equal arguments once (libm's functions are pure).
+The bits stay the uncompiled path's: the constants are integers, and no power of a float gets
+an exponent LLVM could fold (it would turn ``x ** 0.5`` into ``sqrt``, which glibc's ``pow``
+does not always equal; the explicit observers read their orders from the controller's own
+arrays, :func:`fadi_mj.loops.closed_loop`).
 
 The pure-Python reference path runs the same module's functions uncompiled
 (:func:`fadi_mj.core.jit.pure`). Python functions given by a user (a system's ``f``, a
@@ -149,7 +152,8 @@ def structure(system: PureFeedbackSystem | None, plant: PlantCode, observers: st
     the observers' discretization, which name the module anyway. With them constant, numba's
     LLVM unrolls the loops over channels and chains, resolves every slot and every f_i at
     compile time, and computes a call that two parts of a step make with equal arguments once
-    (the same numbers: only integer arithmetic and branches are folded).
+    (the same numbers: integer arithmetic and branches are folded, and equal pure calls shared;
+    see the module's docstring on powers).
 
     Options that would add modules stay run-time values: ``controller.applied`` as a
     constant spared one ``tanh`` a step in example 1, but gave the test suite 17 more loops
@@ -503,7 +507,7 @@ def build(system: PureFeedbackSystem | None, plant: PlantCode, functions: Functi
     cacheable = not inject and (system is None or system.kernel is None or
                                 system.kernel.cacheable)
     constants = {k: np.array(g.constants or [0.0]) for k, g in gens.items()}
-    noalias = plant.own_memory and with_loop
+    noalias = plant.own_memory and with_loop and not inject  # a user's code: no promise
     lm = LoopModule(_load(body, templates, inject, cacheable, noalias), constants, cacheable)
     lm.structure, lm.noalias = shape, noalias and jit.NOALIAS
     return lm

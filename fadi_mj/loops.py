@@ -137,8 +137,9 @@ def closed_loop(k0, k1, R, P0, CS, PL, EX, RS, W, out, O, info):
     R : RunParams
     P0 : ControllerParams
         The controller (:class:`fadi_mj.core.adi.ControllerParams`); the loop runs it with its
-        chains and observer offsets replaced by the module's constants (``fixed_params``:
-        :func:`fadi_mj.kernel.structure`), which equal them.
+        chains, observer offsets and ``has_obs`` replaced by the module's constants
+        (``fixed_params``: :func:`fadi_mj.kernel.structure`), which equal them; the explicit
+        observers get P0 itself (see there).
     CS : ControllerState
         Its state, advanced in place.
     PL : tuple
@@ -236,8 +237,10 @@ def closed_loop(k0, k1, R, P0, CS, PL, EX, RS, W, out, O, info):
                 for i in range(n):
                     W.fo[i] = sys_f(i, xm, W.so, EX.pc)
                 observer_sample(CS.obs, W.fo, W.v)
-        if P.has_obs:
-            observer_after(P, CS.z, xm, W, R.dt)
+        if P.has_obs:  # P0: its zoff an array, so the explicit observers' exponents stay
+            # run-time values (constant, LLVM computes x ** 0.5 as sqrt, which glibc's pow
+            # misses by one ulp for about one input in 1,100)
+            observer_after(P0, CS.z, xm, W, R.dt)
         plant_step(PL, t, R.dt, W.v, x, dv, EX, RS, W)
     return j, ST_OK
 
@@ -254,9 +257,10 @@ ired_update`, bound as ``ired_fixed``: one call per observer, their offsets and 
     step just ended: f at its end (``xm``) and at its start, both with the input held over it
     (:func:`fadi_mj.core.ftdo.observer_increment`). The estimates go to ``z``, with
     ``update`` only (not before a sample is kept, nor at the first sample with
-    ``init_z``); f at the end is evaluated on every step, so that the step computes what it
-    shares with the controller's f and the observers' f at the sample once (with the
-    structure constant, :func:`fadi_mj.kernel.structure`)."""
+    ``init_z``); f at the end is evaluated on every step, the first sample included (where
+    it is not used), so that the step computes what it shares with the controller's f and
+    the observers' f at the sample once (with the structure constant,
+    :func:`fadi_mj.kernel.structure`)."""
     n = len(P.zoff) - 1
     observer_slots(P, xm, OM.vprev, W.so)
     for i in range(n):

@@ -164,6 +164,17 @@ def _uses_random(items: Any) -> bool:
     return any(isinstance(e, Expression) and e.uses_random() for e in items or ())
 
 
+def _check_sizes(shape: dict[str, Any], system: Any) -> None:
+    """A plant integrating its own system has the controller's states and inputs (the loop's
+    arrays are sized by the controller)."""
+    if "plant_cstart" in shape:
+        n = shape["plant_cstart"][-1] + shape["plant_clen"][-1]
+        m = len(shape["plant_cstart"])
+        if (n, m) != (system.n, system.m):
+            raise ValueError(f"the plant's system has {n} states and {m} inputs, the "
+                             f"controller's {system.n} and {system.m}: they must be equal")
+
+
 def _check_structure(shape: dict[str, Any], params: Any) -> None:
     """The loop module's constant chains, observer offsets and has_obs are the
     controller's."""
@@ -253,6 +264,7 @@ class Loop:
                           controller.system.chain_lengths[0]),
         )
         self.info = np.zeros(INFO_SIZE)
+        _check_sizes(self.lm.structure, controller.system)
         _check_structure(self.lm.structure, controller.params)
         if self.lm.noalias:
             _check_distinct((*self.args, self.buf, self.O, self.info))

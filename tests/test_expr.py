@@ -168,3 +168,27 @@ def test_the_deepest_accepted_expression_generates_well_inside_the_stack():
 
     src = below(400)
     assert src.count(" = ") == 450  # 449 sums and the output (no two subtrees are equal)
+
+
+def test_a_power_is_the_c_librarys_pow_on_both_paths():
+    # The compiled f_pow calls the C library's pow; its uncompiled reference must too. numpy's
+    # power squares for an exponent of 2, which glibc's pow misses by one ulp for about one
+    # base in 1,300 (it made numerical_noise's x_meas, with cos(3t)**2, differ between the
+    # paths from row 4509). Where Python's math.pow raises, the IEEE results stand.
+    import numpy as np
+
+    from fadi_mj.core.jit import available
+    from fadi_mj.expr_runtime import _pow_py, f_pow
+
+    rng = np.random.default_rng(1)
+    bases = rng.uniform(-1.0, 1.0, 20_000)
+    assert all(_pow_py(float(b), 2.0) == math.pow(float(b), 2.0) for b in bases)
+    assert sum(_pow_py(float(b), 2.0) != float(b) * float(b) for b in bases) > 0  # not x*x
+    if available():  # NaN (a negative base, a non-integer exponent) on both, any bits
+        same = [(f_pow(float(b), e) == _pow_py(float(b), e))
+                or (math.isnan(f_pow(float(b), e)) and math.isnan(_pow_py(float(b), e)))
+                for b in bases[:2000] for e in (2.0, 0.5, -1.0, 3.0, 1.5)]
+        assert all(same)
+    assert math.isnan(_pow_py(-8.0, 1.0 / 3.0))
+    assert _pow_py(0.0, -1.0) == math.inf and _pow_py(-0.0, -1.0) == -math.inf
+    assert _pow_py(1e300, 2.0) == math.inf and _pow_py(-1e300, 3.0) == -math.inf

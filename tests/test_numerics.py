@@ -109,6 +109,22 @@ def test_compiled_equals_its_golden(cid, name, sets):
         assert _digests(res) == _digests(ref)
 
 
+@needs_numba
+@pytest.mark.parametrize("obs", ["euler", "taylor"])
+def test_explicit_observers_take_pow_on_both_paths(obs):
+    # With the loop's shape constant, LLVM unrolls the explicit observers of a two-state
+    # system and sees their exponents (r-j)/(r-j+1); it would compute x ** 0.5 as sqrt, which
+    # glibc's pow misses by one ulp for about one input in 1,100. A review found this state,
+    # where z[3, 1] came out 7.778802291457658e-05 compiled and ...656e-05 uncompiled. The
+    # explicit observers read the controller's own zoff (an array), so both paths take pow.
+    sets = [f"observer.discretization={obs}", "horizon=0.01",
+            "initial.x=[-5.961851049410994, 7.688993473765869]"]
+    res = run_scenario(load("numerical", sets), kernel="compiled")
+    ref = run_scenario(load("numerical", sets), kernel="python")
+    assert res.meta["kernel"] == "compiled"
+    assert _digests(res) == _digests(ref)
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("cid,name,sets", [c for c in CASES if c[0] in GOLDENS],
                          ids=[c[0] for c in CASES if c[0] in GOLDENS])
@@ -207,11 +223,11 @@ def test_a_loop_holds_its_shape_as_constants(name, sets, plant, noalias):
 @pytest.mark.parametrize("chains", [(6,), (3, 3), (2, 2, 2)])
 def test_the_unrolled_implicit_observers_are_ired_update_bit_for_bit(chains):
     # A loop runs the implicit observers as ired_observer calls with their offsets and orders
-    # written in, those of one order in one loop (kernel._structure_source); the goldens
-    # cover the shipped orders (1 to 3, each once a chain, and the two-link arm's 3, 2, 1
-    # twice). Here orders 1 to 6, and repeated orders across chains, compiled both ways, on
-    # states drawn so that both branches (exact sliding and the root) are taken: every word
-    # equal.
+    # written in, those of one order in one loop (kernel._structure_source); the shipped
+    # orders (1 to 3, each once a chain, and the two-link arm's 3, 2, 1 twice) are covered by
+    # the compiled-against-Python cases above (the goldens pin euler observers). Here orders
+    # 1 to 6, and repeated orders across chains, compiled both ways, on states drawn so that
+    # both branches (exact sliding and the root) are taken: every word equal.
     from fadi_mj import kernel as K
     from fadi_mj.core import jit
     from fadi_mj.core.ftdo import FTDOBank, ired_update, observer_offsets
@@ -253,6 +269,20 @@ def test_a_loop_runs_no_more_steps_than_its_buffer_holds():
     with pytest.raises(ValueError, match=r"steps 0 \.\. 16 do not fit the buffer of 16 rows"):
         loop.run(0, 17)
     assert loop.run(0, 16) == (16, 0)
+
+
+def test_a_plant_with_other_sizes_than_the_controller_is_refused():
+    # The loop's arrays are sized by the controller; an analytic plant integrating a system
+    # of other sizes would write past them (found by review, reachable through simulate()).
+    from fadi_mj.runner import _prepare
+    from fadi_mj.simulation import Loop, run_meta
+
+    arm, num = load("arm_as_printed", ["horizon=0.001"]), load("numerical", ["horizon=0.001"])
+    p, _, _ = _prepare(arm, "analytic")
+    _, ctrl, meta = _prepare(num, None)
+    with pytest.raises(ValueError, match="plant's system has 3 states and 1 inputs, the "
+                                         "controller's 2 and 1"):
+        Loop(p, ctrl, num.ref, run_meta(p, ctrl, num.horizon, num.dt, meta), 1e6, 16, "python")
 
 
 def test_a_loop_refuses_a_shape_or_arrays_that_break_its_promises():

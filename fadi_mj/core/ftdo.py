@@ -234,9 +234,12 @@ def ired_update(zs, z, zoff, kg, an, kq, cof, xm, F, dt, g):
 def ired_observer(zs, z, o, r, c0, kg, an, kq, cof, x, F, dt, g):
     """The step of :func:`ired_update` for one observer: its states at ``o .. o + r``
     (order r), its output coefficients from ``cof[c0]``, ``kq`` its k_r^(1/(r+1)), ``x`` its
-    measured state and ``F`` its known input's increment. A loop module calls it once per
-    observer with o, r and c0 constants of its code (:func:`fadi_mj.kernel.structure`), so
-    that every loop over the order has a known length."""
+    measured state and ``F`` its known input's increment. A loop module calls it with r a
+    constant of its code (and o and c0, for an order met once: :func:`fadi_mj.kernel.\
+structure`), so that every loop over the order has a known length. Its only power,
+    ``B ** (1/(r+1))`` in :func:`ired_root`, is then a constant exponent for r >= 2, which
+    LLVM leaves a call of ``pow`` (it folds only exponents such as 0.5, 2 or -1, and r = 1
+    takes the closed form)."""
     acc = 0.0
     Tl = 1.0
     for j in range(r + 1):
