@@ -271,6 +271,39 @@ def test_a_loop_runs_no_more_steps_than_its_buffer_holds():
     assert loop.run(0, 16) == (16, 0)
 
 
+@pytest.mark.parametrize("compiled", [True, False])
+def test_divergence_names_the_first_bad_value_in_the_documented_order(compiled):
+    # loops.diverged makes one pass without branches first, then looks for the culprit in
+    # the order state, u, z, alpha, d, reference; the verdict and info must be those of
+    # looking value by value: NaN, inf and a value at the bound are bad, -0.0 and values
+    # inside are not.
+    from fadi_mj import loops as L
+
+    fn = L.diverged if compiled else pure(L.diverged)
+    if compiled and not available():
+        pytest.skip("numba not installed")
+    B = 10.0
+
+    def check(**bad):
+        arr = {"x": np.zeros(3), "u": np.full(1, -0.0), "z": np.ones(4), "alpha": np.zeros(2),
+               "dv": np.full(3, 1e300), "yr": np.zeros(1), "dyr": np.zeros(1)}
+        for name, (i, v) in bad.items():
+            arr[name][i] = v
+        info = np.zeros(L.INFO_SIZE)
+        hit = fn(B, arr["x"], arr["u"], arr["z"], arr["alpha"], arr["dv"], arr["yr"],
+                 arr["dyr"], info, 3, 1, 4, 2)
+        return hit, int(info[0]), int(info[1]), info[2]
+
+    assert check() == (False, 0, 0, 0.0)
+    assert check(x=(2, B)) == (True, L.DV_STATE, 2, B)                  # at the bound: out
+    assert check(u=(0, -math.inf)) == (True, L.DV_U, 0, -math.inf)
+    assert check(z=(3, -11.0), alpha=(0, math.nan))[:3] == (True, L.DV_Z, 3)  # z before alpha
+    assert check(alpha=(1, math.nan))[:3] == (True, L.DV_ALPHA, 1)
+    assert check(dv=(1, math.inf), x=(0, 5.0)) == (True, L.DV_DIST, 1, math.inf)  # d: finite only
+    assert check(dyr=(0, math.nan))[:3] == (True, L.DV_REF, 0)
+    assert check(x=(1, 12.0), dyr=(0, math.nan)) == (True, L.DV_STATE, 1, 12.0)
+
+
 def test_a_plant_with_other_sizes_than_the_controller_is_refused():
     # The loop's arrays are sized by the controller; an analytic plant integrating a system
     # of other sizes would write past them (found by review, reachable through simulate()).
