@@ -381,6 +381,14 @@ class Fallback:
         self._ready = False
         self.fn = lm.get(name, pure=pure)
 
+    def prepare(self, *args: Any) -> None:
+        """Compile (or load from the disk cache) for the types of ``args``, now: setup work
+        that the first call would otherwise do (typing the arguments alone takes about a
+        millisecond for a loop's), and after which :attr:`compiled` and :attr:`note` are
+        final."""
+        if self.compiled and not self._ready:
+            self._compile(args)
+
     def __call__(self, *args: Any) -> Any:
         if self.compiled and not self._ready:
             self._compile(args)

@@ -268,6 +268,9 @@ class Loop:
         _check_structure(self.lm.structure, controller.params)
         if self.lm.noalias:
             _check_distinct((*self.args, self.buf, self.O, self.info))
+        # Compiled (or loaded) here, before any step: a user's Python function numba cannot
+        # compile is known now (``compiled``, ``note``), and no run pays for it in its steps.
+        self.fn.prepare(0, 0, *self.args, self.buf, self.O, self.info)
 
     def run(self, k0: int, k1: int) -> tuple[int, int]:
         """Steps k0 .. k1 - 1 into the buffer from row 0: (rows written, status). On an

@@ -424,10 +424,9 @@ def make_opaque(constants):
 '''
 
 
-def _user_run(tmp_path, fn):
+def _user_parts(tmp_path, fn):
     from fadi_mj.core import ControllerGains, FTDOBank, Reference, fadi_controller
     from fadi_mj.plants import AnalyticPlant
-    from fadi_mj.simulation import simulate
 
     (tmp_path / "usersys.py").write_text(textwrap.dedent(USER_SYSTEM))
     sys.path.insert(0, str(tmp_path))
@@ -443,7 +442,32 @@ def _user_run(tmp_path, fn):
                            FTDOBank(2, [[5.0, 3.0, 2.0], [5.0, 2.0]], [1.0, 1.0], None), [0.0],
                            0.0)
     ref = Reference(lambda t: 0.5, lambda t: 0.0)
-    return simulate(AnalyticPlant(sysm, d, [0.0, 0.0]), ctrl, ref, 0.05, 1e-4)
+    return AnalyticPlant(sysm, d, [0.0, 0.0]), ctrl, ref
+
+
+def _user_run(tmp_path, fn):
+    from fadi_mj.simulation import simulate
+
+    plant, ctrl, ref = _user_parts(tmp_path, fn)
+    return simulate(plant, ctrl, ref, 0.05, 1e-4)
+
+
+@needs_numba
+def test_a_loop_knows_whether_it_runs_compiled_before_its_first_step(tmp_path):
+    # The loop is compiled (or loaded) when it is built, not in its first chunk: a function
+    # numba cannot compile is known before anything runs, and in "compiled" mode it is an
+    # error then, before any sink is opened.
+    from fadi_mj.simulation import Loop, run_meta
+
+    plant, ctrl, ref = _user_parts(tmp_path, "make_opaque")
+    meta = run_meta(plant, ctrl, 0.01, 1e-4, {})
+    loop = Loop(plant, ctrl, ref, meta, 1e6, 1000)
+    assert loop.compiled is False
+    assert loop.note.startswith("a Python-defined function is not compilable by numba (")
+    with pytest.raises(ValueError, match="the compiled kernel cannot run this loop: a Python-"):
+        Loop(plant, ctrl, ref, meta, 1e6, 1000, "compiled")
+    good = Loop(*_user_parts(tmp_path, "make")[:3], meta, 1e6, 1000)
+    assert good.compiled is True and good.note == ""
 
 
 @needs_numba
