@@ -63,12 +63,28 @@ def _run_time(sc: Any, plant_kind: str | None, record_dir: Path | None = None) -
     return wall / (final["rows"] - 1)
 
 
-def _process_time(out: Path) -> float:
-    """Wall time [s] of the whole default ``fadi-mj run --no-record`` process."""
+def _child_env(folder: Path, **extra: str) -> dict[str, str]:
+    """The environment of a timed child process: this one's, with Python's bytecode cache on,
+    in ``folder`` (where ``PYTHONDONTWRITEBYTECODE`` is set, as on some CI machines and
+    sandboxes, every process would compile fadi-mj's ~40 modules from source again, about
+    0.1 s that no normal install pays: pip writes the bytecode of a wheel, and Python that of
+    an editable checkout on its first import)."""
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+    env["PYTHONPYCACHEPREFIX"] = str(folder / "pycache")
+    env.update(extra)
+    return env
+
+
+def _process_time(out: Path, pycache: Path, sets: tuple[str, ...] = ()) -> float:
+    """Wall time [s] of the whole default ``fadi-mj run --no-record`` process (with
+    ``sets``: ``--set`` overrides), caches warm: numba's, the loop modules' and Python's
+    bytecode (:func:`_child_env`)."""
     cmd = [sys.executable, "-m", "fadi_mj.cli", "run", "--no-record", "--no-progress",
            "--overwrite", "--out", str(out)]
+    for kv in sets:
+        cmd += ["--set", kv]
     t0 = time.perf_counter()
-    p = subprocess.run(cmd, capture_output=True, text=True, env=dict(os.environ))
+    p = subprocess.run(cmd, capture_output=True, text=True, env=_child_env(pycache))
     wall = time.perf_counter() - t0
     if p.returncode != 0:
         raise RuntimeError(f"fadi-mj run failed: {p.stderr.strip()[-300:]}")
@@ -88,12 +104,12 @@ one(1.0)
 
 
 def _floor_time(folder: Path) -> float:
-    """Wall time [s] of a bare process doing :data:`_FLOOR` (its cache in ``folder``, filled
+    """Wall time [s] of a bare process doing :data:`_FLOOR` (its caches in ``folder``, filled
     by an earlier call): the floor under ``run_process_s``."""
     folder.mkdir(parents=True, exist_ok=True)
     script = folder / "floor.py"
     script.write_text(_FLOOR)
-    env = dict(os.environ, NUMBA_CACHE_DIR=str(folder / "cache"))
+    env = _child_env(folder, NUMBA_CACHE_DIR=str(folder / "cache"))
     t0 = time.perf_counter()
     p = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, env=env)
     wall = time.perf_counter() - t0
@@ -108,7 +124,7 @@ def run_bench(steps: int = 20_000, repeats: int = 3, python_steps: int = 2_000,
     """Measure every case; returns the figures (seconds converted to microseconds).
 
     ``progress(label, done, total)`` is called before each case of each repeat (and before
-    the warm-up), ``total`` being ``2 + 15 * repeats``.
+    the warm-up), ``total`` being ``2 + 16 * repeats``.
 
     ``analytic_step_us`` and ``analytic_arm_step_us`` time the first ``steps`` steps (the
     start-up, where the numerical example's implicit observers never slide: their costliest
@@ -143,7 +159,9 @@ def run_bench(steps: int = 20_000, repeats: int = 3, python_steps: int = 2_000,
         ("user", "arm as expressions", lambda: _kernel_time(user, None)),
         ("whole_norec", "whole run", lambda: _run_time(whole, "mujoco")),
         ("whole_rec", "whole run + recording", lambda: _run_time(whole, "mujoco", rec_dir)),
-        ("process", "fadi-mj run process", lambda: _process_time(rec_dir / "p")),
+        ("process", "fadi-mj run process", lambda: _process_time(rec_dir / "p", rec_dir)),
+        ("start", "fadi-mj run process, one step",
+         lambda: _process_time(rec_dir / "s", rec_dir, ("horizon=1e-4",))),
         ("floor", "bare numpy + mujoco + numba process", lambda: _floor_time(rec_dir / "f")),
         ("mujoco_py", "MuJoCo, Python path", lambda: _kernel_time(arm_py, "mujoco", "python")),
         ("analytic_py", "analytic, Python path",
@@ -161,7 +179,7 @@ def run_bench(steps: int = 20_000, repeats: int = 3, python_steps: int = 2_000,
     with tempfile.TemporaryDirectory() as tmp:
         rec_dir = Path(tmp)
         say("starting a fadi-mj run process (caches warm)", 1, total)
-        _process_time(rec_dir / "warm")
+        _process_time(rec_dir / "warm", rec_dir)
         _floor_time(rec_dir / "f")
         done = 2
         for rep in range(repeats):
@@ -171,10 +189,11 @@ def run_bench(steps: int = 20_000, repeats: int = 3, python_steps: int = 2_000,
                 done += 1
     say("done", total, total)
     us = {k: [v * 1e6 for v in vals] for k, vals in samples.items()
-          if k not in ("process", "floor")}
+          if k not in ("process", "start", "floor")}
     med = {k: statistics.median(v) for k, v in us.items()}
     loop_s = med["mujoco"] * 1e-6 * round(record_horizon / 1e-4)
     process = statistics.median(samples["process"])
+    start = statistics.median(samples["start"])
     floor = statistics.median(samples["floor"])
     return {
         "bare_mj_step_us": med["bare"],
@@ -192,6 +211,8 @@ def run_bench(steps: int = 20_000, repeats: int = 3, python_steps: int = 2_000,
         "run_process_s": process,
         "run_loop_s": loop_s,
         "run_overhead_ratio": process / loop_s,
+        "run_start_s": start,
+        "run_writing_s": process - start - loop_s,
         "run_floor_s": floor,
         "run_floor_ratio": (floor + loop_s) / loop_s,
         "python_mujoco_closed_loop_step_us": med["mujoco_py"],
@@ -247,8 +268,10 @@ def format_table(r: dict[str, Any]) -> str:
         lines.append(f"  {name:<46} {us:9.3f} {us / bare:10.3f}")
     for name, us in two:  # against the two-link model's own mj_step
         lines.append(f"  {name:<46} {us:9.3f} {us / r['two_link_bare_mj_step_us']:10.3f}")
-    lines.append(f"  whole default run (fadi-mj run --no-record): {r['run_process_s']:.2f} s, "
-                 f"its loop {r['run_loop_s']:.2f} s")
+    lines.append(f"  whole default run (fadi-mj run --no-record): {r['run_process_s']:.2f} s = "
+                 f"{r['run_start_s']:.2f} s of a one-step run (imports, loading the loop, "
+                 f"the plant, the files) + its loop {r['run_loop_s']:.2f} s + "
+                 f"{r['run_writing_s']:.2f} s (the rows' files and metrics)")
     lines.append(f"  a bare process importing numpy, mujoco, numba and loading one cached "
                  f"function: {r['run_floor_s']:.2f} s (run_floor_ratio "
                  f"{r['run_floor_ratio']:.3f}: the least run_overhead_ratio a process with "

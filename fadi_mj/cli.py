@@ -139,7 +139,10 @@ def _parser() -> argparse.ArgumentParser:
                                    "mj_step on the arm, the MuJoCo and analytic closed loops "
                                    "(compiled kernel and Python reference), and the MuJoCo "
                                    "loop with its recording written (whole 20 s runs); print "
-                                   "each with its ratio to mj_step. Medians over --repeats.")
+                                   "each with its ratio to mj_step. Also the default 'fadi-mj "
+                                   "run --no-record' as a process, caches warm (numba's and "
+                                   "Python's bytecode), beside a one-step run of it and a bare "
+                                   "numpy + mujoco + numba process. Medians over --repeats.")
     b.add_argument("--json", action="store_true", help="print one JSON object")
     b.add_argument("--steps", type=int, default=20_000, help="steps per timed run "
                    "(default: %(default)s)")

@@ -24,6 +24,8 @@ def test_bench_prints_the_documented_json(cli):
     assert r["recording_overhead_ratio"] == pytest.approx(
         r["mujoco_whole_run_recording_step_us"] / r["mujoco_whole_run_step_us"])
     assert r["run_overhead_ratio"] == pytest.approx(r["run_process_s"] / r["run_loop_s"])
+    assert r["run_writing_s"] == pytest.approx(
+        r["run_process_s"] - r["run_start_s"] - r["run_loop_s"])
     assert r["run_floor_ratio"] == pytest.approx(
         (r["run_floor_s"] + r["run_loop_s"]) / r["run_loop_s"])
     assert r["user_system_over_builtin"] == pytest.approx(
