@@ -405,11 +405,11 @@ class Fallback:
         except Exception as exc:
             if self.lm.cacheable:
                 raise
-            self.note = ("a Python-defined function is not compilable by numba ("
-                         f"{_first_line(exc)}); ran uncompiled")
+            why = f"a Python-defined function is not compilable by numba ({_first_line(exc)})"
             if self.strict:
-                raise ValueError(f"the compiled kernel cannot run this loop: {self.note}"
-                                 ) from None
+                raise ValueError(f"output.kernel = \"compiled\": the compiled kernel cannot "
+                                 f"run this loop: {why}") from None
+            self.note = f"{why}; ran uncompiled"
             self.compiled = False
             self.fn = self.lm.get(self.name, pure=True)
         self._ready = True

@@ -235,7 +235,8 @@ class Loop:
         elif not available():
             note = f"numba is not available ({NUMBA_MISSING})"
             if kernel_mode == "compiled":
-                raise ValueError(f"the compiled kernel cannot run this loop: {note}")
+                raise ValueError(f'output.kernel = "compiled": the compiled kernel cannot '
+                                 f"run this loop: {note}")
         self.fn = self.lm.function("closed_loop", pure=bool(note),
                                    strict=kernel_mode == "compiled")
         self._note = note
@@ -269,7 +270,8 @@ class Loop:
         if self.lm.noalias:
             _check_distinct((*self.args, self.buf, self.O, self.info))
         # Compiled (or loaded) here, before any step: a user's Python function numba cannot
-        # compile is known now (``compiled``, ``note``), and no run pays for it in its steps.
+        # compile is known now (``compiled``, ``note``; in "compiled" mode a ValueError), and
+        # typing the arguments is not paid inside the first chunk's steps.
         self.fn.prepare(0, 0, *self.args, self.buf, self.O, self.info)
 
     def run(self, k0: int, k1: int) -> tuple[int, int]:
@@ -337,12 +339,14 @@ def run_loop(
 ) -> dict[str, Any]:
     """Run the closed loop, handing the samples to ``sinks`` in chunks of ``chunk_rows``.
 
-    The loop is compiled per system and plant (:mod:`fadi_mj.kernel`); ``kernel_mode``
-    ``"auto"`` runs it compiled where it can (meta ``kernel`` says which ran, ``kernel_note``
-    why not), ``"python"`` uncompiled (the same functions), ``"compiled"`` or fails.
-    Memory is bounded by the chunk, whatever the horizon. Returns the final meta, with
-    ``status`` (``ok``, ``diverged``, ``interrupted`` or ``failed``: an exception inside the
-    loop, with ``traceback``), ``message`` and ``wall_time_s``.
+    The loop is compiled per system and plant (:mod:`fadi_mj.kernel`) before any sink opens;
+    ``kernel_mode`` ``"auto"`` runs it compiled where it can (meta ``kernel`` says which ran,
+    ``kernel_note`` why not), ``"python"`` uncompiled (the same functions), ``"compiled"`` or
+    raises ValueError there. Building the loop raises what it raises (nothing is opened then);
+    an interrupt while it compiles ends the run before its first step. Memory is bounded by
+    the chunk, whatever the horizon. Returns the final meta, with ``status`` (``ok``,
+    ``diverged``, ``interrupted`` or ``failed``: an exception inside the loop, a user's
+    function raising, with ``traceback``), ``message`` and ``wall_time_s``.
     See :func:`simulate` for the parameters and the discretization.
     """
     meta = run_meta(plant, controller, horizon, dt, meta)

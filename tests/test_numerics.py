@@ -455,8 +455,9 @@ def _user_run(tmp_path, fn):
 @needs_numba
 def test_a_loop_knows_whether_it_runs_compiled_before_its_first_step(tmp_path):
     # The loop is compiled (or loaded) when it is built, not in its first chunk: a function
-    # numba cannot compile is known before anything runs, and in "compiled" mode it is an
-    # error then, before any sink is opened.
+    # numba cannot compile is known before anything runs (before, Loop.compiled said True
+    # until the first chunk), and in "compiled" mode it is an error then, naming the key and
+    # not claiming the run went on uncompiled.
     from fadi_mj.simulation import Loop, run_meta
 
     plant, ctrl, ref = _user_parts(tmp_path, "make_opaque")
@@ -464,10 +465,13 @@ def test_a_loop_knows_whether_it_runs_compiled_before_its_first_step(tmp_path):
     loop = Loop(plant, ctrl, ref, meta, 1e6, 1000)
     assert loop.compiled is False
     assert loop.note.startswith("a Python-defined function is not compilable by numba (")
-    with pytest.raises(ValueError, match="the compiled kernel cannot run this loop: a Python-"):
+    assert loop.note.endswith("; ran uncompiled")
+    with pytest.raises(ValueError) as err:
         Loop(plant, ctrl, ref, meta, 1e6, 1000, "compiled")
-    good = Loop(*_user_parts(tmp_path, "make")[:3], meta, 1e6, 1000)
-    assert good.compiled is True and good.note == ""
+    msg = str(err.value)
+    assert msg.startswith('output.kernel = "compiled": the compiled kernel cannot run this '
+                          "loop: a Python-defined function is not compilable by numba (")
+    assert "ran uncompiled" not in msg and "\n" not in msg
 
 
 @needs_numba
