@@ -1,6 +1,6 @@
 """``fadi-mj bench``: wall time per step of the closed loops, and ratios measured in one run.
 
-Everything is measured in one process (the whole-run figure in a child process of it): the
+Everything is timed from one process (the run-process figures in child processes of it): the
 compiled loops are loaded (compiled the first time) before any timing, then each repeat times
 every case once, in turn, so that slow phases of a noisy machine hit all cases alike; the
 figures are medians over the repeats, with min and max beside them.
@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import os
 import platform
+import shutil
 import statistics
 import subprocess
 import sys
@@ -66,9 +67,10 @@ def _run_time(sc: Any, plant_kind: str | None, record_dir: Path | None = None) -
 def _child_env(folder: Path, **extra: str) -> dict[str, str]:
     """The environment of a timed child process: this one's, with Python's bytecode cache on,
     in ``folder`` (where ``PYTHONDONTWRITEBYTECODE`` is set, as on some CI machines and
-    sandboxes, every process would compile fadi-mj's ~40 modules from source again, about
-    0.1 s that no normal install pays: pip writes the bytecode of a wheel, and Python that of
-    an editable checkout on its first import)."""
+    sandboxes, every process would compile fadi-mj's modules from source again: 46
+    ``compile`` calls, 0.075 s under cProfile on a 2-core machine, that no normal install
+    pays: pip writes the bytecode of a wheel, and Python that of an editable checkout on its
+    first import)."""
     env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
     env["PYTHONPYCACHEPREFIX"] = str(folder / "pycache")
     env.update(extra)
@@ -86,6 +88,8 @@ def _process_time(out: Path, pycache: Path, sets: tuple[str, ...] = ()) -> float
     t0 = time.perf_counter()
     p = subprocess.run(cmd, capture_output=True, text=True, env=_child_env(pycache))
     wall = time.perf_counter() - t0
+    shutil.rmtree(out, ignore_errors=True)  # every process writes a new folder (no file of
+    # an earlier one to free: replacing a 72 MB trajectory.npz alone takes 0.05 s here)
     if p.returncode != 0:
         raise RuntimeError(f"fadi-mj run failed: {p.stderr.strip()[-300:]}")
     return wall
