@@ -27,6 +27,9 @@ DESIGNS = {
     "decentralized FADI": ("decentralized", "none", "fadi"),
     "coupled ABB": ("coupled", "jacobian", "abb"),
 }
+#: observer.L of the case "track_decentralized_bound": the shipped 30 everywhere but joint 2's
+#: rate channel (state 5), whose lumped coupling needs a larger bound (docs/MIMO.md).
+BOUND_L = (30.0, 30.0, 30.0, 30.0, 100.0, 30.0)
 #: The cases: key -> (scenario, design, extra overrides).
 CASES: dict[str, tuple[str, str, dict[str, Any]]] = {
     "track_coupled": ("two_link_track", "coupled FADI", {"plant.kind": "analytic"}),
@@ -34,6 +37,9 @@ CASES: dict[str, tuple[str, str, dict[str, Any]]] = {
     "track_coupled_sign": ("two_link_track", "coupled FADI",
                            {"plant.kind": "analytic", "controller.coupling": "none"}),
     "track_decentralized": ("two_link_track", "decentralized FADI", {"plant.kind": "analytic"}),
+    # the same with joint 2's rate observer bound L_5 raised from 30 to 100 (docs/MIMO.md)
+    "track_decentralized_bound": ("two_link_track", "decentralized FADI",
+                                  {"plant.kind": "analytic", "observer.L": list(BOUND_L)}),
     "track_abb": ("two_link_track", "coupled ABB", {"plant.kind": "analytic"}),
     "mismatch_coupled": ("two_link_payload_mismatch", "coupled FADI",
                          {"plant.kind": "analytic"}),
@@ -59,19 +65,30 @@ def _errors(res: SimulationResult) -> np.ndarray:
     return res.x[:, res.output_columns] - res.y_ref
 
 
+#: Stencil [s] of the second differences that measure the lumped term's sustained d'': 0.3 s
+#: passes its variation at the references' 0.25-0.5 Hz and damps the faster bursts (the
+#: observer's top state lags a burst only briefly, a sustained excess for as long as it lasts).
+D2_STENCIL = 0.3
+
+
 def coupling_estimate(res: SimulationResult, sc: Any
-                      ) -> tuple[list[float | None], list[float | None]]:
-    """RMS [rad/s^2] over t >= 1 s of z^k_1 against the lumped disturbance it estimates at
-    the two rate channels, f_true,k(x, s) + d_k - f_nom,k(x, s) (the coupling the nominal
-    model leaves out, the payload it does not know, and d_k), at the measured slots and the
-    applied inputs, and the RMS of that lumped term itself; None without observers."""
+                      ) -> tuple[list[float | None], list[float | None], list[float | None]]:
+    """At the two rate channels, over t >= 1 s: the RMS [rad/s^2] of z^k_1 against the
+    lumped disturbance it estimates, f_true,k(x, s) + d_k - f_nom,k(x, s) (the coupling the
+    nominal model leaves out, the payload it does not know, and d_k), at the measured slots
+    and the applied inputs; the RMS of that lumped term itself; and the fraction of the time
+    its sustained |d''| (second differences over :data:`D2_STENCIL`) exceeds the observer's
+    top gain lambda_2 = c_2 L, the rate at which its estimate of d' moves (eq. 9: the top
+    state's derivative is +-lambda_r). None without observers."""
     if res.z.shape[1] == 0:
-        return [None, None], [None, None]
+        return [None, None], [None, None], [None, None]
     labels = list(res.meta["z_labels"])
     nom, true = sc.nominal.system, sc.true.system
     rows = np.arange(0, res.t.shape[0], EVERY)
     rows = rows[res.time[rows] >= 1.0]
-    out, size = [], []
+    h = EVERY * float(res.meta["dt"])  # the rows' spacing [s]
+    s = max(1, round(D2_STENCIL / h))
+    out, size, above = [], [], []
     for k in (1, 4):
         col = labels.index(f"z{k + 1}_1")
         err, lump = [], []
@@ -82,7 +99,15 @@ def coupling_estimate(res: SimulationResult, sc: Any
             lump.append(lumped)
         out.append(float(np.sqrt(np.mean(np.square(err)))))
         size.append(float(np.sqrt(np.mean(np.square(lump)))))
-    return out, size
+        a = np.array(lump)
+        d2 = np.abs(a[2 * s:] - 2 * a[s:-s] + a[:-2 * s]) / (s * h) ** 2
+        above.append(float(np.mean(d2 > top_gain(sc, k))))
+    return out, size, above
+
+
+def top_gain(sc: Any, k: int) -> float:
+    """lambda_r = c_r L of channel k's observer [its unit per s^r] (docs/ALGORITHM.md)."""
+    return float(sc.observer.c[k][-1]) * float(sc.observer.L[k])
 
 
 def _case_numbers(res: SimulationResult, sc: Any) -> dict[str, Any]:
@@ -90,7 +115,7 @@ def _case_numbers(res: SimulationResult, sc: Any) -> dict[str, Any]:
     keep = res.time >= RMS_FROM - 1e-12
     rms = np.sqrt(np.mean(e[keep] ** 2, axis=0))
     M = np.array(sc.nominal.system.limits)
-    ce, lumped = coupling_estimate(res, sc)
+    ce, lumped, above = coupling_estimate(res, sc)
     return {
         "status": res.meta["status"],
         "rms_error": [float(v) for v in rms],
@@ -99,6 +124,8 @@ def _case_numbers(res: SimulationResult, sc: Any) -> dict[str, Any]:
         "saturated_fraction": [float(v) for v in np.mean(np.abs(res.u) >= M, axis=0)],
         "coupling_estimate_rms": ce,
         "lumped_rms": lumped,
+        "lumped_d2_above_top_gain": above,
+        "top_gain": [top_gain(sc, 1), top_gain(sc, 4)] if res.z.shape[1] else [None, None],
     }
 
 
@@ -165,7 +192,7 @@ def claims(n: dict[str, Any]) -> list[tuple[str, str, str]]:
     """(question, what this code measures, verdict) of the multi-input section."""
     c = n["cases"]
     tc, tm, ts = c["track_coupled"], c["track_coupled_mujoco"], c["track_coupled_sign"]
-    td, ta = c["track_decentralized"], c["track_abb"]
+    td, ta, tb = c["track_decentralized"], c["track_abb"], c["track_decentralized_bound"]
     mc, md = c["mismatch_coupled"], c["mismatch_decentralized"]
     sc_, scl = c["saturating_coupled"], c["saturating_clamp"]
     out = []
@@ -184,14 +211,24 @@ def claims(n: dict[str, Any]) -> list[tuple[str, str, str]]:
         f"start-up, two discretizations of the same arm; docs/MIMO.md)",
         "holds" if gap < 1e-4 else f"does not hold: {gap:.2g} rad apart"))
     better = td["rms_error"][1] > 1.2 * tc["rms_error"][1]
+    gap_b = tb["rms_error"][1] / tc["rms_error"][1] - 1.0
+    same_q1 = abs(td["rms_error"][0] - tc["rms_error"][0]) < 0.05 * tc["rms_error"][0]
+    verdict = ("holds for the elbow (q2)" if better and same_q1 else "holds" if better
+               else "does not hold: decentralized is as good")
+    if better and abs(gap_b) < 0.05:
+        verdict += (f" with the shipped observer bounds: with L_5 = {BOUND_L[4]:g} "
+                    f"decentralized FADI tracks q2 within {100 * abs(gap_b):.2g} % of the "
+                    "coupled model (docs/MIMO.md)")
+    if better and same_q1:
+        verdict += "; the shoulder (q1) is as good decentralized"
     out.append((
         "A nominal model with the coupling (M(q), Coriolis, gravity of both links) tracks "
         "better than a decentralized one",
-        f"q2: {_g(tc['rms_error'][1])} rad coupled, {_g(td['rms_error'][1])} decentralized; "
-        f"q1: {_g(tc['rms_error'][0])} and {_g(td['rms_error'][0])}",
-        ("holds for the elbow (q2); the shoulder (q1) is as good decentralized" if better
-         and abs(td["rms_error"][0] - tc["rms_error"][0]) < 0.05 * tc["rms_error"][0]
-         else "holds" if better else "does not hold: decentralized is as good")))
+        f"q2: {_g(tc['rms_error'][1])} rad coupled, {_g(td['rms_error'][1])} decentralized, "
+        f"{_g(tb['rms_error'][1])} decentralized with joint 2's rate observer bound L_5 = "
+        f"{BOUND_L[4]:g} instead of 30; q1: {_g(tc['rms_error'][0])}, "
+        f"{_g(td['rms_error'][0])} and {_g(tb['rms_error'][0])}",
+        verdict))
     rel = max(abs(a - b) / a for a, b in zip(tc["rms_error"], ts["rms_error"], strict=True))
     out.append((
         "The Jacobian (polar-factor) coupling of the fast states beats per-channel signs",
@@ -202,17 +239,26 @@ def claims(n: dict[str, Any]) -> list[tuple[str, str, str]]:
         if rel < 0.01 else "holds"))
     ce, lump = td["coupling_estimate_rms"], td["lumped_rms"]
     rel_ce = [e / s for e, s in zip(ce, lump, strict=True)]
+    rel_b = [e / s for e, s in zip(tb["coupling_estimate_rms"], tb["lumped_rms"],
+                                   strict=True)]
+    ab, abb = td["lumped_d2_above_top_gain"], tb["lumped_d2_above_top_gain"]
     out.append((
         "The FTDOs of the decentralized design estimate the coupling it leaves out",
         f"z^k_1 against the lumped f_true,k + d_k - f_nom,k at the rate channels (joints 1 / "
         f"2, t >= 1 s): RMS error {_g(ce)} rad/s^2 of a lumped term of RMS {_g(lump)} "
-        f"decentralized; coupled: {_g(tc['coupling_estimate_rms'])} of "
-        f"{_g(tc['lumped_rms'])}",
+        f"decentralized; with L_5 = {BOUND_L[4]:g}: {_g(tb['coupling_estimate_rms'])} of "
+        f"{_g(tb['lumped_rms'])}; coupled: {_g(tc['coupling_estimate_rms'])} of "
+        f"{_g(tc['lumped_rms'])}. Time the lumped term's d'' (second differences over "
+        f"{D2_STENCIL:g} s) exceeds the observer's top gain c_2 L (joints 1 / 2): "
+        f"{_g([100 * v for v in ab], 2)} % decentralized (gains {_g(td['top_gain'])} "
+        f"rad/s^4), {_g([100 * v for v in abb], 2)} % with L_5 = {BOUND_L[4]:g}",
         "holds" if max(rel_ce) < 0.1 else
         f"partly holds: joint 1's to {100 * rel_ce[0]:.2g} %, joint 2's only to "
-        f"{100 * rel_ce[1]:.2g} % of its lumped term (which carries the shoulder motor's "
-        f"current through M^-1 K, a fast signal; why the observer misses it is not analysed "
-        f"here); joint 2 still tracks"
+        f"{100 * rel_ce[1]:.2g} % of its lumped term, whose d'' stays above the rate at which "
+        f"the observer's estimate of d' can move (its top gain) {100 * ab[1]:.2g} % of the "
+        f"time. With L_5 = {BOUND_L[4]:g} joint 2's is within {100 * rel_b[1]:.2g} % and "
+        f"joint 1's {100 * rel_b[0]:.2g} %; the same recorded signal replayed into a "
+        f"standalone observer gives the same contrast (docs/MIMO.md)"
         if rel_ce[0] < 0.1 else "does not hold"))
     out.append((
         "ABB (no observers) against FADI",

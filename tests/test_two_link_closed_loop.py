@@ -85,7 +85,8 @@ def test_coupled_fadi_tracks_on_both_plants_alike():
 @pytest.mark.slow
 def test_the_coupled_model_helps_joint_2_and_the_polar_factor_adds_nothing_here():
     # Measured on the analytic plant: joint 2's RMS 2.20e-2 rad decentralized, 1.244e-2 with
-    # the coupled model: the observers alone leave the coupling's fast part in the error.
+    # the coupled model, with the shipped observer bounds (L = 30): the coupling joint 2's
+    # observer must absorb varies faster than that bound covers (the next test).
     # Joint 1 is the same (5.30e-3) either way. With the coupled model, the jacobian coupling
     # and the per-channel sigma differ by 0.13 % (joint 1) and 0.002 % (joint 2): sigma = (1, 1)
     # is stable for this M^-1 K and the direction shapes only the fast O(eps) transient
@@ -97,6 +98,75 @@ def test_the_coupled_model_helps_joint_2_and_the_polar_factor_adds_nothing_here(
     assert dec[1] > 1.5 * coupled[1]
     assert abs(dec[0] - coupled[0]) < 2e-5
     assert np.allclose(sign, coupled, rtol=5e-3)
+
+
+_DECENTRALIZED = {"plant.kind": "analytic", "system.nominal": "decentralized",
+                  "controller.coupling": "none"}
+
+
+@pytest.mark.slow
+def test_decentralized_fadi_tracks_as_coupled_with_joint_2s_observer_bound_raised():
+    # Why the coupled model helps joint 2 (docs/MIMO.md). Decentralized, joint 2's rate
+    # observer (order 2, c = (10, 1, 1), L = 30) must estimate a lumped term (the coupling
+    # its one-link model leaves out) whose d'' stays above the observer's top gain
+    # c_2 L = 30 rad/s^4 most of the time. Measured in these 5 s runs: its estimate is off by
+    # 65 % of the term's RMS (21 rad/s^2). With L_5 = 100 (BOUND_L): 0.53 %, and joint 2
+    # tracks to 1.234e-2 rad, 0.8 % better than the coupled model's 1.244e-2; joint 1's
+    # estimate worsens from 0.095 % to 1.3 %, its tracking not (5.31e-3 against 5.30e-3).
+    # The bounds: half the 65 %, four times the 0.53 %, 5 % of the coupled model's RMS.
+    from fadi_mj.report_mimo import BOUND_L, coupling_estimate
+
+    rel = {}
+    for key, over in (("shipped", _DECENTRALIZED),
+                      ("bound", {**_DECENTRALIZED, "observer.L": list(BOUND_L)})):
+        sc = fadi_mj.load(TRACK, {"horizon": HORIZON, **over})
+        r = fadi_mj.run(sc)
+        assert r.meta["status"] == "ok"
+        err, size, _ = coupling_estimate(r, sc)
+        rel[key] = (err[1] / size[1], _rms(r))
+    coupled = _rms(_run(**{"plant.kind": "analytic"}))
+    assert rel["shipped"][0] > 0.3 and rel["bound"][0] < 0.02
+    assert rel["shipped"][1][1] > 1.5 * coupled[1]
+    assert abs(rel["bound"][1][1] - coupled[1]) < 0.05 * coupled[1]
+    assert abs(rel["bound"][1][0] - coupled[0]) < 0.05 * coupled[0]
+
+
+@pytest.mark.slow
+def test_the_joint_2_observer_misses_the_coupling_open_loop_too():
+    # The closed loop's w2 and f_nom,5 replayed into a standalone order-2 observer
+    # (FTDOBank, implicit, the loop's own feeding order): with the loop's L = 30 it gives the
+    # loop's z5_1 bit for bit, and so the same miss; with L = 100 on the very same signal it
+    # follows the lumped term. So the miss is the observer's, not a feedback of its estimate
+    # into the signal. Measured over [1, 3] s: 69 % and 0.056 % of the lumped RMS (a 10 s run:
+    # 61.6 % and 0.057 %); the bounds sit below half of the one and at 20 times the other.
+    from fadi_mj.core.ftdo import FTDOBank
+
+    sc = fadi_mj.load(TRACK, {"horizon": 3.0, **_DECENTRALIZED})
+    res = fadi_mj.run(sc)
+    nom, true = sc.nominal.system, sc.true.system
+    x, v, d, dt, k = res.x, res.u_applied, res.d, res.meta["dt"], 4
+    keep = res.time >= 1.0
+    lumped = np.array([true.rhs(x[j], v[j])[k] + d[j, k] - nom.rhs(x[j], v[j])[k]
+                       for j in range(x.shape[0])])
+    f_held = [nom.rhs(x[j + 1], v[j])[k] for j in range(x.shape[0] - 1)]  # input held
+    f_start = [nom.rhs(x[j], v[j])[k] for j in range(x.shape[0] - 1)]
+    z_loop = res.z[:, list(res.meta["z_labels"]).index("z5_1")]
+    rel = {}
+    for L in (30.0, 100.0):
+        # channel 1 of a 2-chain bank has order 2, as the rate channel; channel 2 is idle
+        bank = FTDOBank(2, [[10.0, 1.0, 1.0], [10.0, 1.0]], [L, 30.0], None, "implicit",
+                        chains=(2,))
+        bank.state[:] = 0.0
+        bank.state[0] = x[0, k]
+        bank.memory.zs[:] = bank.state
+        est = np.zeros(x.shape[0])
+        for j in range(x.shape[0] - 1):
+            bank.update_implicit([x[j + 1, k], 0.0], [f_held[j], 0.0], [f_start[j], 0.0], dt)
+            est[j + 1] = bank.state[1]
+        if L == 30.0:
+            assert np.array_equal(est, z_loop)
+        rel[L] = np.sqrt(np.mean((est - lumped)[keep] ** 2) / np.mean(lumped[keep] ** 2))
+    assert rel[30.0] > 0.3 and rel[100.0] < 0.012
 
 
 @pytest.mark.slow
