@@ -914,11 +914,26 @@ COMMANDS = {"bench": cmd_bench, "compare": cmd_compare, "report": cmd_report, "r
             "keys": cmd_keys}
 
 
+def _attach_set_values(argv: list[str]) -> list[str]:
+    """``--set V`` as ``--set=V``: argparse takes a separate value that starts with ``-``
+    (``--set -1e5``, a missing ``KEY=``) for an option and stops with its usage, where
+    the value's own check gives the one-line error every other bad ``--set`` gets."""
+    out: list[str] = []
+    it = iter(argv)
+    for a in it:
+        if a == "--":  # everything after it is positional
+            out += [a, *it]
+            break
+        nxt = next(it, None) if a == "--set" else None
+        out.append(a if nxt is None else f"--set={nxt}")
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``fadi-mj``; returns the exit code."""
     parser = _parser()
     try:
-        args = parser.parse_args(argv)
+        args = parser.parse_args(_attach_set_values(sys.argv[1:] if argv is None else argv))
     except OSError as err:  # --help or --version to a closed or full stdout (_Parser)
         _drop_stdout()
         if err.errno == errno.EPIPE:

@@ -13,7 +13,7 @@ from __future__ import annotations
 import os
 
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from fadi_mj import cli, sweeps
@@ -90,6 +90,10 @@ def _check(code: int, err: str, out) -> None:
           suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(sets=st.lists(st.tuples(_pairs, st.sampled_from(["=", "=", "=", " = ", ""])),
                      max_size=3))
+# found by this test: a value that starts with "-" (here no key and no "="), which argparse
+# took for an option and answered with its usage and SystemExit instead of one line
+@example(sets=[(("", "-3.678866064408573e+195"), "")])
+@example(sets=[(("", "-1"), ""), (("", "--out"), "")])
 def test_generated_sets_end_with_documented_codes(tmp_path_factory, capsys, sets):
     out = tmp_path_factory.mktemp("run") / "o"
     args = [a for (k, v), eq in sets for a in ("--set", f"{k}{eq}{v}")]
