@@ -71,15 +71,17 @@ def _errors(res: SimulationResult) -> np.ndarray:
 D2_STENCIL = 0.3
 
 
-def coupling_estimate(res: SimulationResult, sc: Any
+def coupling_estimate(res: SimulationResult, sc: Any, stencil: float = D2_STENCIL
                       ) -> tuple[list[float | None], list[float | None], list[float | None]]:
     """At the two rate channels, over t >= 1 s: the RMS [rad/s^2] of z^k_1 against the
     lumped disturbance it estimates, f_true,k(x, s) + d_k - f_nom,k(x, s) (the coupling the
     nominal model leaves out, the payload it does not know, and d_k), at the measured slots
     and the applied inputs; the RMS of that lumped term itself; and the fraction of the time
-    its sustained |d''| (second differences over :data:`D2_STENCIL`) exceeds the observer's
-    top gain lambda_2 = c_2 L, the rate at which its estimate of d' moves (eq. 9: the top
-    state's derivative is +-lambda_r). None without observers."""
+    its |d''| (second differences over ``stencil`` seconds, :data:`D2_STENCIL`: the
+    sustained part) exceeds the observer's top gain lambda_2 = c_2 L, the most its estimate
+    of d' moves per second (eq. 9's top term is lambda_r times a sign; the implicit
+    discretization moves it by at most lambda_r dt a step, exactly that unless the step ends
+    sliding). None without observers."""
     if res.z.shape[1] == 0:
         return [None, None], [None, None], [None, None]
     labels = list(res.meta["z_labels"])
@@ -87,7 +89,7 @@ def coupling_estimate(res: SimulationResult, sc: Any
     rows = np.arange(0, res.t.shape[0], EVERY)
     rows = rows[res.time[rows] >= 1.0]
     h = EVERY * float(res.meta["dt"])  # the rows' spacing [s]
-    s = max(1, round(D2_STENCIL / h))
+    s = max(1, round(stencil / h))
     out, size, above = [], [], []
     for k in (1, 4):
         col = labels.index(f"z{k + 1}_1")
@@ -103,6 +105,35 @@ def coupling_estimate(res: SimulationResult, sc: Any
         d2 = np.abs(a[2 * s:] - 2 * a[s:-s] + a[:-2 * s]) / (s * h) ** 2
         above.append(float(np.mean(d2 > top_gain(sc, k))))
     return out, size, above
+
+
+def replay_rate_observer(res: SimulationResult, sc: Any, k: int, L: float
+                         ) -> tuple[np.ndarray, np.ndarray]:
+    """Channel ``k``'s observer replayed open loop: the run's measured x_k and the nominal
+    f_k fed, in the loop's order, into a standalone order-2 observer (:class:`FTDOBank`,
+    implicit, channel k's c) with bound ``L``. Returns its estimate of d_k at every sample
+    and the lumped term f_true,k + d_k - f_nom,k it estimates. With the run's own L it
+    reproduces the run's z^k_1 bit for bit (noise-free runs: the measured state is x)."""
+    from .core.ftdo import FTDOBank
+
+    nom, true = sc.nominal.system, sc.true.system
+    x, v, d, dt = res.x, res.u_applied, res.d, float(res.meta["dt"])
+    c = [float(e) for e in sc.observer.c[k]]
+    if len(c) != 3:
+        raise ValueError(f"channel {k}: the replay is of an order-2 observer, got c = {c}")
+    # channel 1 of a two-state chain has order 2, as the rate channel; channel 2 idles
+    bank = FTDOBank(2, [c, [10.0, 1.0]], [L, 1.0], None, "implicit", chains=(2,))
+    bank.state[:] = 0.0
+    bank.state[0] = x[0, k]
+    bank.memory.zs[:] = bank.state
+    est = np.zeros(x.shape[0])
+    for j in range(x.shape[0] - 1):  # f over the step: the input held, at both ends
+        bank.update_implicit([x[j + 1, k], 0.0], [nom.rhs(x[j + 1], v[j])[k], 0.0],
+                             [nom.rhs(x[j], v[j])[k], 0.0], dt)
+        est[j + 1] = bank.state[1]
+    lumped = np.array([true.rhs(x[j], v[j])[k] + d[j, k] - nom.rhs(x[j], v[j])[k]
+                       for j in range(x.shape[0])])
+    return est, lumped
 
 
 def top_gain(sc: Any, k: int) -> float:
@@ -254,11 +285,12 @@ def claims(n: dict[str, Any]) -> list[tuple[str, str, str]]:
         f"rad/s^4), {_g([100 * v for v in abb], 2)} % with L_5 = {BOUND_L[4]:g}",
         "holds" if max(rel_ce) < 0.1 else
         f"partly holds: joint 1's to {100 * rel_ce[0]:.2g} %, joint 2's only to "
-        f"{100 * rel_ce[1]:.2g} % of its lumped term, whose d'' stays above the rate at which "
-        f"the observer's estimate of d' can move (its top gain) {100 * ab[1]:.2g} % of the "
-        f"time. With L_5 = {BOUND_L[4]:g} joint 2's is within {100 * rel_b[1]:.2g} % and "
-        f"joint 1's {100 * rel_b[0]:.2g} %; the same recorded signal replayed into a "
-        f"standalone observer gives the same contrast (docs/MIMO.md)"
+        f"{100 * rel_ce[1]:.2g} % of its lumped term"
+        + (f", whose d'' stays above the most the observer's estimate of d' can move per "
+           f"second (its top gain) {100 * ab[1]:.2g} % of the time" if ab[1] > 0 else "")
+        + f". With L_5 = {BOUND_L[4]:g} joint 2's is "
+        + ("within" if rel_b[1] < 0.1 else "only to") + f" {100 * rel_b[1]:.2g} % and "
+        f"joint 1's {100 * rel_b[0]:.2g} % (docs/MIMO.md)"
         if rel_ce[0] < 0.1 else "does not hold"))
     out.append((
         "ABB (no observers) against FADI",

@@ -139,30 +139,15 @@ def test_the_joint_2_observer_misses_the_coupling_open_loop_too():
     # follows the lumped term. So the miss is the observer's, not a feedback of its estimate
     # into the signal. Measured over [1, 3] s: 69 % and 0.056 % of the lumped RMS (a 10 s run:
     # 61.6 % and 0.057 %); the bounds sit below half of the one and at 20 times the other.
-    from fadi_mj.core.ftdo import FTDOBank
+    from fadi_mj.report_mimo import replay_rate_observer
 
     sc = fadi_mj.load(TRACK, {"horizon": 3.0, **_DECENTRALIZED})
     res = fadi_mj.run(sc)
-    nom, true = sc.nominal.system, sc.true.system
-    x, v, d, dt, k = res.x, res.u_applied, res.d, res.meta["dt"], 4
     keep = res.time >= 1.0
-    lumped = np.array([true.rhs(x[j], v[j])[k] + d[j, k] - nom.rhs(x[j], v[j])[k]
-                       for j in range(x.shape[0])])
-    f_held = [nom.rhs(x[j + 1], v[j])[k] for j in range(x.shape[0] - 1)]  # input held
-    f_start = [nom.rhs(x[j], v[j])[k] for j in range(x.shape[0] - 1)]
     z_loop = res.z[:, list(res.meta["z_labels"]).index("z5_1")]
     rel = {}
     for L in (30.0, 100.0):
-        # channel 1 of a 2-chain bank has order 2, as the rate channel; channel 2 is idle
-        bank = FTDOBank(2, [[10.0, 1.0, 1.0], [10.0, 1.0]], [L, 30.0], None, "implicit",
-                        chains=(2,))
-        bank.state[:] = 0.0
-        bank.state[0] = x[0, k]
-        bank.memory.zs[:] = bank.state
-        est = np.zeros(x.shape[0])
-        for j in range(x.shape[0] - 1):
-            bank.update_implicit([x[j + 1, k], 0.0], [f_held[j], 0.0], [f_start[j], 0.0], dt)
-            est[j + 1] = bank.state[1]
+        est, lumped = replay_rate_observer(res, sc, 4, L)
         if L == 30.0:
             assert np.array_equal(est, z_loop)
         rel[L] = np.sqrt(np.mean((est - lumped)[keep] ** 2) / np.mean(lumped[keep] ** 2))
