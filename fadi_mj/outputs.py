@@ -95,7 +95,7 @@ class NpzSink:
             if name not in self._parts:
                 fh = open(os.path.join(self._dir, name), "wb")  # noqa: SIM115 - kept open
                 self._parts[name] = (fh, arr.shape[1])
-            self._parts[name][0].write(np.ascontiguousarray(arr, dtype="<f8"))  # no copy more
+            self._parts[name][0].write(np.ascontiguousarray(arr, dtype="<f8"))  # no bytes copy
         self.rows = start + chunk.t.shape[0]
 
     def abort(self) -> None:
