@@ -502,9 +502,10 @@ def build(system: PureFeedbackSystem | None, plant: PlantCode, functions: Functi
                                    inject, gens["cr"]))
     parts.append(_functions_source("noise", "t, x, out, c, rs", functions.noise or (),
                                    "{}(t, x)", inject, gens["cn"]))
-    from .loops import closed_loop
+    from .loops import closed_loop, control_observe, control_sample
 
-    templates = list(plant.templates) + ([*steps(observers, controller, coupling), closed_loop]
+    templates = list(plant.templates) + ([*steps(observers, controller, coupling),
+                                          control_sample, control_observe, closed_loop]
                                          if with_loop else [])
     if (with_loop and plant.observed_step is not None and _observed_is_plant_f(
             system, plant, observers, functions)):
@@ -521,18 +522,26 @@ def build(system: PureFeedbackSystem | None, plant: PlantCode, functions: Functi
     return lm
 
 
-def controller_function(system: PureFeedbackSystem) -> Fallback:
-    """:func:`fadi_mj.core.adi.controller_implicit` bound to ``system`` (for the controller's
-    Python-level :meth:`~fadi_mj.core.adi.ADIController.advance`)."""
-    from .core.adi import controller_implicit, implicit_input, newton_slot
+def controller_module(system: PureFeedbackSystem, observers: str, controller: str,
+                      coupling: str = "none") -> LoopModule:
+    """The controller's steps of the closed loop without a plant: the module of
+    :func:`fadi_mj.loops.python_evaluate` and :func:`~fadi_mj.loops.python_advance`, which
+    run the loop's own :func:`~fadi_mj.loops.control_sample`, ``controller_step`` and
+    :func:`~fadi_mj.loops.control_observe` (with the steps of :func:`steps`) for a
+    controller stepped from Python (:mod:`fadi_mj.stepper`)."""
+    from .loops import control_observe, control_sample, python_advance, python_evaluate
 
     inject: dict[str, Any] = {}
-    templates = (newton_slot, implicit_input, controller_implicit)
-    body = _system_source(system, "sys", inject) + "\n\n" + "\n\n".join(
-        template_source(t) for t in templates)
-    cacheable = not inject
+    shape = structure(system, PlantCode(()), observers)
+    templates = (*steps(observers, controller, coupling), control_sample, control_observe,
+                 python_evaluate, python_advance)
+    body = "\n\n".join([_structure_source(shape, observers),
+                         _system_source(system, "sys", inject, jacobian=coupling == "jacobian"),
+                         *(template_source(t) for t in templates)])
+    cacheable = not inject and (system.kernel is None or system.kernel.cacheable)
     lm = LoopModule(_load(body, templates, inject, cacheable), {}, cacheable)
-    return lm.function("controller_implicit")
+    lm.structure = shape
+    return lm
 
 
 def system_function(kern: SystemKernel, n: int) -> Callable[[int, Any, float], float]:

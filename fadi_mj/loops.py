@@ -190,28 +190,11 @@ def closed_loop(k0, k1, R, P0, CS, PL, EX, RS, W, out, O, info):
         else:
             for i in range(n):
                 xm[i] = x[i]
-        start = k == 0 and R.init_z
-        if start:
-            ftdo_init(CS.z, P.zoff, xm)
-            ftdo_init(CS.obs.zs, P.zoff, xm)
-        observer_before(P, CS.obs, xm, W, EX, R.dt, CS.z, not start and CS.obs.have[0] >= 1)
         reference(t, W.r, EX.cr)
         for c in range(m):
             W.yr[c] = W.r[2 * c]
             W.dyr[c] = W.r[2 * c + 1]
-        controller_slots(P, CS.z, CS.alpha, CS.u, xm, W.S, W.xh, W.s)
-        for i in range(n):
-            W.fc[i] = sys_f(i, xm, W.s, EX.pc)
-        applied_input(P, CS.u, W.v)
-        if P.has_obs:  # the observers' f: x_{k+1} measured, the applied input at the top
-            observer_slots(P, xm, W.v, W.so)
-            for i in range(n):
-                W.fo[i] = sys_f(i, xm, W.so, EX.pc)
-            for c in range(m):  # a chain's top f reads its own input only: f(sat u) is there
-                W.fsat[c] = W.fo[P.cstart[c] + P.clen[c] - 1]
-            if not R.updated:
-                observer_sample(CS.obs, W.fo, W.v)
-        controller_eval(P, CS, W, xm, EX)
+        control_sample(P, CS, W, EX, xm, R.dt, k == 0 and R.init_z, R.updated)
         dist(t, x, dv, EX.cd, RS)
         record_row(out, j, O, t, x, xm, W.yr, W.dyr, CS.u, W.v, dv, CS.z, CS.alpha, CS.omega,
                    W.e, n, m, nz, n - m)
@@ -232,17 +215,78 @@ def closed_loop(k0, k1, R, P0, CS, PL, EX, RS, W, out, O, info):
                 if not (-R.bound < CS.u[c] < R.bound):
                     info[0], info[1], info[2] = DV_U, c, CS.u[c]
                     return j, ST_DIVERGED
-            if P.has_obs:  # the observers' f with the input the plant holds
-                observer_slots(P, xm, W.v, W.so)
-                for i in range(n):
-                    W.fo[i] = sys_f(i, xm, W.so, EX.pc)
-                observer_sample(CS.obs, W.fo, W.v)
-        if P.has_obs:  # P0: its zoff an array, so the explicit observers' exponents stay
-            # run-time values (constant, LLVM computes x ** 0.5 as sqrt, which glibc's pow
-            # misses by one ulp for about one input in 1,100)
-            observer_after(P0, CS.z, xm, W, R.dt)
+        control_observe(P, P0, CS, W, EX, xm, R.dt, R.updated)
         plant_step(PL, t, R.dt, W.v, x, dv, EX, RS, W)
     return j, ST_OK
+
+
+@template()
+def control_sample(P, CS, W, EX, xm, dt, start, updated):
+    """The controller at the sample ``xm`` (the reference in ``W.yr``, ``W.dyr``): z set from
+    ``xm`` with ``start`` (the first sample, ``init_z``), the implicit observers' step on the
+    new sample (over the step of ``dt`` [s] just ended), the controller's slots and f there
+    (``W.fc``), the applied input (``W.v``), the observers' f with it (``W.fo``, and f(sat u)
+    at the tops, ``W.fsat``), kept for the implicit observers unless the input is the
+    ``updated`` one (:func:`control_observe` keeps that), and the fast derivatives
+    (``controller_eval``). What the closed loop runs at each sample and the Python-level
+    :meth:`fadi_mj.core.adi.ADIController.evaluate` runs (:mod:`fadi_mj.stepper`)."""
+    m = len(P.cstart)
+    n = P.cstart[m - 1] + P.clen[m - 1]
+    if start:
+        ftdo_init(CS.z, P.zoff, xm)
+        ftdo_init(CS.obs.zs, P.zoff, xm)
+    observer_before(P, CS.obs, xm, W, EX, dt, CS.z, not start and CS.obs.have[0] >= 1)
+    controller_slots(P, CS.z, CS.alpha, CS.u, xm, W.S, W.xh, W.s)
+    for i in range(n):
+        W.fc[i] = sys_f(i, xm, W.s, EX.pc)
+    applied_input(P, CS.u, W.v)
+    if P.has_obs:  # the observers' f: x_{k+1} measured, the applied input at the top
+        observer_slots(P, xm, W.v, W.so)
+        for i in range(n):
+            W.fo[i] = sys_f(i, xm, W.so, EX.pc)
+        for c in range(m):  # a chain's top f reads its own input only: f(sat u) is there
+            W.fsat[c] = W.fo[P.cstart[c] + P.clen[c] - 1]
+        if not updated:
+            observer_sample(CS.obs, W.fo, W.v)
+    controller_eval(P, CS, W, xm, EX)
+    return 0
+
+
+@template()
+def control_observe(P, P0, CS, W, EX, xm, dt, updated):
+    """The observers after the fast states' step (``controller_step``): with the ``updated``
+    input (``W.v``, set after that step) their f and the sample kept for the implicit
+    observers, then the explicit observers' step of ``dt`` [s] (``observer_after``; P0: its
+    zoff an array, so that their exponents stay run-time values: constant, LLVM computes
+    x ** 0.5 as sqrt, which glibc's pow misses by one ulp for about one input in 1,100)."""
+    if P.has_obs:
+        if updated:  # the observers' f with the input the plant holds
+            n = len(P.zoff) - 1
+            observer_slots(P, xm, W.v, W.so)
+            for i in range(n):
+                W.fo[i] = sys_f(i, xm, W.so, EX.pc)
+            observer_sample(CS.obs, W.fo, W.v)
+        observer_after(P0, CS.z, xm, W, dt)
+    return 0
+
+
+@template()
+def python_evaluate(P0, CS, W, EX, xm, dt, start, updated):
+    """:func:`control_sample` with the module's shape constants (``fixed_params``): a sample
+    of the controller stepped from Python (:mod:`fadi_mj.stepper`)."""
+    return control_sample(fixed_params(P0), CS, W, EX, xm, dt, start, updated)
+
+
+@template()
+def python_advance(P0, CS, W, EX, xm, dt, updated):
+    """The fast states' step (``controller_step``), with ``updated`` the input it gives
+    (``W.v``), and :func:`control_observe`: what the closed loop runs after a sample's row,
+    for the controller stepped from Python (:mod:`fadi_mj.stepper`)."""
+    P = fixed_params(P0)
+    controller_step(P, dt, xm, W, CS, EX)
+    if updated:
+        applied_input(P, CS.u, W.v)
+    return control_observe(P, P0, CS, W, EX, xm, dt, updated)
 
 
 # ---------------------------------------------------------------- the steps, by discretization

@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from .ftdo import FTDOBank, ftdo_update
+from .ftdo import FTDOBank
 from .jit import kernel, template
 from .reconstruction import offsets, reconstruct
 from .system import PureFeedbackSystem, sat
@@ -661,7 +661,10 @@ class ADIController:
         self.du = np.zeros(m)
         self.domega = np.zeros(m)
         self.J, self.CW = coupling_scratch(m, system.chain_lengths[0])
-        self._xm = np.zeros(n)
+        #: How :meth:`evaluate` and :meth:`advance` run the loop's functions: ``"auto"``
+        #: (compiled where numba is), ``"python"`` (uncompiled) or ``"compiled"``.
+        self.kernel_mode = "auto"
+        self._python_step: Any = None
         self._no_z = np.zeros(0)
         self._no_memory: Any = None
 
@@ -722,70 +725,31 @@ ObserverMemory`; a stand-in without observers)."""
         applied_input(self.params, self.u_state, v)
         return float(v[0]) if self.m == 1 else v
 
-    def _f(self, xm: np.ndarray, s: np.ndarray) -> np.ndarray:
-        f = self.system.f
-        return np.array([f(k, xm, float(s[k])) for k in range(self.system.n)])
-
     def evaluate(self, t: float, xm: Sequence[float], yr: Any, dyr: Any) -> None:
-        """Compute e, Q and every fast derivative from measurement ``xm`` at time ``t`` [s]
-        (:func:`controller_slots`, then :func:`controller_evaluate`).
+        """The controller at the sample ``xm`` (measured states) at time ``t`` [s]: the
+        implicit observers' step on it, e, Q and every fast derivative (:attr:`e`,
+        :meth:`dalpha`, :attr:`du`, :attr:`domega`).
 
         ``yr`` and ``dyr`` are the reference and its time derivative (Assumption 1), one per
-        output. The ``jacobian`` coupling runs in the closed loop only (its Jacobian comes
-        from the system's kernel there).
+        output. This runs the closed loop's own functions (:class:`fadi_mj.stepper.\
+ControllerStepper`): one sample is ``evaluate`` then :meth:`advance`, as in the loop.
         """
-        if self.params.coupled:
-            raise NotImplementedError("the 'jacobian' coupling is evaluated in the closed "
-                                      "loop (fadi_mj.run), not step by step from Python")
-        P = self.params
-        n = self.system.n
-        xm = np.asarray(xm, dtype=np.float64)
-        self._xm = xm.copy()
-        S, xh, s = np.zeros(n), np.zeros(n), np.zeros(n)
-        controller_slots(P, self.z_state, self.alpha_state, self.u_state, xm, S, xh, s)
-        fc = self._f(xm, s)
-        tops = self.system.tops()
-        fsat = np.zeros(self.m)
-        for c, k in enumerate(tops):
-            fsat[c] = self.system.f(k, xm, sat(float(self.u_state[c]), self.system.limits[c]))
-        yra = np.atleast_1d(np.asarray(yr, dtype=np.float64)).copy()
-        dyra = np.atleast_1d(np.asarray(dyr, dtype=np.float64)).copy()
-        controller_evaluate(P, self.alpha_state, self.u_state, self.omega_state, xh, S, fc,
-                            fsat, yra, dyra, self.e, self.dalpha_state, self.du, self.domega)
-        self._last = (S, xh, fc, yra, dyra)
+        self._stepper().evaluate(xm, yr, dyr)
 
     def advance(self, dt: float) -> None:
-        """Advance observers, alpha, u and omega by one step of ``dt`` [s] (:func:`ftdo_update`,
-        :func:`controller_advance`), with the derivatives of the last :meth:`evaluate` and the
-        input applied over the step: :meth:`applied_input` before this call (``applied =
-        "sampled"``) or after it (``"updated"``; the observers then take that input)."""
-        v = np.atleast_1d(np.asarray(self.applied_input(), dtype=np.float64))
-        self._advance_fast(float(dt))
-        if self.observers is not None:
-            if self.applied == "updated":
-                v = np.atleast_1d(np.asarray(self.applied_input(), dtype=np.float64))
-            so = np.zeros(self.system.n)
-            observer_slots(self.params, self._xm, v, so)
-            obs = self.observers
-            scratch = np.zeros((2, self.system.n + 1))
-            ftdo_update(obs.state, obs.zoff, obs.lam_flat, self._xm, self._f(self._xm, so),
-                        float(dt), obs.code, scratch[0], scratch[1])
+        """Advance alpha, u, omega and the explicit observers by one step of ``dt`` [s] from
+        the last :meth:`evaluate`, with the input applied over the step: :meth:`applied_input`
+        before this call (``applied = "sampled"``) or after it (``"updated"``; the observers
+        then take that input). Implicit observers step at the next :meth:`evaluate`, on the
+        new sample, over this ``dt``."""
+        self._stepper().advance(dt)
 
-    def _advance_fast(self, dt: float) -> None:
-        """alpha, u and omega by one step (the observers' state is not read)."""
-        P = self.params
-        if self.discretization == "implicit":
-            from ..kernel import controller_function  # the same step as the loop's
+    def _stepper(self) -> Any:
+        if self._python_step is None:
+            from ..stepper import ControllerStepper  # the loop's own steps, from Python
 
-            S, xh, fc, yra, dyra = self._last
-            kern = self.system.kernel
-            pc = np.array(kern.params if kern is not None else (0.0,), dtype=np.float64)
-            controller_function(self.system)(P, float(dt), self._xm, S, xh, fc, yra, dyra,
-                                             self.alpha_state, self.u_state, self.omega_state,
-                                             np.zeros(self.system.n), pc)
-            return
-        controller_advance(P, float(dt), self.alpha_state, self.dalpha_state, self.u_state,
-                           self.du, self.omega_state, self.domega)
+            self._python_step = ControllerStepper(self, self.kernel_mode)
+        return self._python_step
 
     def dalpha(self) -> list[float]:
         """dalpha_i/dt from the last :meth:`evaluate` (Remark 3)."""

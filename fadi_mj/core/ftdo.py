@@ -430,7 +430,13 @@ class FTDOBank:
         """Advance every observer by one step of length ``dt`` [s] (:func:`ftdo_update`).
 
         ``x`` are the measured states, ``f`` the model f_i at the measured states and applied input.
+        The explicit step (``euler``, ``taylor``); an ``implicit`` bank steps on the new
+        sample instead (:meth:`update_implicit`), and is refused here.
         """
+        if self.discretization == "implicit":
+            raise ValueError("an implicit FTDO bank steps on the new sample, over the step just "
+                             "ended: call update_implicit(x_new, f_new, f_prev, dt), not update "
+                             "(its explicit step)")
         ftdo_update(self.state, self.zoff, self.lam_flat, np.asarray(x, dtype=np.float64),
                     np.asarray(f, dtype=np.float64), float(dt), self.code, self._scratch[0],
                     self._scratch[1])
