@@ -220,7 +220,9 @@ class Loop:
         from . import kernel as K
         from .core.jit import NUMBA_MISSING, available
         from .expr_runtime import random_state
+        from .plants.base import check_step
 
+        check_step(plant, meta["dt"])
         self.meta = meta
         self.plant, self.controller = plant, controller
         fns = K.Functions(plant.disturbances, reference.functions(), plant.noise)

@@ -140,3 +140,20 @@ def test_integrator_and_timestep_order_the_energy_error():
     assert rk4 < 1e-3 * euler
     assert euler < euler_coarse
     assert math.isfinite(euler_coarse)
+
+
+def test_a_mujoco_plant_refuses_a_step_it_was_not_built_for():
+    # The MuJoCo plants step by their model's opt.timestep (and current constants of that dt):
+    # a loop or an open-loop step of another dt is an error, not a silently wrong time axis.
+    from fadi_mj.simulation import MemorySink, run_loop
+
+    sc = load("arm_as_printed", {"plant.kind": "mujoco", "horizon": 0.001})
+    plant = sc.make_plant()
+    assert plant.dt == sc.dt == 1e-4
+    with pytest.raises(ValueError, match=r"built for a step of 0\.0001 s, not the loop's "
+                                         r"5e-05 s"):
+        plant.step(0.0, 5e-5, 0.0)
+    with pytest.raises(ValueError, match=r"built for a step of 0\.0001 s, not the loop's "
+                                         r"5e-05 s"):
+        run_loop(plant, sc.make_controller(), sc.ref, 0.001, 5e-5, [MemorySink()])
+    assert sc.make_plant("analytic").dt is None  # RK4 takes each step's dt as given

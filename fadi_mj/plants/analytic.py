@@ -125,6 +125,8 @@ arm_analytic_extras`).
     """
 
     name = "analytic"
+    #: Takes each step's dt as given (:class:`fadi_mj.plants.base.Plant`).
+    dt = None
 
     def __init__(
         self,

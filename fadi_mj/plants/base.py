@@ -23,6 +23,11 @@ class Plant(Protocol):
         Measurement noise n_i(t, x) per channel.
     noise_seed : int
         Seed of the noise's random draws.
+    dt : float or None
+        The step [s] the plant was built for (a MuJoCo model's ``opt.timestep``, and the
+        constants of the exact current step): the loop refuses another
+        (:func:`check_step`). None where the plant takes each step's dt as given (the
+        analytic plant's RK4).
 
     Methods
     -------
@@ -42,12 +47,23 @@ class Plant(Protocol):
     disturbances: tuple[Any, ...]
     noise: tuple[Any, ...] | None
     noise_seed: int
+    dt: float | None
 
     def loop_code(self) -> Any: ...
 
     def loop_data(self) -> Any: ...
 
     def state(self) -> list[float]: ...
+
+
+def check_step(plant: Plant, dt: float) -> None:
+    """Raise ValueError where ``plant`` was built for another step than ``dt`` [s]: its
+    templates step by their own (MuJoCo's ``opt.timestep``), so a loop stepping time by
+    another dt would be wrong without a word."""
+    own = getattr(plant, "dt", None)
+    if own is not None and float(own) != float(dt):
+        raise ValueError(f"the {plant.name} plant was built for a step of {float(own):g} s, "
+                         f"not the loop's {float(dt):g} s: build it with the loop's plant.dt")
 
 
 class OpenLoop:
@@ -85,6 +101,7 @@ class OpenLoop:
         return [float(v) for v in dv]
 
     def step(self, t: float, dt: float, v: float | Sequence[float]) -> None:
+        check_step(self.plant, dt)
         x = self.state()
         dv = np.array(self.disturbance(t))
         vv = np.atleast_1d(np.asarray(v, dtype=np.float64))

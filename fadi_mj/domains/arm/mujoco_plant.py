@@ -298,6 +298,8 @@ class MujocoArmPlant:
         self.disturbances = tuple(disturbances)
         self.noise = tuple(noise) if noise is not None else None
         self.noise_seed = noise_seed
+        #: The step [s] the model and the current's constants are built for.
+        self.dt = float(dt)
         self.model = compile_model(p, mount, "python", integrator, dt, model_path, physics,
                                    apply)
         self.data = mujoco.MjData(self.model)

@@ -188,6 +188,11 @@ class MujocoTwoLinkPlant:
         self._standalone: Any = None
         self.reset(x0)
 
+    @property
+    def dt(self) -> float:
+        """The step [s] the model and the currents' constants are built for."""
+        return self._dt
+
     def _set_step(self, dt: float) -> None:
         """MuJoCo's timestep and the current's step constants for ``dt`` [s]."""
         p = self.p
@@ -262,7 +267,8 @@ class MujocoTwoLinkPlant:
 
     def loop_data(self) -> MujocoTwoLinkData:
         """MjData's arrays and the currents the templates read and advance. The templates step
-        by the model's timestep: the loop's ``dt`` must equal the plant's ``dt``."""
+        by the model's timestep: a loop of another ``dt`` is refused
+        (:func:`fadi_mj.plants.base.check_step`)."""
         return self._data
 
     def open_loop(self) -> Any:
