@@ -36,24 +36,6 @@ FUNCTIONS: dict[str, tuple[Callable[..., float], int]] = {
 CONSTANTS = {"pi": math.pi, "e": math.e}
 
 
-def _total(fn: Callable[[float], float]) -> Callable[[float], float]:
-    """``fn`` returning NaN outside its domain and +-inf on overflow (IEEE semantics, as numpy
-    and the compiled kernel) instead of raising, so that a run stops with a divergence message
-    naming the quantity rather than with a traceback."""
-
-    def safe(a: float) -> float:
-        try:
-            return fn(a)
-        except ValueError:
-            return math.nan
-        except OverflowError:  # exp, sinh, cosh of a large argument: IEEE gives +-inf
-            return math.copysign(math.inf, a) if fn is math.sinh else math.inf
-
-    return safe
-
-
-#: Runtime versions of FUNCTIONS: total (NaN outside the domain).
-_RUNTIME = {name: _total(fn) for name, (fn, _) in FUNCTIONS.items()}
 MAX_LENGTH = 2000  # characters; longer text is refused before parsing
 #: Largest time derivative (tree nodes) made for a reference: differentiating can square the
 #: size (the product and chain rules), and numba's compile time and memory grow faster than
@@ -292,66 +274,31 @@ def _convert(node: ast.AST, n: int, key: str, src: str, rnd: bool = False,
 # ---------------------------------------------------------------- evaluation ------------------
 def _compile(node: Node, rng: random.Random | None = None
              ) -> Callable[[float, Sequence[float]], float]:
-    if isinstance(node, Rand):
-        draw = rng.gauss if node.kind == "randn" else rng.random
-        if node.kind == "randn":
-            return lambda t, x: draw(0.0, 1.0)
-        return lambda t, x: draw()
-    if isinstance(node, Num):
-        c = node.value
-        return lambda t, x: c
-    if isinstance(node, Var):
-        if node.name == "t":
-            return lambda t, x: t
-        idx = int(node.name[1:]) - 1
-        return lambda t, x: x[idx]
-    if isinstance(node, Neg):
-        fa = _compile(node.a, rng)
-        return lambda t, x: -fa(t, x)
-    if isinstance(node, Fn):
-        g = _RUNTIME[node.name]
-        if isinstance(node.a, Bin) and node.a.op == "*" and isinstance(node.a.a, Num) \
-                and node.a.b == Var("t"):
-            w = node.a.a.value  # g(w*t), the commonest form in scenario files
-            return lambda t, x: g(w * t)
-        fa = _compile(node.a, rng)
-        return lambda t, x: g(fa(t, x))
-    op = node.op
-    fa, fb = _compile(node.a, rng), _compile(node.b, rng)
-    if isinstance(node.a, Num):
-        c = node.a.value
-        if op == "+":
-            return lambda t, x: c + fb(t, x)
-        if op == "*":
-            return lambda t, x: c * fb(t, x)
-    if isinstance(node.b, Num):
-        c = node.b.value
-        if op == "**":
-            return lambda t, x: _pow(fa(t, x), c)
-    if op == "+":
-        return lambda t, x: fa(t, x) + fb(t, x)
-    if op == "-":
-        return lambda t, x: fa(t, x) - fb(t, x)
-    if op == "*":
-        return lambda t, x: fa(t, x) * fb(t, x)
-    if op == "/":
-        return lambda t, x: _div(fa(t, x), fb(t, x))
-    return lambda t, x: _pow(fa(t, x), fb(t, x))
+    """``fn(t, x)``: the tree's generated code (:class:`CodeGen`, what the compiled loop
+    runs) run uncompiled, with :mod:`fadi_mj.expr_runtime`'s functions (their uncompiled
+    references): the one evaluator of the language, so Python and the loop give the same
+    bits. ``rng`` draws ``randn()`` and ``rand()`` (the runtime's draws reproduce
+    :class:`random.Random`'s)."""
+    from . import expr_runtime
+    from .core.jit import pure
 
+    gen = CodeGen("c")
+    source = gen.function("_expression", "t, x, out, c, rs", [node])
+    scope: dict[str, object] = {name: pure(getattr(expr_runtime, name))
+                                for name in runtime_calls(source)}
+    if rng is not None:
+        scope["randn"] = lambda rs: rng.gauss(0.0, 1.0)
+        scope["rand"] = lambda rs: rng.random()
+    exec(compile(source, "<fadi-mj expression>", "exec"), scope)
+    fn = scope["_expression"]
+    c = [float(v) for v in gen.constants]
 
-def _div(a: float, b: float) -> float:
-    try:
-        return a / b
-    except ZeroDivisionError:
-        return math.copysign(math.inf, a) if a else math.nan
+    def value(t: float, x: Sequence[float]) -> float:
+        out = [0.0]
+        fn(t, x, out, c, None)
+        return out[0]
 
-
-def _pow(a: float, b: float) -> float:
-    try:
-        r = a**b
-    except (OverflowError, ZeroDivisionError):
-        return math.inf
-    return r if isinstance(r, float) or isinstance(r, int) else math.nan
+    return value
 
 
 def _uses_random(node: Node) -> bool:
@@ -581,7 +528,8 @@ class CodeGen:
         return name, key
 
     def function(self, name: str, args: str, trees: list[Node], out: str = "out") -> str:
-        """Source of ``def name(args)`` writing ``out[i]`` = value of ``trees[i]``."""
+        """Source of ``def name(args)`` writing ``out[i]`` = value of ``trees[i]`` (the
+        expressions evaluated from Python, :meth:`Expression.compile`)."""
         self.lines = []
         for i, tree in enumerate(trees):
             self.lines.append(f"{out}[{i}] = {self.emit(tree)}")

@@ -192,3 +192,18 @@ def test_a_power_is_the_c_librarys_pow_on_both_paths():
     assert math.isnan(_pow_py(-8.0, 1.0 / 3.0))
     assert _pow_py(0.0, -1.0) == math.inf and _pow_py(-0.0, -1.0) == -math.inf
     assert _pow_py(1e300, 2.0) == math.inf and _pow_py(-1e300, 3.0) == -math.inf
+
+
+def test_python_evaluates_the_generated_code_so_signed_zeros_agree_with_the_loop():
+    # One evaluator: Expression.compile runs the code the loop compiles (CodeGen over
+    # expr_runtime), uncompiled. Before, Python's closures gave 1/x1 = +inf at x1 = -0.0
+    # and the loop -inf (f_div keeps the sign of the zero, as IEEE 754 does).
+    import math
+
+    from fadi_mj.core.jit import pure
+    from fadi_mj.expr_runtime import f_div
+
+    f = parse("1/x1", 1).compile()
+    assert f(0.0, [-0.0]) == -math.inf == pure(f_div)(1.0, -0.0)
+    assert f(0.0, [0.0]) == math.inf
+    assert math.isnan(parse("x1/x1", 1).compile()(0.0, [0.0]))
