@@ -349,6 +349,13 @@ def _finite_or_none(v: float) -> float | None:
     return v if math.isfinite(v) else None
 
 
+def _max_seen(prev: float, a: np.ndarray) -> float:
+    """The larger of ``prev`` and the largest value of ``a`` that is not NaN: a NaN, as in the
+    last row of a diverged run, does not hide the rows before it (``max(0.0, nan)`` is 0.0)."""
+    keep = ~np.isnan(a)
+    return max(prev, float(np.max(a[keep]))) if np.any(keep) else prev
+
+
 class MetricsAccumulator:
     """The summary metrics of a run, accumulated chunk by chunk (memory flat in the horizon).
 
@@ -419,7 +426,7 @@ class MetricsAccumulator:
         self.n_err += int(np.count_nonzero(w)) * len(self.outputs)
         if len(self.outputs) > 1:
             self.sq_out += np.sum(np.square(e2[w]), axis=0)
-            self.max_out = np.maximum(self.max_out, np.max(np.abs(e2), axis=0))
+            self.max_out = np.fmax(self.max_out, np.fmax.reduce(np.abs(e2), axis=0))  # NaN-blind
         for ts in ERROR_SAMPLE_TIMES:
             key = f"{ts:g}"
             if self.abs_at[key] is None and t[-1] >= ts - 1e-12:
@@ -427,10 +434,10 @@ class MetricsAccumulator:
                 self.abs_at[key] = _finite_or_none(float(aerr[j]))
         self.last_err = float(aerr[-1])
         self.t_end = float(t[-1])
-        self.max_err = max(self.max_err, float(np.max(aerr)))
+        self.max_err = _max_seen(self.max_err, aerr)
         u = res.u
-        self.max_u = max(self.max_u, float(np.max(np.abs(u))))
-        self.max_ua = max(self.max_ua, float(np.max(np.abs(res.u_applied))))
+        self.max_u = _max_seen(self.max_u, np.abs(u))
+        self.max_ua = _max_seen(self.max_ua, np.abs(res.u_applied))
         at = np.abs(u) >= self.M
         self.n_sat += int(np.count_nonzero(np.any(at, axis=1)))
         self.sat_in += np.count_nonzero(at, axis=0)
@@ -442,7 +449,7 @@ class MetricsAccumulator:
             self.obs_sq += np.sum(np.square(diff), axis=0)
             self.obs_n += int(np.count_nonzero(ow))
         self.finite = self.finite and bool(np.all(np.isfinite(res.x)))
-        self.max_x = max(self.max_x, float(np.max(np.abs(res.x))))
+        self.max_x = _max_seen(self.max_x, np.abs(res.x))
 
     def summary(self, meta: dict[str, Any]) -> dict[str, Any]:
         """The ``summary.json`` fields."""

@@ -626,3 +626,37 @@ def test_a_sweep_file_with_wrong_tables_is_one_line(tmp_path, capsys, text, word
     assert cli.main(["sweep", str(f), "--out", str(tmp_path / "o")]) == 2
     assert words in _one_line(capsys)
     assert not (tmp_path / "o").exists()
+
+
+def test_a_run_ending_in_nan_keeps_the_largest_error_before_it(tmp_path):
+    # N7: one NaN in a chunk made max(0.0, nan) drop the whole chunk: max_abs_error was 0.0
+    # where the rows before the NaN reach |e| = 10.99. It is now the largest |e| recorded.
+    out = tmp_path / "o"
+    code = cli.main(["run", "numerical", "--set", "horizon=0.02", "--set",
+                     'reference.y="sin(exp(100000*t))"', "--set", 'reference.dy="0"',
+                     "--set", "output.kernel=python", "--no-progress", "--no-record",
+                     "--out", str(out)])
+    assert code == 3
+    a = _arrays(out)
+    err = np.abs(a["x"][:, 0] - a["y_ref"][:, 0])
+    assert np.isnan(err).any()
+    s = _summary(out)
+    assert s["max_abs_error"] == float(np.nanmax(err)) > 10.0
+    assert s["max_abs_u"] == float(np.nanmax(np.abs(a["u"]))) > 0.0
+
+
+@pytest.mark.parametrize("sets,words", [
+    # N8: random.Random(seed) takes |seed|, so -7 drew what 7 draws
+    ({"noise.seed": -7}, "noise.seed: must be >= 0 (a negative seed draws what its absolute "
+                         "value draws), got -7"),
+    # N9: the results' columns are named by the labels; to_pandas kept one of three
+    ({"system.state_labels": ["x", "x", "x"]},
+     "system.state_labels: each must be distinct, 'x' is given 3 times"),
+])
+def test_values_that_would_silently_repeat_results_are_refused(sets, words):
+    from fadi_mj.scenario import ScenarioError, load
+
+    name = "arm_expressions" if "system.state_labels" in sets else "numerical_noise"
+    with pytest.raises(ScenarioError) as exc:
+        load(name, sets)
+    assert str(exc.value) == words

@@ -120,6 +120,10 @@ class PureFeedbackSystem:
         for what, seq in (("state_labels", self.state_labels), ("state_units", self.state_units)):
             if len(seq) != self.n:
                 raise ValueError(f"{what}: must have {self.n} entries, got {len(seq)}")
+        twice = sorted({v for v in self.state_labels if self.state_labels.count(v) > 1})
+        if twice:  # the results' columns are named by them: each must be its own
+            raise ValueError(f"state_labels: each must be distinct, {twice[0]!r} is given "
+                             f"{self.state_labels.count(twice[0])} times")
 
     # ------------------------------------------------------------- the chains
     @property

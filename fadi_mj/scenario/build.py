@@ -97,6 +97,9 @@ def check(raw: Mapping[str, Any]) -> tuple[ScenarioSpec, Domain]:
     if out.divergence_bound <= 0:
         raise ScenarioError(f"output.divergence_bound: must be > 0, got "
                             f"{out.divergence_bound:g}")
+    if sections["noise"].seed < 0:  # random.Random(seed) takes |seed|: -k would repeat k
+        raise ScenarioError(f"noise.seed: must be >= 0 (a negative seed draws what its "
+                            f"absolute value draws), got {sections['noise'].seed}")
     if not out.tracking_tolerance > 0:
         raise ScenarioError(f"output.tracking_tolerance: must be > 0 (unit of x1), got "
                             f"{out.tracking_tolerance:g}")

@@ -96,7 +96,8 @@ class NoiseSection:
         "empty: none.")
     seed: int = key("int", 0, "-",
                     "Seed of the random draws in noise.n (Python's Mersenne Twister, on both "
-                    "paths): the same seed gives bit-identical runs.")
+                    "paths), >= 0: the same seed gives bit-identical runs, and distinct seeds "
+                    "distinct draws.")
 
 
 @dataclass(frozen=True, kw_only=True)
