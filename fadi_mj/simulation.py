@@ -316,6 +316,13 @@ class Loop:
         return "reference", value
 
 
+def plant_instability(plant: Plant) -> str | None:
+    """The plant's own words where its engine found its state unstable (MuJoCo's warnings,
+    ``instability()``), else None."""
+    check = getattr(plant, "instability", None)
+    return check() if check is not None else None
+
+
 def plant_stage_fault(plant: Plant) -> tuple[int, float] | None:
     """(channel, value) of a disturbance that became non-finite inside the plant's last step,
     where the plant records that (the analytic plant's RK4 stages)."""
@@ -389,6 +396,13 @@ def run_loop(
                 stage = plant_stage_fault(plant)
                 status, message = "diverged", divergence_message(what, value, t, controller,
                                                                  dt, stage)
+                break
+            unstable = plant_instability(plant)
+            if unstable is not None:  # MuJoCo reset its state: the rows are not physics
+                t0, t1 = k * dt, (k + rows - 1) * dt
+                status = "diverged"
+                message = (f"the plant became unstable between t = {t0:.6g} and {t1:.6g} s: "
+                           f"{unstable}")
                 break
             if st == ST_END or k1 > N:
                 break

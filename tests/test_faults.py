@@ -660,3 +660,18 @@ def test_values_that_would_silently_repeat_results_are_refused(sets, words):
     with pytest.raises(ScenarioError) as exc:
         load(name, sets)
     assert str(exc.value) == words
+
+
+def test_a_mujoco_plant_that_resets_itself_ends_the_run_as_diverged(tmp_path, capfd):
+    # N6: with J = 1e308 MuJoCo finds QACC huge, resets its data every step and warns; the
+    # run said "ok" and exit 0 with the joint velocity 0 in every row. MuJoCo's counters are
+    # read after each chunk: the run is diverged, in MuJoCo's words.
+    out = tmp_path / "o"
+    code = cli.main(["run", "arm_as_printed", "--set", "horizon=0.05", "--set",
+                     "plant.constants.J=1e308", "--set", "output.kernel=python",
+                     "--no-progress", "--no-record", "--out", str(out)])
+    assert code == 3
+    assert _summary(out)["status"] == "diverged"
+    err = capfd.readouterr().err
+    assert ("the plant became unstable between t = 0 and 0.05 s: MuJoCo warned 1 time(s): "
+            "Nan, Inf or huge value in QACC at DOF 0. The simulation is unstable.") in err

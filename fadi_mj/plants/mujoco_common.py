@@ -77,6 +77,23 @@ def warnings(data: mujoco.MjData) -> dict[str, int]:
     return out
 
 
+#: MuJoCo's warnings after which its state is not the physics' any more: it resets the data
+#: (bad qpos, qvel, qacc, ctrl) or cannot factor the mass matrix.
+UNSTABLE = ("mjWARN_INERTIA", "mjWARN_BADQPOS", "mjWARN_BADQVEL", "mjWARN_BADQACC",
+            "mjWARN_BADCTRL")
+
+
+def instability(data: mujoco.MjData) -> str | None:
+    """MuJoCo's own words for the first of :data:`UNSTABLE` it has counted (and how often),
+    or None: a run whose plant said this has diverged, whatever its states look like."""
+    for name in UNSTABLE:
+        w = data.warning[int(getattr(mujoco.mjtWarning, name))]
+        if w.number:
+            text = mujoco.mju_warningText(getattr(mujoco.mjtWarning, name), int(w.lastinfo))
+            return f"MuJoCo warned {int(w.number)} time(s): {text}"
+    return None
+
+
 def bare_step_time(model: mujoco.MjModel, steps: int) -> float:
     """Wall time [s] of ``steps`` calls of ``mj_step`` on ``model`` from Python (the
     benchmark's reference), started from its ``home`` keyframe where it has one."""

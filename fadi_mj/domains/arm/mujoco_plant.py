@@ -24,6 +24,7 @@ from ...plants.mujoco_common import (
     find,
     load_spec,
 )
+from ...plants.mujoco_common import instability as mj_instability
 from ...plants.mujoco_common import warnings as mj_warnings
 from .model import ARM_EXTRA_LABELS, ArmParameters, hinge_quat_wxyz
 from .mujoco_loop import (
@@ -383,6 +384,11 @@ class MujocoArmPlant:
     def warnings(self) -> dict[str, int]:
         """MuJoCo's warning counters that are non-zero."""
         return mj_warnings(self.data)
+
+    def instability(self) -> str | None:
+        """MuJoCo's words where it found its state unstable (and reset it), else None
+        (:func:`fadi_mj.plants.mujoco_common.instability`): the loop ends the run there."""
+        return mj_instability(self.data)
 
 
 def joint_quantities(p: ArmParameters, thetas: Sequence[float]) -> dict[str, np.ndarray]:

@@ -19,6 +19,7 @@ import numpy as np
 
 from ... import data, expr
 from ...plants.mujoco_common import INTEGRATORS, compile_spec, entry_points, find, load_spec
+from ...plants.mujoco_common import instability as mj_instability
 from ...plants.mujoco_common import warnings as mj_warnings
 from .model import TWO_LINK_EXTRA_LABELS, TwoLinkParameters
 from .mujoco_loop import (
@@ -256,6 +257,11 @@ class MujocoTwoLinkPlant:
     def warnings(self) -> dict[str, int]:
         """MuJoCo's warning counters that are non-zero."""
         return mj_warnings(self.data)
+
+    def instability(self) -> str | None:
+        """MuJoCo's words where it found its state unstable (and reset it), else None
+        (:func:`fadi_mj.plants.mujoco_common.instability`): the loop ends the run there."""
+        return mj_instability(self.data)
 
     # ---------------------------------------------------------------- the loop interface
     def loop_code(self) -> Any:
