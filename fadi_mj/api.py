@@ -6,7 +6,7 @@
     r.to_pandas()                            # pandas, if installed
     cmp = fadi_mj.compare("arm_as_printed")  # MuJoCo vs analytic, FADI vs ABB
     sw = fadi_mj.sweep("antiwindup")         # many runs in parallel processes
-    r2 = fadi_mj.load_result("runs/numerical")
+    r2 = fadi_mj.load_result("runs/numerical/latest")
 
 Every failure is an exception: a :class:`~fadi_mj.scenario.ScenarioError` (one line naming
 the key) for bad input, :class:`Diverged` / :class:`RunFailed` carrying the partial result, and

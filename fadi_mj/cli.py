@@ -92,9 +92,12 @@ def _parser() -> argparse.ArgumentParser:
                    help="override controller.reading (what fills fh_i's last slot in Q_i)")
     r.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
                    help="override a scenario value, e.g. --set controller.eps=0.02 (repeatable)")
-    r.add_argument("--out", type=Path, help="output folder (default: runs/<scenario>)")
+    r.add_argument("--out", type=Path, help="output folder (default: a new "
+                                            "runs/<scenario>/<YYYYmmdd-HHMMSS>, and "
+                                            "runs/<scenario>/latest points at it)")
     r.add_argument("--overwrite", action="store_true",
-                   help="replace the result files of an existing output folder")
+                   help="replace the result files of an existing --out folder (and an "
+                        "existing --save file)")
     r.add_argument("--no-progress", action="store_true", help="no progress bar")
     r.add_argument("--no-record", action="store_true",
                    help="do not write DIR/recording.rrd (written by default)")
@@ -128,7 +131,9 @@ def _parser() -> argparse.ArgumentParser:
     c.add_argument("--controllers", default="fadi,abb", help="comma list (default: %(default)s)")
     c.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
                    help="override a scenario value (repeatable)")
-    c.add_argument("--out", type=Path, help="output folder (default: runs/<scenario>-compare)")
+    c.add_argument("--out", type=Path, help="output folder (default: a new "
+                                            "runs/<scenario>-compare/<YYYYmmdd-HHMMSS>; "
+                                            "latest beside it)")
     c.add_argument("--overwrite", action="store_true", help="replace an existing output folder")
     c.add_argument("--no-record", action="store_true", help="do not write the recording")
     _viewer(c)
@@ -229,7 +234,9 @@ def _parser() -> argparse.ArgumentParser:
                                      "rms_error, max_abs_error, abs_error_end, max_abs_u, "
                                      "max_abs_u_applied, saturated_fraction, t_end, "
                                      "wall_time_s (default: the sweep file's, or rms_error)")
-    sw.add_argument("--out", type=Path, help="output folder (default: runs/<name>-sweep)")
+    sw.add_argument("--out", type=Path, help="output folder (default: a new "
+                                             "runs/<name>-sweep/<YYYYmmdd-HHMMSS>; latest "
+                                             "beside it)")
     sw.add_argument("--overwrite", action="store_true", help="replace an existing output folder")
     sw.add_argument("--no-progress", action="store_true", help="no progress bar")
     sw.add_argument("--no-record", action="store_true", help="do not write DIR/sweep.rrd")
@@ -335,6 +342,25 @@ def _folder_name(name: str) -> str:
     return folder_name(name)
 
 
+def _run_folder(out: Path | None, base: str, overwrite: bool) -> Path:
+    """``--out`` (checked and locked, :func:`_output_folder`), or without it a new folder
+    ``runs/<base>/<YYYYmmdd-HHMMSS>`` with ``runs/<base>/latest`` pointing at it: a run
+    without ``--out`` never fails on, nor replaces, an earlier run's files."""
+    if out is not None:
+        return _output_folder(out, overwrite)
+    from .runner import fresh_folder, point_latest
+
+    parent = Path("runs") / base
+    try:
+        fresh = fresh_folder(parent)
+    except OSError as exc:
+        raise InputError(f"{parent}: cannot create a run folder there: "
+                         f"{exc.strerror or exc}") from None
+    fresh = _output_folder(fresh, False)
+    point_latest(fresh)
+    return fresh
+
+
 def _viewer(p: argparse.ArgumentParser, save: bool = False) -> None:
     """The live-viewer flags, after Rerun's ``script_add_args`` where they map."""
     from .live import DEFAULT_URL
@@ -355,7 +381,8 @@ def _viewer(p: argparse.ArgumentParser, save: bool = False) -> None:
                                                 "--url)")
     if save:
         g.add_argument("--save", metavar="PATH", type=Path,
-                       help="write the recording to PATH instead of DIR/recording.rrd")
+                       help="write the recording to PATH instead of DIR/recording.rrd (an "
+                            "existing PATH only with --overwrite)")
 
 
 def _live(args: argparse.Namespace) -> tuple[bool, str | None]:
@@ -379,6 +406,26 @@ def _warn(text: str) -> None:
     print(f"fadi-mj: warning: {text}", file=sys.stderr, flush=True)
 
 
+def _check_save(save: Path, args: argparse.Namespace, source: str) -> None:
+    """Refuse a ``--save`` that would destroy what it should not: an existing file without
+    ``--overwrite``, a folder, the scenario file being run, or another of the run's own
+    result files."""
+    from .runner import RESULT_FILES
+
+    if args.no_record:
+        raise InputError("--save: cannot be combined with --no-record")
+    if save.is_dir():
+        raise InputError(f"--save {save}: is a folder, not a file")
+    target = save.resolve()
+    if source and Path(source).is_file() and Path(source).resolve() == target:
+        raise InputError(f"--save {save}: is the scenario file being run")
+    if (args.out is not None and target.parent == Path(args.out).resolve()
+            and save.name in RESULT_FILES and save.name != "recording.rrd"):
+        raise InputError(f"--save {save}: is the run's own {save.name}")
+    if save.exists() and not args.overwrite:
+        raise InputError(f"--save {save}: exists (use --overwrite to replace it)")
+
+
 def cmd_run(args: argparse.Namespace) -> int:
     sets = list(args.sets)
     if args.controller:
@@ -389,9 +436,9 @@ def cmd_run(args: argparse.Namespace) -> int:
         sets.append(f"controller.reading={args.inversion}")
     spawn, url = _live(args)
     sc = _load(args.scenario, sets, args.trust_code)
-    out = _output_folder(args.out or Path("runs") / _folder_name(sc.name), args.overwrite)
-    if args.save is not None and args.no_record:
-        raise InputError("--save: cannot be combined with --no-record")
+    if args.save is not None:
+        _check_save(args.save, args, sc.source)
+    out = _run_folder(args.out, _folder_name(sc.name), args.overwrite)
     from .runner import run_to_files
 
     print(f"fadi-mj run: {sc.name} | plant {sc.plant.kind} | controller "
@@ -615,8 +662,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
     for flag, vals in (("--plants", plants), ("--controllers", ctrls)):
         if vals is not None and not vals:
             raise InputError(f"{flag}: empty")
-    out = _output_folder(args.out or Path("runs") / f"{_folder_name(base.name)}-compare",
-                         args.overwrite)
+    out = _run_folder(args.out, f"{_folder_name(base.name)}-compare", args.overwrite)
     try:
         cmp = compare(base, plants, ctrls, said=print)
     except ValueError as exc:
@@ -714,7 +760,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         raise InputError("--timing compares 1 worker with --jobs J: needs J >= 2 (this "
                          "machine gives " + str(default_jobs()) + " cores)")
     name = sweep.name or Path(sweep.scenario).stem
-    out = _output_folder(args.out or Path("runs") / f"{_folder_name(name)}-sweep", args.overwrite)
+    out = _run_folder(args.out, f"{_folder_name(name)}-sweep", args.overwrite)
     keep = out if args.keep_trajectories else None
     if (out / "points").is_dir() and all(p.name.isdigit() for p in (out / "points").iterdir()):
         # --overwrite: no point folders of an earlier sweep are left beside the new table

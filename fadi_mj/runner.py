@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import errno
+import itertools
 import os
 import re
 import shutil
+import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -134,6 +136,45 @@ def folder_name(name: str) -> str:
     """
     safe = re.sub(r"[^A-Za-z0-9._-]+", "_", str(name)).strip("._")
     return safe[:100] or "run"
+
+
+#: The link in ``runs/<name>/`` to the newest of its run folders (:func:`fresh_folder`).
+LATEST = "latest"
+
+
+def fresh_folder(base: Path) -> Path:
+    """A new folder for one run under ``base`` (``runs/<name>``): ``base/<YYYYmmdd-HHMMSS>``
+    of the local time, ``-2``, ``-3``, ... appended where that exists; created here, so two
+    runs started in one second get two folders. A run without ``--out`` never meets an
+    earlier one's files."""
+    base = Path(base)
+    base.mkdir(parents=True, exist_ok=True)
+    stamp = time.strftime("%Y%m%d-%H%M%S")
+    for i in itertools.count(1):
+        out = base / (stamp if i == 1 else f"{stamp}-{i}")
+        try:
+            out.mkdir()
+        except FileExistsError:
+            continue
+        return out
+    raise AssertionError("unreachable")
+
+
+def point_latest(out: Path) -> None:
+    """Make ``out.parent/latest`` a link to ``out`` (replaced atomically; nothing where the
+    file system has no links)."""
+    link = out.parent / LATEST
+    tmp = out.parent / f".{LATEST}.{os.getpid()}.tmp"
+    try:
+        if tmp.is_symlink():
+            tmp.unlink()
+        os.symlink(out.name, tmp, target_is_directory=True)
+        os.replace(tmp, link)
+    except OSError:
+        try:
+            tmp.unlink()
+        except OSError:
+            pass
 
 
 def output_folder(out: Path, overwrite: bool = False, flag: str = "") -> Path:

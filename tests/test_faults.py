@@ -406,6 +406,8 @@ def test_a_scenario_name_cannot_choose_a_folder_outside_runs(tmp_path, monkeypat
     assert code == 0
     assert sorted(os.listdir(work)) == ["runs", "s.toml"]
     assert os.listdir(work / "runs") == [folder]
+    stamp, latest = sorted(os.listdir(work / "runs" / folder))  # one run, and its link
+    assert latest == "latest" and os.readlink(work / "runs" / folder / latest) == stamp
     assert sorted(os.listdir(tmp_path)) == ["a"] and sorted(os.listdir(tmp_path / "a")) == ["b"]
 
 
@@ -675,3 +677,44 @@ def test_a_mujoco_plant_that_resets_itself_ends_the_run_as_diverged(tmp_path, ca
     err = capfd.readouterr().err
     assert ("the plant became unstable between t = 0 and 0.05 s: MuJoCo warned 1 time(s): "
             "Nan, Inf or huge value in QACC at DOF 0. The simulation is unstable.") in err
+
+
+def test_runs_without_out_each_get_their_own_folder(tmp_path, monkeypatch, capsys):
+    # The README's lines ran one after another: a second run of one scenario without --out
+    # gave "folder exists" (naming an --out that was never given). Each run now gets
+    # runs/<scenario>/<stamp>, and runs/<scenario>/latest points at the newest.
+    monkeypatch.chdir(tmp_path)
+    for _ in range(2):
+        assert cli.main(["run", "numerical", "--set", "horizon=0.001", "--set",
+                         "output.kernel=python", "--no-progress", "--no-record"]) == 0
+    runs = tmp_path / "runs" / "numerical"
+    folders = sorted(p.name for p in runs.iterdir() if p.name != "latest")
+    assert len(folders) == 2 and os.readlink(runs / "latest") == folders[-1]
+    assert all((runs / f / "summary.json").is_file() for f in folders)
+    assert f"results: runs/numerical/{folders[-1]}/trajectory.npz" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("case,words", [
+    ("own", "--save {out}/trajectory.npz: is the run's own trajectory.npz"),
+    ("scenario", "--save {scenario}: is the scenario file being run"),
+    ("exists", "--save {keep}: exists (use --overwrite to replace it)"),
+    ("folder", "--save {out}: is a folder, not a file"),
+])
+def test_save_never_replaces_what_it_should_not(tmp_path, capsys, case, words):
+    # N3: --save overwrote any file, the run's own trajectory.npz and the scenario file too
+    from fadi_mj.scenario import load_raw, to_toml
+
+    out, scenario, keep = tmp_path / "o", tmp_path / "s.toml", tmp_path / "keep.rrd"
+    out.mkdir()
+    scenario.write_text(to_toml(load_raw("numerical")))
+    keep.write_bytes(b"precious")
+    save = {"own": out / "trajectory.npz", "scenario": scenario, "exists": keep,
+            "folder": out}[case]
+    before = scenario.read_text()
+    code = cli.main(["run", str(scenario), *SHORT, "--no-progress", "--out", str(out),
+                     "--save", str(save)])
+    assert code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [f"fadi-mj: {words.format(out=out, scenario=scenario, keep=keep)}"]
+    assert scenario.read_text() == before and keep.read_bytes() == b"precious"
+    assert os.listdir(out) == []
