@@ -29,6 +29,7 @@ disturbance ``d(t, x)``) enter the module by reference; numba compiles them wher
 
 from __future__ import annotations
 
+import atexit
 import functools
 import hashlib
 import importlib.util
@@ -36,6 +37,7 @@ import inspect
 import itertools
 import os
 import re
+import shutil
 import sys
 import tempfile
 import textwrap
@@ -329,6 +331,17 @@ def cache_dir() -> Path:
 
 
 _CACHE_DIR: Path | None = None
+_USER_DIR: Path | None = None
+
+
+def _user_dir() -> Path:
+    """This process's folder for the modules that hold a user's Python functions (not
+    cacheable across processes): one temporary folder, removed when the process exits."""
+    global _USER_DIR
+    if _USER_DIR is None:
+        _USER_DIR = Path(tempfile.mkdtemp(prefix="fadi-mj-user-"))
+        atexit.register(shutil.rmtree, _USER_DIR, ignore_errors=True)
+    return _USER_DIR
 
 
 class LoopModule:
@@ -579,13 +592,12 @@ def _load(body: str, templates: Sequence[Callable[..., Any]], inject: dict[str, 
     token = key if cacheable else f"{key}-{next(_TOKENS)}"
     source = source.replace("\nKERNEL = ", f"\nTOKEN = {token!r}\nKERNEL = ", 1)
     _INJECTED[token] = inject
-    folder = cache_dir() if cacheable else Path(tempfile.mkdtemp(prefix="fadi-mj-user-"))
-    path = folder / f"loop_{key}.py"
+    name = f"fadi_mj_loop_{key}" + ("" if cacheable else f"_{token.rsplit('-', 1)[1]}")
+    path = (cache_dir() if cacheable else _user_dir()) / f"{name[len('fadi_mj_'):]}.py"
     if not (path.exists() and path.read_text() == source):
         tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
         tmp.write_text(source)
         os.replace(tmp, path)
-    name = f"fadi_mj_loop_{key}" + ("" if cacheable else f"_{token.rsplit('-', 1)[1]}")
     spec = importlib.util.spec_from_file_location(name, path)
     module = importlib.util.module_from_spec(spec)
     sys.modules[name] = module

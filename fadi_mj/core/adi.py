@@ -28,7 +28,6 @@ AW_NONE, AW_CLAMP, AW_BACKCALC = 0, 1, 2
 #: Discretizations of the fast states alpha, u, omega (:func:`controller_advance`,
 #: :func:`controller_implicit`).
 CONTROLLER_DISCRETIZATIONS = ("euler", "implicit")
-C_EULER, C_IMPLICIT = 0, 1
 #: Which value of u the plant holds over the step from t_k (:func:`fadi_mj.loops.closed_loop`):
 #: ``sampled``, the applied input (sat u for FADI, u itself for ABB, :func:`applied_input`) of
 #: u(t_k), the fast state at the sample (a step behind its own update), or ``updated``, that
@@ -136,7 +135,7 @@ class AntiWindup:
 #: input; flags and codes as in :class:`ADIController`.
 ControllerParams = namedtuple("ControllerParams", [
     "cstart", "clen", "zoff", "lam", "k", "sigma", "M", "eps", "eps1", "Tt",
-    "virtual", "has_obs", "omega_on", "saturate", "antiwindup", "disc", "cdisc", "coupled"])
+    "virtual", "has_obs", "omega_on", "saturate", "antiwindup", "disc", "coupled"])
 
 
 @kernel
@@ -650,7 +649,6 @@ class ADIController:
             has_obs=observers is not None, omega_on=bool(compensate_saturation),
             saturate=bool(saturate_output), antiwindup=ANTIWINDUPS.index(antiwindup.kind),
             disc=observers.code if observers is not None else 0,
-            cdisc=CONTROLLER_DISCRETIZATIONS.index(discretization),
             coupled=coupling == "jacobian")
         self.discretization = discretization
         #: Which u the plant holds over a step (:data:`APPLIED`).
