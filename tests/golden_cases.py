@@ -36,7 +36,12 @@ VARIANTS: dict[str, list[str]] = {
     "implicit": ["observer.discretization=implicit", "controller.discretization=implicit"],
     "updated": ["observer.discretization=implicit", "controller.discretization=implicit",
                 "controller.applied=updated"],
+    # the scenario's own discretizations, not PINNED: the loops every other test and a
+    # user's first run compile (implicit observers, the scenario's controller step)
+    "default": [],
 }
+#: Variants that keep the scenario's own discretizations (PINNED is not applied).
+UNPINNED = ("default",)
 #: Horizon [s] per system kind (others: the arm's).
 HORIZON = {"numerical": 0.02, "arm": 0.25}
 
@@ -56,7 +61,7 @@ def cases(scenarios: dict[str, tuple[str, int, tuple[str, ...]]]
         for plant in sorted(plants, reverse=True):
             for var, sets in VARIANTS.items():
                 sets = [f"horizon={HORIZON.get(kind, HORIZON['arm'])}", f"plant.kind={plant}",
-                        *PINNED, *sets]
+                        *([] if var in UNPINNED else PINNED), *sets]
                 if var == "random_noise":
                     sets.append(random_noise(n))
                 out.append((f"{name}-{plant}-{var}", name, sets))

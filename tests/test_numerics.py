@@ -26,15 +26,36 @@ from fadi_mj.scenario import builtin_names, load
 from tests.conftest import ROOT
 from tests.golden_cases import cases, digest
 
-GOLDENS = json.loads((ROOT / "tests" / "data" / "goldens.json").read_text())["cases"]
+
+def _goldens(stem):
+    """The cases of tests/data/<stem>.json, each knowing the .npz of its sample rows."""
+    cases = json.loads((ROOT / "tests" / "data" / f"{stem}.json").read_text())["cases"]
+    return {k: dict(v, samples_file=f"{stem}.npz") for k, v in cases.items()}
+
+
+#: Recorded before the numerics were rewritten (goldens.json), and for the cases added since
+#: (goldens_added.json, tests/data/record_added_goldens.py).
+GOLDENS = {**_goldens("goldens"), **_goldens("goldens_added")}
 
 
 #: Multi-input scenarios differ from two_link_track only in numbers (the same loops), and
-#: every variant of theirs compiles a loop of its own (about 20 s each on 2 cores, where the
-#: whole suite must stay under 10 minutes): one scenario, in the variant that is its own
-#: configuration (implicit observers and controller, the coupled steps), whose loops
-#: tests/test_two_link_closed_loop.py compiles anyway; compiled and Python path compared.
-MULTI_INPUT = ("two_link_track", ("implicit", "updated"))
+#: every variant of theirs compiles a loop of its own (about 20 s each on 2 cores): one
+#: scenario, in the variant that is its own configuration (implicit observers and
+#: controller, the coupled steps).
+MULTI_INPUT = ("two_link_track", ("implicit", "updated", "default"))
+
+#: The cases run compiled: every case of the scenarios users run most, on each plant, and one
+#: case of each other kind of loop: the dynamic mount (MuJoCo), a plant whose constants differ
+#: from the controller's (the RK4 takes its own first stage) and a system given as
+#: expressions. A case's options are run-time values of its loop, so its variants share
+#: a few modules (observers, controller steps, noise: 4 a plant); each module compiles once
+#: (5-10 s, 30-40 s for two links, on 2 cores). A case of another scenario differs from these
+#: only in the shape of its expressions (another module of the same code: the generated
+#: expressions, which test_python_path_equals_the_golden and the expression tests cover):
+#: compiling all 40 modules took the cold suite past 13 minutes, against 6.
+COMPILED_SCENARIOS = ("numerical", "arm_as_printed", "two_link_track")
+COMPILED_EXTRA = ("arm_dynamic_mount-mujoco-base", "arm_payload_mismatch-analytic-base",
+                  "arm_expressions-analytic-base")
 
 
 def _shipped_cases():
@@ -54,6 +75,7 @@ def _shipped_cases():
 
 
 CASES = _shipped_cases()
+COMPILED = [c for c in CASES if c[1] in COMPILED_SCENARIOS or c[0] in COMPILED_EXTRA]
 needs_numba = pytest.mark.skipif(not available(), reason="numba not installed")
 
 
@@ -73,7 +95,7 @@ def _compare(res, golden):
     assert res.meta["status"] == golden["status"]
     assert res.t.shape[0] == golden["rows"]
     if bad:
-        samples = np.load(ROOT / "tests" / "data" / "goldens.npz")
+        samples = np.load(ROOT / "tests" / "data" / golden["samples_file"])
         names = sorted(golden["sample_columns"])
         cols = np.cumsum([0] + [golden["sample_columns"][k] for k in names])
         ref = samples[golden_id(golden)]
@@ -90,23 +112,19 @@ def golden_id(golden):
     return next(k for k, v in GOLDENS.items() if v is golden)
 
 
-def test_every_golden_is_still_a_shipped_case():
-    # The goldens were recorded before the rewrite from the scenarios shipped then; each is
-    # still generated. Scenarios shipped since (arm_expressions) have no golden: for them the
-    # compiled and the Python path are compared with each other.
-    assert set(GOLDENS) <= {cid for cid, _, _ in CASES}
+def test_every_shipped_case_has_a_golden():
+    # goldens.json was recorded before the rewrite from the scenarios shipped then; the cases
+    # added since have theirs in goldens_added.json. A new case needs its golden recorded
+    # (tests/data/record_added_goldens.py) before it runs only on the Python path.
+    assert set(GOLDENS) == {cid for cid, _, _ in CASES}
 
 
 @needs_numba
-@pytest.mark.parametrize("cid,name,sets", CASES, ids=[c[0] for c in CASES])
+@pytest.mark.parametrize("cid,name,sets", COMPILED, ids=[c[0] for c in COMPILED])
 def test_compiled_equals_its_golden(cid, name, sets):
     res = run_scenario(load(name, sets), kernel="compiled")
     assert res.meta["kernel"] == "compiled"
-    if cid in GOLDENS:
-        assert _compare(res, GOLDENS[cid]) == {}
-    else:
-        ref = run_scenario(load(name, sets), kernel="python")
-        assert _digests(res) == _digests(ref)
+    assert _compare(res, GOLDENS[cid]) == {}
 
 
 @needs_numba
@@ -125,9 +143,7 @@ def test_explicit_observers_take_pow_on_both_paths(obs):
     assert _digests(res) == _digests(ref)
 
 
-@pytest.mark.slow
-@pytest.mark.parametrize("cid,name,sets", [c for c in CASES if c[0] in GOLDENS],
-                         ids=[c[0] for c in CASES if c[0] in GOLDENS])
+@pytest.mark.parametrize("cid,name,sets", CASES, ids=[c[0] for c in CASES])
 def test_python_path_equals_the_golden(cid, name, sets):
     # The same functions, uncompiled (core.jit.pure): the same bits as the compiled path and
     # as the goldens (~0.2 s a case).

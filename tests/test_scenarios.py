@@ -23,10 +23,11 @@ def test_the_papers_cases_and_the_next_ones_ship():
 
 @pytest.mark.parametrize("name", SHIPPED)
 def test_every_shipped_scenario_runs(name):
-    # A short horizon (20 steps at the numerical example's 1e-5 s, 500 at the arm's 1e-4 s)
-    # proves the file builds a plant and controller that run; the outcome stays finite.
+    # A short horizon (200 steps) proves the file builds a plant and controller that run; the
+    # outcome stays finite. Uncompiled: the compiled loops are the goldens' (test_numerics),
+    # and each scenario's own would cost a compile (5-40 s) for 200 steps.
     sc = load(name, [f"horizon={200 * load(name).dt:g}"])
-    res = run_scenario(sc)
+    res = run_scenario(sc, kernel="python")
     s = summary_metrics(res)
     assert s["status"] == "ok" and s["bounded"]
     assert res.t.shape[0] == 201
