@@ -297,13 +297,17 @@ def print_summary(summary: dict[str, Any], unit_u: Any, unit_y: str) -> None:
         ("steps", summary["steps"], ""),
         ("wall time", summary["wall_time_s"], "s"),
     ]
+    setup = summary.get("setup_time_s")
+    if setup is not None:
+        rows.append(("of it, compiling or loading the loop", setup, "s"))
     per = summary.get("per_output")
     if per:
         rows[3:3] = [("rms error per output", per["rms_error"], unit_y),
                      ("max |e| per output", per["max_abs_error"], unit_y)]
         rows.append(("saturated fraction per input", per["saturated_fraction"], ""))
     if summary["steps"]:
-        rows.append(("wall time per step", 1e6 * summary["wall_time_s"] / summary["steps"], "us"))
+        stepping = summary["wall_time_s"] - (setup or 0.0)  # compile time is not stepping
+        rows.append(("wall time per step", 1e6 * stepping / summary["steps"], "us"))
     w = max(len(r[0]) for r in rows)
     for name, val, unit in rows:
         print(f"  {name:<{w}}  {_fmt(val):>14} {unit}")
@@ -402,6 +406,10 @@ def _live(args: argparse.Namespace) -> tuple[bool, str | None]:
     return bool(args.spawn), url
 
 
+def _notice(text: str) -> None:
+    print(f"fadi-mj: {text}", file=sys.stderr, flush=True)
+
+
 def _warn(text: str) -> None:
     print(f"fadi-mj: warning: {text}", file=sys.stderr, flush=True)
 
@@ -451,7 +459,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         with _signals_interrupt() as signals:
             out_info = run_to_files(sc, out, record=not args.no_record, spawn=spawn,
                                     connect=url, progress=prog, warn=_warn,
-                                    recording_path=args.save)
+                                    recording_path=args.save, notify=_notice)
     except OutputError as exc:  # disk full, I/O error: no result set is left half-made
         raise InputError(f"cannot write {exc.path}: {exc.reason} (errno "
                          f"{errno.errorcode.get(exc.errno, exc.errno)}); no results written, "

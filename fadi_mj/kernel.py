@@ -394,6 +394,17 @@ class Fallback:
         self._ready = False
         self.fn = lm.get(name, pure=pure)
 
+    def will_compile(self) -> bool:
+        """Whether :meth:`prepare` will compile (not load from numba's disk cache): no cached
+        code of this function is on disk (always for a module holding a user's functions,
+        which is not cached). A guess where the cache holds other argument types only."""
+        if not self.compiled or self._ready:
+            return False
+        try:
+            return not os.path.exists(self.fn._cache._cache_file._index_path)
+        except AttributeError:  # no disk cache for it (numba's NullCache)
+            return True
+
     def prepare(self, *args: Any) -> None:
         """Compile (or load from the disk cache) for the types of ``args``, now: setup work
         that the first call would otherwise do (typing the arguments alone takes about a

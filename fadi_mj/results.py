@@ -484,6 +484,8 @@ class MetricsAccumulator:
             "steps": max(self.samples - 1, 0),  # plant steps taken; samples = steps + 1
             "t_end": self.t_end,
             "wall_time_s": meta.get("wall_time_s"),
+            # of it, building the loop: compiling it (where this process did) or loading it
+            "setup_time_s": meta.get("setup_time_s"),
             "status": status,
             **extra,
         }

@@ -220,11 +220,12 @@ def _prepare(sc: Scenario, plant_kind: str | None) -> tuple[Plant, Any, dict[str
 
 def _loop(sc: Scenario, plant: Plant, ctrl: Any, sinks: list[Any], meta: dict[str, Any],
           progress: Callable[[int, int], None] | None = None,
-          kernel: str | None = None) -> dict[str, Any]:
+          kernel: str | None = None,
+          notify: Callable[[str], None] | None = None) -> dict[str, Any]:
     """``run_loop`` with the scenario's reference, horizon, step, bound and kernel choice."""
     mode = kernel or sc.output.kernel
     return run_loop(plant, ctrl, sc.ref, sc.horizon, sc.dt, sinks, meta, progress,
-                    sc.output.divergence_bound, kernel_mode=mode)
+                    sc.output.divergence_bound, kernel_mode=mode, notify=notify)
 
 
 def run_scenario(sc: Scenario, plant_kind: str | None = None,
@@ -259,13 +260,16 @@ def run_to_files(sc: Scenario, out: Path, plant_kind: str | None = None, record:
                  progress: Callable[[int, int], None] | None = None,
                  keep: bool = False, kernel: str | None = None,
                  warn: Callable[[str], None] | None = None,
-                 recording_path: Path | None = None) -> dict[str, Any]:
+                 recording_path: Path | None = None,
+                 notify: Callable[[str], None] | None = None) -> dict[str, Any]:
     """Run one scenario streaming ``trajectory.npz``, ``summary.json`` and ``recording.rrd``
     to ``out`` chunk by chunk (memory flat in the horizon; every file renamed into place).
 
     ``keep`` also keeps every sample in memory (``result`` in the returned dict); ``warn``
     receives the recording's warnings (a live viewer that cannot be reached);
-    ``recording_path`` puts the recording elsewhere than ``out/recording.rrd``.
+    ``recording_path`` puts the recording elsewhere than ``out/recording.rrd``; ``notify``
+    receives one line before the loop compiles (where this process compiles it, not loads
+    it) and one after, with the time it took.
 
     Returns
     -------
@@ -293,7 +297,7 @@ def run_to_files(sc: Scenario, out: Path, plant_kind: str | None = None, record:
                             connect=connect, warn=warn)
         sinks.append(rec)
     try:
-        final = _loop(sc, plant, ctrl, sinks, meta, progress, kernel)
+        final = _loop(sc, plant, ctrl, sinks, meta, progress, kernel, notify)
     except OutputError:
         # No mixed or lying result set: none of this run's files stays (nor an older run's
         # under the same names, which the folder would otherwise pair with them).

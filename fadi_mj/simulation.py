@@ -205,6 +205,11 @@ def _check_distinct(args: tuple[Any, ...]) -> None:
             raise RuntimeError("two arrays of a noalias loop overlap in memory")
 
 
+#: What a cold compile of one loop takes on a 2-core machine (measured: 10-20 s for one
+#: input, 30-40 s for the two-link arm), for the notice before it.
+COMPILE_GUESS_S = {False: "10-20 s", True: "30-60 s"}
+
+
 class Loop:
     """The closed loop of one plant and controller, compiled (where it can be) and ready to
     run chunk by chunk: :meth:`run` fills a buffer and returns (rows, status).
@@ -216,12 +221,14 @@ class Loop:
 
     def __init__(self, plant: Plant, controller: ADIController, reference: Reference,
                  meta: dict[str, Any], divergence_bound: float, chunk_rows: int,
-                 kernel_mode: str = "auto") -> None:
+                 kernel_mode: str = "auto",
+                 notify: Callable[[str], None] | None = None) -> None:
         from . import kernel as K
         from .core.jit import NUMBA_MISSING, available
         from .expr_runtime import random_state
         from .plants.base import check_step
 
+        setup0 = time.perf_counter()
         check_step(plant, meta["dt"])
         self.meta = meta
         self.plant, self.controller = plant, controller
@@ -274,7 +281,21 @@ class Loop:
         # Compiled (or loaded) here, before any step: a user's Python function numba cannot
         # compile is known now (``compiled``, ``note``; in "compiled" mode a ValueError), and
         # typing the arguments is not paid inside the first chunk's steps.
+        #: Whether this process compiled the loop (not loaded it from the disk cache).
+        self.compiled_now = self.fn.will_compile()
+        if self.compiled_now and notify is not None:
+            notify(f"compiling the closed loop of this system and plant, once for this "
+                   f"machine (about {COMPILE_GUESS_S[self.controller.system.m > 1]}; later "
+                   f"runs load it from {self.lm.path.parent})")
+        t0 = time.perf_counter()
         self.fn.prepare(0, 0, *self.args, self.buf, self.O, self.info)
+        #: Seconds the compile (or the load from the cache) took.
+        self.compile_s = time.perf_counter() - t0
+        if self.compiled_now and notify is not None:
+            notify(f"compiled the closed loop in {self.compile_s:.1f} s")
+        #: Seconds from the start of building the loop to its first step (generating the
+        #: module, compiling or loading it, typing the arguments).
+        self.setup_s = time.perf_counter() - setup0
 
     def run(self, k0: int, k1: int) -> tuple[int, int]:
         """Steps k0 .. k1 - 1 into the buffer from row 0: (rows written, status). On an
@@ -345,6 +366,7 @@ def run_loop(
     divergence_bound: float = DEFAULT_DIVERGENCE_BOUND,
     chunk_rows: int = CHUNK_ROWS,
     kernel_mode: str = "auto",
+    notify: Callable[[str], None] | None = None,
 ) -> dict[str, Any]:
     """Run the closed loop, handing the samples to ``sinks`` in chunks of ``chunk_rows``.
 
@@ -364,7 +386,7 @@ def run_loop(
     wall0 = time.perf_counter()
     try:  # compiling (or loading) the loop may take seconds: an interrupt keeps an empty set
         loop = Loop(plant, controller, reference, meta, divergence_bound, chunk_rows,
-                    kernel_mode)
+                    kernel_mode, notify)
         STOP.check()
     except KeyboardInterrupt:
         status, message = "interrupted", "interrupted before the first step (at t = 0 s)"
@@ -430,7 +452,9 @@ def run_loop(
     meta = dict(meta, status=status, message=message,
                 kernel=None if loop is None else "compiled" if loop.compiled else "python",
                 kernel_note="" if loop is None else loop.note,
-                wall_time_s=time.perf_counter() - wall0, rows_written=start + rows)
+                wall_time_s=time.perf_counter() - wall0, rows_written=start + rows,
+                setup_time_s=None if loop is None else loop.setup_s,
+                compiled_now=loop is not None and loop.compiled_now)
     # Every computed step goes to every sink, whatever signal lands now: the signal is held
     # until the files are complete (then :attr:`STOP` says it came, for the exit code).
     try:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 
 import numpy as np
+import pytest
 
 
 def test_run_numerical_writes_trajectory_and_summary(cli, tmp_path):
@@ -39,3 +40,30 @@ def test_existing_output_is_not_overwritten(cli, tmp_path):
     assert p.returncode == 2
     assert "folder exists and is not empty (use --overwrite)" in p.stderr
     assert (out / "keep.txt").read_text() == "mine"
+
+
+def test_a_run_that_compiles_says_so_and_keeps_it_out_of_the_step_time(tmp_path, monkeypatch,
+                                                                         capsys):
+    # The first run on a machine was silent for 10-20 s and then reported 85.67 us per step
+    # (13.2 warm): compile time counted as stepping. A run that compiles its loop says so
+    # before and after, and the per-step figure leaves the setup out. (The compile is
+    # simulated: the loop is built as usual, told that it compiles; a real cold compile is
+    # what the suite's first run of each loop does.)
+    from fadi_mj import cli, kernel
+
+    monkeypatch.setattr(kernel.Fallback, "will_compile", lambda self: True)
+    out = tmp_path / "o"
+    assert cli.main(["run", "numerical", "--set", "horizon=0.001", "--set",
+                     "output.kernel=python", "--no-progress", "--no-record",
+                     "--out", str(out)]) == 0
+    captured = capsys.readouterr()
+    err = captured.err.splitlines()
+    assert err[0].startswith("fadi-mj: compiling the closed loop of this system and plant, "
+                             "once for this machine (about 10-20 s; later runs load it from ")
+    assert err[1].startswith("fadi-mj: compiled the closed loop in ") and err[1].endswith(" s")
+    s = json.loads((out / "summary.json").read_text())
+    assert 0 < s["setup_time_s"] < s["wall_time_s"]
+    per_step = next(line for line in captured.out.splitlines() if "wall time per step" in line)
+    shown = float(per_step.split()[-2])  # printed to 4 digits
+    assert shown == pytest.approx(1e6 * (s["wall_time_s"] - s["setup_time_s"]) / s["steps"],
+                                  rel=1e-3)

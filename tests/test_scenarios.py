@@ -49,7 +49,8 @@ def test_a_copied_file_with_new_d3_and_k3_runs(tmp_path):
     assert sc.controller.k == (1.0, 3.0, 8.0)
     assert sc.disturbance.d[2] == "0.2*sin(10*t)"
     assert sc.name == "mine"
-    assert run_scenario(sc).meta["status"] == "ok"
+    # uncompiled: a new d_3 is a new loop module (a compile of 10-20 s for 500 steps)
+    assert run_scenario(sc, kernel="python").meta["status"] == "ok"
 
 
 def test_overrides():
