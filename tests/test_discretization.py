@@ -147,6 +147,7 @@ def test_explicit_euler_diverges_there_and_says_why(cli, tmp_path):
     assert "use a smaller plant.dt or controller.discretization = 'implicit'" in p.stderr
 
 
+@pytest.mark.slow  # its own loop module: a compile of 10-40 s
 def test_a_disturbance_leaving_its_domain_inside_an_rk4_stage_is_named(cli, tmp_path):
     # x1 starts at 10 and falls at ~58 per s: the sample at 0 is in log's domain, RK4's last
     # stage of the first step (x1 = 9.99942) is not.

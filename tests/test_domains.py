@@ -28,6 +28,7 @@ def heater(tmp_path):
     return f
 
 
+@pytest.mark.slow  # its own loop module: a compile of 10-40 s
 def test_a_domain_from_the_tests_runs_everywhere(heater, tmp_path, capsys):
     # Registered by importing tests/toy_domain.py, nothing in the package touched: it runs,
     # records its own stream, compares, and sweeps in worker processes.
@@ -98,6 +99,7 @@ def pendulum(constants):
 '''
 
 
+@pytest.mark.slow  # its own loop module: a compile of 10-40 s
 def test_trusted_code_is_found_beside_the_scenario(cli, tmp_path):
     (tmp_path / "mypend.py").write_text(USER)
     f = tmp_path / "pend.toml"
@@ -153,6 +155,7 @@ def _printed_constants():
     return {"D": D, "N": N, "B": B, "Km": Km, "H": H, "La": La, "M": 10.0}
 
 
+@pytest.mark.slow  # its own loop module: a compile of 10-40 s
 def test_a_system_written_as_expressions_runs_like_the_built_in(tmp_path):
     # The printed arm written in the scenario file: the same operations in the same order as
     # the built-in kernel (fadi_mj/domains/arm/model.py), so the runs are bit-identical.

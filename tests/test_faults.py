@@ -575,6 +575,7 @@ def test_a_reference_whose_derivative_cannot_compile_is_refused(capsys, y):
 
 
 # -------------------------------------------------------------- canonical NaN (issue 17) ----
+@pytest.mark.slow  # its own loop module: a compile of 10-40 s
 def test_nan_is_the_same_bits_on_both_kernels():
     # sin(inf) is NaN with the sign bit set compiled (the x86 default NaN) and clear in
     # Python: the arrays now match word for word, NaN included.
@@ -718,3 +719,21 @@ def test_save_never_replaces_what_it_should_not(tmp_path, capsys, case, words):
     assert err == [f"fadi-mj: {words.format(out=out, scenario=scenario, keep=keep)}"]
     assert scenario.read_text() == before and keep.read_bytes() == b"precious"
     assert os.listdir(out) == []
+
+
+@pytest.mark.parametrize("name,sets,words", [
+    ("numrical", {}, "scenario 'numrical': no such built-in scenario or file (did you mean "
+                     "'numerical'?)"),
+    ("numerical", {"controller.epss": 0.1}, "controller.epss: unknown key (did you mean "
+                                            "'controller.eps'?)"),
+    ("numerical", {"controller.kind": "fadii"}, "controller.kind: 'fadii' is not one of fadi, "
+                                                "abb (did you mean 'fadi'?)"),
+    ("numerical", {"contrller.k": [1, 2]}, "contrller: unknown table (did you mean "
+                                           "'controller'?)"),
+])
+def test_an_unknown_name_suggests_the_nearest(name, sets, words):
+    from fadi_mj.scenario import ScenarioError, load
+
+    with pytest.raises(ScenarioError) as exc:
+        load(name, sets)
+    assert str(exc.value).startswith(words)

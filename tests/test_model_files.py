@@ -37,6 +37,7 @@ def _scenario(tmp_path, model):
     return f
 
 
+@pytest.mark.slow  # its own loop module: a compile of 10-40 s
 def test_the_users_model_is_the_true_plant(tmp_path, cli):
     # A copy of the shipped model with a 5 kg payload: its masses are read, not overwritten
     # by the constants table (they were before: the trajectory came out bit-identical).

@@ -56,6 +56,10 @@ MULTI_INPUT = ("two_link_track", ("implicit", "updated", "default"))
 COMPILED_SCENARIOS = ("numerical", "arm_as_printed", "two_link_track")
 COMPILED_EXTRA = ("arm_dynamic_mount-mujoco-base", "arm_payload_mismatch-analytic-base",
                   "arm_expressions-analytic-base")
+#: Compiled in the slow run only (CI runs it; README.md): the extra kinds, the two-link arm,
+#: and the modules of the analytic arm that its MuJoCo twin compiles too (the same steps: the
+#: plant alone differs). The quick run compiles 13 modules in all.
+SLOW_MODULES = {("arm_as_printed-analytic", "implicit"), ("arm_as_printed-analytic", "noise")}
 
 
 def _shipped_cases():
@@ -75,7 +79,27 @@ def _shipped_cases():
 
 
 CASES = _shipped_cases()
-COMPILED = [c for c in CASES if c[1] in COMPILED_SCENARIOS or c[0] in COMPILED_EXTRA]
+#: The loop module a variant compiles (its other options are run-time values): the cases of
+#: one module run in one xdist group, so that one worker compiles it, not both at once.
+VARIANT_MODULE = {"base": "euler", "virtual": "euler", "taylor": "euler", "clamp": "euler",
+                  "backcalc_no_omega": "euler", "abb": "abb", "abb_virtual": "abb",
+                  "implicit": "implicit", "updated": "implicit", "random_noise": "noise",
+                  "default": "default"}
+
+
+def _compiled_param(case):
+    cid, name, _ = case
+    scenario_plant, variant = cid.rsplit("-", 1)
+    module = VARIANT_MODULE[variant]
+    marks = [pytest.mark.xdist_group(f"{scenario_plant}-{module}")]
+    if (name == MULTI_INPUT[0]  # a two-link loop compiles for 1-3 minutes on 2 cores
+            or cid in COMPILED_EXTRA or (scenario_plant, module) in SLOW_MODULES):
+        marks.append(pytest.mark.slow)
+    return pytest.param(*case, id=cid, marks=marks)
+
+
+COMPILED = [_compiled_param(c) for c in CASES
+            if c[1] in COMPILED_SCENARIOS or c[0] in COMPILED_EXTRA]
 needs_numba = pytest.mark.skipif(not available(), reason="numba not installed")
 
 
@@ -120,7 +144,7 @@ def test_every_shipped_case_has_a_golden():
 
 
 @needs_numba
-@pytest.mark.parametrize("cid,name,sets", COMPILED, ids=[c[0] for c in COMPILED])
+@pytest.mark.parametrize("cid,name,sets", COMPILED)
 def test_compiled_equals_its_golden(cid, name, sets):
     res = run_scenario(load(name, sets), kernel="compiled")
     assert res.meta["kernel"] == "compiled"
@@ -490,6 +514,7 @@ def test_a_loop_knows_whether_it_runs_compiled_before_its_first_step(tmp_path):
     assert "ran uncompiled" not in msg and "\n" not in msg
 
 
+@pytest.mark.slow  # its own loop module: a compile of 10-40 s
 @needs_numba
 def test_a_python_system_is_compiled_when_numba_can(tmp_path):
     res = _user_run(tmp_path, "make")
@@ -497,6 +522,7 @@ def test_a_python_system_is_compiled_when_numba_can(tmp_path):
     assert res.meta["kernel"] == "compiled" and res.meta["kernel_note"] == ""
 
 
+@pytest.mark.slow  # its own loop module: a compile of 10-40 s
 @needs_numba
 def test_an_uncompilable_python_system_runs_uncompiled_and_says_why(tmp_path):
     res = _user_run(tmp_path, "make_opaque")
@@ -520,6 +546,7 @@ def test_without_numba_everything_runs_uncompiled(tmp_path):
     assert imported == "False"
 
 
+@pytest.mark.slow  # its own loop module: a compile of 10-40 s
 @needs_numba
 def test_a_second_process_loads_the_compiled_loops_from_disk(tmp_path):
     # The MuJoCo loop as much as the analytic one: nothing is compiled again in a new process

@@ -49,6 +49,7 @@ def test_needed_voltage_explains_the_two_constant_sets():
     assert dawson["fraction_above_M"] == pytest.approx(0.30, abs=0.03)
 
 
+@pytest.mark.slow  # its own loop module: a compile of 10-40 s
 def test_heavier_payload_needs_more_voltage():
     base = voltage_summary(load("arm_as_printed"))
     heavy = voltage_summary(load("arm_heavy_payload"))
@@ -80,6 +81,7 @@ def test_friction_lowers_the_free_swing_amplitude():
     assert plant.warnings() == {}
 
 
+@pytest.mark.slow  # its own loop module: a compile of 10-40 s
 def test_joint_limit_holds_the_arm_at_the_stop():
     # arm_joint_limit: end stops at [-0.5, 1.5] rad on a still mount, the reference runs to
     # 2 rad. The joint angle stays within the stops (the solver's soft constraint lets it in by

@@ -126,6 +126,7 @@ def make(constants):
 '''
 
 
+@pytest.mark.slow  # its own loop module: a compile of 10-40 s
 def test_a_failing_user_system_keeps_what_was_computed(tmp_path):
     (tmp_path / "mysys.py").write_text(FAILING_SYSTEM)
     (tmp_path / "s.toml").write_text(textwrap.dedent('''
@@ -162,6 +163,7 @@ def test_a_failing_user_system_keeps_what_was_computed(tmp_path):
     assert 5 < rows < 1001 and rows == s["steps"] + 1
 
 
+@pytest.mark.slow  # its own loop module: a compile of 10-40 s
 def test_same_scenario_gives_bit_identical_arrays_and_seeded_noise():
     sets = ["horizon=0.05", 'noise.n=["0.01*randn()", "0.02*(rand() - 0.5)"]', "noise.seed=7"]
     a = run_scenario(load("numerical", sets))

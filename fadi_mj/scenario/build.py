@@ -26,6 +26,7 @@ from .schema import (
     ScenarioSpec,
     check_value,
     describe,
+    did_you_mean,
     fill,
 )
 
@@ -51,11 +52,13 @@ def check(raw: Mapping[str, Any]) -> tuple[ScenarioSpec, Domain]:
     for k, v in raw.items():
         if isinstance(v, dict):
             if k not in SECTIONS:
-                raise ScenarioError(f"{k}: unknown table (known: {', '.join(SECTIONS)})")
+                raise ScenarioError(f"{k}: unknown table{did_you_mean(k, SECTIONS)} (known: "
+                                    f"{', '.join(SECTIONS)})")
         elif k in SECTIONS:
             raise ScenarioError(f"{k}: expected a table, got {describe(v)}")
         elif k not in _TOP:
-            raise ScenarioError(f"{k}: unknown key (known at the top: "
+            raise ScenarioError(f"{k}: unknown key{did_you_mean(k, [*_TOP, *SECTIONS])} "
+                                f"(known at the top: "
                                 f"{', '.join(_TOP)}, and the tables {', '.join(SECTIONS)})")
     sys_raw = raw.get("system", {})
     if "kind" not in sys_raw:

@@ -20,7 +20,7 @@ from typing import Any
 import tomli_w
 
 from .. import data
-from .schema import ScenarioError
+from .schema import ScenarioError, did_you_mean
 
 #: Largest scenario or sweep file read [bytes].
 MAX_BYTES = 1 << 20
@@ -50,8 +50,8 @@ def resolve_path(name_or_path: str | Path, relative_to: Path | None = None) -> P
     if cand.exists():
         return cand
     raise ScenarioError(
-        f"scenario {s!r}: no such built-in scenario or file (built-ins: "
-        f"{', '.join(builtin_names())})")
+        f"scenario {s!r}: no such built-in scenario or file"
+        f"{did_you_mean(s, builtin_names())} (built-ins: {', '.join(builtin_names())})")
 
 
 def read_text(path: Path, what: str = "scenario file") -> str:

@@ -16,6 +16,7 @@ the README's table, and a hundred lines of checking do the rest.
 from __future__ import annotations
 
 import dataclasses
+import difflib
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -249,6 +250,13 @@ def _number(path: str, v: Any) -> float:
     return f
 
 
+def did_you_mean(word: str, known: Any) -> str:
+    """`` (did you mean 'x'?)`` for the known name nearest ``word`` (difflib's ratio 0.6 or
+    more), else ''."""
+    close = difflib.get_close_matches(str(word), [str(k) for k in known], n=1)
+    return f" (did you mean {close[0]!r}?)" if close else ""
+
+
 def check_value(path: str, type_: str, v: Any, choices: tuple[str, ...] = ()) -> Any:
     """``v`` as a value of ``type_`` (:data:`fadi_mj.keys.TYPES`) at ``path``, or a
     :class:`ScenarioError` naming it."""
@@ -269,7 +277,8 @@ def check_value(path: str, type_: str, v: Any, choices: tuple[str, ...] = ()) ->
         if not isinstance(v, str):
             raise fail("a string")
         if choices and v not in choices:
-            raise ScenarioError(f"{path}: {v!r} is not one of {', '.join(choices)}")
+            raise ScenarioError(f"{path}: {v!r} is not one of {', '.join(choices)}"
+                                f"{did_you_mean(v, choices)}")
         return v
     if type_ in ("expr", "expr_t"):
         if not (isinstance(v, str) or _is_num(v)):
@@ -355,7 +364,8 @@ def fill(cls: type, raw: Mapping[str, Any], prefix: str, known_elsewhere: Mappin
             if owner:
                 raise ScenarioError(f"{path}: applies to {owner} only")
             known = ", ".join(f"{prefix}{n}" for n in fields)
-            raise ScenarioError(f"{path}: unknown key (known here: {known})")
+            near = did_you_mean(path, [f"{prefix}{n}" for n in fields])
+            raise ScenarioError(f"{path}: unknown key{near} (known here: {known})")
     values = {}
     for name, f in fields.items():
         path = f"{prefix}{name}"
