@@ -13,7 +13,7 @@ from .results import SimulationResult, summary_metrics
 from .scenario import CONTROLLERS, Scenario
 
 
-@dataclass
+@dataclass(repr=False)
 class Comparison:
     """The runs of one scenario on several plants and controllers.
 
@@ -37,6 +37,26 @@ class Comparison:
     summaries: dict[str, dict[str, Any]] = field(default_factory=dict)
     pairs: dict[str, dict[str, dict[str, float]]] = field(default_factory=dict)
     analysis: dict[str, Any] = field(default_factory=dict)
+
+    def __repr__(self) -> str:
+        return (f"<Comparison {self.scenario.name} | {len(self.runs)} runs: "
+                f"{', '.join(self.runs)}>")
+
+    def _repr_html_(self) -> str:
+        """The runs' headline metrics as a table (a notebook shows it)."""
+        from html import escape
+
+        def cell(v: Any) -> str:
+            return "-" if v is None else f"{v:.4g}" if isinstance(v, float) else escape(str(v))
+
+        cols = (("status", "status"), ("rms_error", "rms error [2 s, end]"),
+                ("max_abs_u", "max |u| raw"), ("saturated_fraction", "saturated fraction"))
+        head = "".join(f"<th>{escape(c[1])}</th>" for c in cols)
+        rows = "".join(f"<tr><th style='text-align:left'>{escape(k)}</th>"
+                       + "".join(f"<td>{cell(s.get(c[0]))}</td>" for c in cols) + "</tr>"
+                       for k, s in self.summaries.items())
+        return (f"<table><caption>Comparison of {escape(self.scenario.name)}</caption>"
+                f"<tr><th>run</th>{head}</tr>{rows}</table>")
 
     def to_json(self) -> dict[str, Any]:
         """What ``comparison.json`` holds."""

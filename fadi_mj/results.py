@@ -17,7 +17,7 @@ ARRAY_FIELDS = ("t", "x", "x_meas", "y_ref", "dy_ref", "u", "u_applied", "d", "z
 ERROR_SAMPLE_TIMES = (1.0, 2.0, 5.0)
 
 
-@dataclass
+@dataclass(repr=False)
 class SimulationResult:
     """Time response of one closed-loop run (python-control's ``TimeResponseData`` in spirit).
 
@@ -56,6 +56,32 @@ class SimulationResult:
     e: np.ndarray
     extras: dict[str, np.ndarray] = field(default_factory=dict)
     meta: dict[str, Any] = field(default_factory=dict)
+
+    def _headline(self) -> list[tuple[str, str]]:
+        """(what, value) of the one-line and HTML summaries."""
+        m = self.meta
+        rows = self.t.shape[0]
+        t_end = float(self.t[-1, 0]) if rows else 0.0
+        return [("scenario", str(m.get("scenario", "?"))), ("plant", str(m.get("plant", "?"))),
+                ("controller", f"{m.get('controller', '?')} ({m.get('reading', '?')})"),
+                ("samples", f"{rows} samples over {t_end:g} s (dt {m.get('dt', '?')} s)"),
+                ("status", str(m.get("status", "?"))),
+                ("arrays", ", ".join(f"{k} {v.shape[1]}" for k, v in self.arrays().items()
+                                     if k != "t"))]
+
+    def __repr__(self) -> str:
+        h = dict(self._headline())
+        return (f"<SimulationResult {h['scenario']} | plant {h['plant']} | controller "
+                f"{h['controller']} | {h['samples']} | {h['status']}>")
+
+    def _repr_html_(self) -> str:
+        """A summary table (a notebook shows it in place of the arrays)."""
+        from html import escape
+
+        body = "".join(f"<tr><th style='text-align:left'>{escape(k)}</th><td "
+                       f"style='text-align:left'>{escape(v)}</td></tr>"
+                       for k, v in self._headline())
+        return f"<table><caption>SimulationResult</caption>{body}</table>"
 
     @property
     def n(self) -> int:

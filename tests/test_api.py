@@ -231,3 +231,13 @@ def test_a_sweep_without_pandas_says_what_to_install(monkeypatch):
     with pytest.raises(ImportError, match=r'to_pandas\(\) needs pandas, which is not '
                                           r'installed: pip install "fadi-mj\[dataframes\]"'):
         SweepResult([], ["point"], 1, 0.0).to_pandas()
+
+
+def test_a_result_shows_a_short_summary_not_its_arrays():
+    # repr of a 1 s run was 7,879 characters (every array printed), a Comparison's 38,384
+    r = fadi_mj.run("numerical", {"horizon": 0.01}, kernel="python")
+    text = repr(r)
+    assert text.startswith("<SimulationResult numerical | plant analytic | controller fadi "
+                           "(measured) | 1001 samples over 0.01 s") and len(text) < 200
+    html = r._repr_html_()
+    assert "<table>" in html and "<td style='text-align:left'>ok</td>" in html

@@ -737,3 +737,20 @@ def test_an_unknown_name_suggests_the_nearest(name, sets, words):
     with pytest.raises(ScenarioError) as exc:
         load(name, sets)
     assert str(exc.value).startswith(words)
+
+
+def test_extends_is_relative_to_the_extending_file_wherever_it_runs(tmp_path, monkeypatch):
+    # N5 (a): extends tried the current directory first, so proj/child.toml gave horizon 1 when
+    # run from proj/ and 99 from its parent (where another base.toml lay).
+    from fadi_mj.scenario import load, load_raw, to_toml
+
+    proj = tmp_path / "proj"
+    proj.mkdir()
+    for folder, horizon in ((proj, 1.0), (tmp_path, 99.0)):
+        raw = load_raw("numerical")
+        raw["horizon"] = horizon
+        (folder / "base.toml").write_text(to_toml(raw))
+    (proj / "child.toml").write_text('extends = "base.toml"\n')
+    for cwd, path in ((proj, "child.toml"), (tmp_path, "proj/child.toml")):
+        monkeypatch.chdir(cwd)
+        assert load(path).horizon == 1.0

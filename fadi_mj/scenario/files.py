@@ -39,12 +39,15 @@ def builtin_names() -> list[str]:
 
 
 def resolve_path(name_or_path: str | Path, relative_to: Path | None = None) -> Path:
-    """The file of a built-in name or a path (``.toml``)."""
+    """The file of a built-in name or a path (``.toml``); a relative path in a file that
+    ``extends`` (``relative_to``: its folder) is relative to that file's folder, never to
+    the current directory (one file meant one scenario only where it was run from)."""
     s = str(name_or_path)
     p = Path(s)
+    if relative_to is not None and not p.is_absolute() and (
+            p.suffix == ".toml" or "/" in s or os.sep in s or (relative_to / p).exists()):
+        return relative_to / p
     if p.suffix == ".toml" or "/" in s or os.sep in s or p.exists():
-        if not p.is_absolute() and relative_to is not None and not p.exists():
-            p = relative_to / p
         return p
     cand = scenario_dir() / f"{s}.toml"
     if cand.exists():
