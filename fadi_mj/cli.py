@@ -105,8 +105,8 @@ def _parser() -> argparse.ArgumentParser:
     _trust(r)
 
     ls = sub.add_parser("list", help="list the built-in scenarios and sweeps")
-    ls.add_argument("--json", action="store_true", help="print the scenarios as JSON "
-                                                        "(name -> description)")
+    ls.add_argument("--json", action="store_true",
+                    help='print JSON: {"scenarios": {name: description}, "sweeps": {...}}')
 
     v = sub.add_parser("validate", help="check scenario files without running them")
     v.add_argument("files", nargs="+", help="built-in names or TOML files")
@@ -545,9 +545,6 @@ def cmd_list(args: argparse.Namespace) -> int:
         except ScenarioError as exc:
             desc = f"(invalid: {exc})"
         items.append((name, desc))
-    if args.json:
-        print(json.dumps(dict(items), indent=2))
-        return EXIT_OK
     from .sweeps import SweepError, load_sweep, sweep_dir
 
     sweeps = []
@@ -558,6 +555,9 @@ def cmd_list(args: argparse.Namespace) -> int:
         except SweepError as exc:
             desc = f"(invalid: {exc})"
         sweeps.append((path.stem, desc))
+    if args.json:
+        print(json.dumps({"scenarios": dict(items), "sweeps": dict(sweeps)}, indent=2))
+        return EXIT_OK
     w = max((len(n) for n, _ in items + sweeps), default=0)
     for name, desc in items:
         print(f"{name:<{w}}  {desc}")

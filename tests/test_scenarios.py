@@ -255,3 +255,16 @@ def test_expression_outside_its_domain_stops_the_run_with_a_message(cli, tmp_pat
     assert p.returncode == 3, p.stderr
     assert "disturbance d1 is nan at t = 0 s" in p.stderr and "Traceback" not in p.stderr
     assert (out / "trajectory.npz").exists()
+
+
+def test_list_json_has_the_scenarios_and_the_sweeps(capsys):
+    # `list --json` omitted the sweeps that `list` prints
+    import json
+
+    from fadi_mj import cli
+
+    assert cli.main(["list", "--json"]) == 0
+    listed = json.loads(capsys.readouterr().out)
+    assert set(listed) == {"scenarios", "sweeps"}
+    assert "arm_as_printed" in listed["scenarios"] and "antiwindup" in listed["sweeps"]
+    assert all(isinstance(v, str) and v for v in listed["sweeps"].values())
