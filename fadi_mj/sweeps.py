@@ -6,16 +6,14 @@ crossed; random axes (``--range KEY=lo:hi``) are drawn ``samples`` times from on
 generator and the same draws are crossed with every grid point (common random numbers, so grid
 points are compared on the same draws). The special key ``scenario`` sweeps over scenarios.
 
-Each point runs in a worker process (:class:`concurrent.futures.ProcessPoolExecutor`, spawned)
-that keeps only the summary metrics; a point that is invalid, diverges or raises is a row with
-that status and its message, never a crash of the sweep. The table goes to CSV (and Parquet
-where pyarrow is installed).
-
-Scaling past one machine is not built in: every point is independent and described by
-(scenario, overrides), so ``run_point`` can be mapped over ``Sweep.tasks()`` by any task
-engine, e.g. ``ray.get([ray.remote(run_point).remote(t) for t in sweep.tasks()])`` or
-``dask.bag.from_sequence(sweep.tasks()).map(run_point).compute()``; :func:`write_table` then
-writes the rows (README, "Sweeps").
+Each point runs in a worker process (``--engine local``: a pool of spawned processes of
+this module's own, which reruns a point whose worker died) or on a Dask cluster (``--engine
+dask``, :mod:`fadi_mj.sweep_dask`, one machine or many) and keeps only the summary metrics;
+a point that is invalid, diverges or raises is a row with that status and its message, never
+a crash of the sweep. The table goes to CSV (and Parquet where pyarrow is installed). Every
+point is independent and described by (scenario, overrides), so ``run_point`` can also be
+mapped over ``Sweep.tasks()`` by another task engine; :func:`write_table` then writes the
+rows (README, "Sweeps").
 """
 
 from __future__ import annotations

@@ -8,16 +8,18 @@
     D K_tau = J + m L0^2/3 + M0 L0^2 + 2 M0 R0^2/5 = 0.073096 kg m^2
     N K_tau = (m L0/2 + M0 L0) G                  = 2.791726 N m
     B K_tau = B0                                  = 0.01625 N m s/rad
-  The armature current I is integrated in Python (fadi_mj/plants/mujoco_arm.py); the motor torque
-  K_tau I enters through the actuator "motor" (ctrl = I [A], gear = K_tau [N m/A]).
-  Variants (the paper's printed constants, other payloads) are built from this file by
-  fadi_mj.plants.mujoco_arm.build_spec, which applies an ArmParameters to it at load.
+  The armature current I is stepped exactly in the compiled loop beside mj_step
+  (fadi_mj/domains/arm/mujoco_loop.py); the motor torque K_tau I enters through the actuator
+  "motor" (ctrl = I [A], gear = K_tau [N m/A]). Variants (the paper's printed constants, other
+  payloads) are built from this file by fadi_mj.domains.arm.mujoco_plant.build_spec, which
+  applies an ArmParameters to it at load.
   Units: SI, radians.
 -->
 <mujoco model="one_link_arm">
   <compiler angle="radian" autolimits="true"/>
 
-  <!-- G = 9.8 m/s^2; the plant sets timestep and integrator from the scenario. -->
+  <!-- G = 9.8 m/s^2; the plant sets timestep and integrator from the scenario (plant.dt,
+       plant.integrator), whatever this file's option says. -->
   <option timestep="1e-4" integrator="RK4" gravity="0 0 -9.8">
     <flag contact="disable" energy="enable"/>
   </option>
