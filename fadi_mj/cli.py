@@ -331,13 +331,14 @@ def _output_folder(out: Path, overwrite: bool) -> Path:
         raise InputError(f"--out {out}: cannot create or lock the folder: "
                          f"{exc.strerror or exc}") from None
     _HELD.append(lock)
-    if lock.removed:
-        _warn(f"removed {lock.removed} temporary file(s) left in {out} by an earlier run that "
-              f"was killed")
     try:
-        return output_folder(out, overwrite, flag="--out ")
+        output_folder(out, overwrite, flag="--out ")
     except (FileExistsError, NotADirectoryError) as exc:
         raise InputError(str(exc)) from None
+    if lock.clean():  # the folder is taken: only now its leftovers go
+        _warn(f"removed {lock.removed} temporary file(s) left in {out} by an earlier run that "
+              f"was killed")
+    return out
 
 
 def _folder_name(name: str) -> str:

@@ -27,10 +27,22 @@ RESULT_FILES = ("trajectory.npz", "summary.json", "recording.rrd")
 LOCK_NAME = ".fadi-mj.lock"
 
 
-def _is_temporary(name: str) -> bool:
-    """A temporary of this package's writers: ``.<file>.<random>.tmp`` (atomic writes,
-    recordings) or ``.trajectory-parts-*`` (the npz's part files)."""
-    return name.startswith(PARTS_PREFIX) or (name.startswith(".") and name.endswith(".tmp"))
+#: The temporaries this package's writers leave where a run is killed: a file
+#: ``.<one of its result files>.<mkstemp's 8 characters>.tmp`` (atomic writes, recordings), a
+#: folder ``.trajectory-parts-<pid>-<8 characters>`` (the npz's parts). Nothing else: a user's
+#: own ``.notes.tmp`` in the folder is theirs.
+_TEMPORARY_FILE = re.compile(r"\.(trajectory\.npz|summary\.json|recording\.rrd|sweep\.csv|"
+                             r"sweep\.parquet|sweep\.json|comparison\.json|comparison\.rrd|"
+                             r"sweep\.rrd)\.[a-z0-9_]{8}\.tmp")
+_TEMPORARY_DIR = re.compile(re.escape(PARTS_PREFIX) + r"\d+-[a-z0-9_]{8}")
+
+
+def _is_temporary(entry: os.DirEntry) -> bool:
+    """A temporary of this package's writers (:data:`_TEMPORARY_FILE`, :data:`_TEMPORARY_DIR`)."""
+    if entry.is_dir(follow_symlinks=False):
+        return _TEMPORARY_DIR.fullmatch(entry.name) is not None
+    return entry.is_file(follow_symlinks=False) and \
+        _TEMPORARY_FILE.fullmatch(entry.name) is not None
 
 
 class FolderLock:
@@ -39,7 +51,8 @@ class FolderLock:
     The kernel drops the lock when its process dies, however it dies, so the lock file of a
     killed run never blocks a later one; it is removed when the run ends. While the lock is
     held no other run writes in the folder, so the temporaries found there are a killed run's:
-    :meth:`acquire` removes them (:attr:`removed` counts them).
+    :meth:`clean` removes them once the run has accepted the folder (:attr:`removed` counts
+    them); nothing else in the folder is touched.
 
     Parameters
     ----------
@@ -94,14 +107,20 @@ class FolderLock:
         os.ftruncate(fd, 0)
         os.write(fd, f"{os.getpid()}\n".encode())
         self.fd = fd
+        return self
+
+    def clean(self) -> int:
+        """Remove the temporaries a killed run left in the folder (while the lock is held no
+        other run writes there); call it once the run has accepted the folder. Returns how
+        many were removed (also in :attr:`removed`)."""
         for entry in os.scandir(self.out):
-            if _is_temporary(entry.name):
+            if _is_temporary(entry):
                 if entry.is_dir(follow_symlinks=False):
                     shutil.rmtree(entry.path, ignore_errors=True)
                 else:
                     os.unlink(entry.path)
                 self.removed += 1
-        return self
+        return self.removed
 
     def release(self) -> None:
         """Remove the lock file and drop the lock (and the folder, if this created it and
@@ -190,7 +209,8 @@ def output_folder(out: Path, overwrite: bool = False, flag: str = "") -> Path:
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise NotADirectoryError(f"{flag}{out}: exists and is not a folder")
-    if out.exists() and any(p.name != LOCK_NAME for p in out.iterdir()) and not overwrite:
+    if out.exists() and not overwrite and any(
+            e.name != LOCK_NAME and not _is_temporary(e) for e in os.scandir(out)):
         raise FileExistsError(f"{flag}{out}: folder exists and is not empty (use "
                               f"{'--overwrite' if flag else 'overwrite=True'})")
     return out

@@ -354,9 +354,9 @@ def test_a_lock_left_by_a_killed_run_does_not_block(tmp_path):
     dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
                           capture_output=True, text=True).stdout.strip()
     (out / LOCK_NAME).write_text(f"{dead}\n")
-    (out / f"{outputs.PARTS_PREFIX}{dead}-abc").mkdir()
-    (out / f"{outputs.PARTS_PREFIX}{dead}-abc" / "x").write_bytes(b"\0" * 64)
-    (out / ".summary.json.x1y2.tmp").write_text("{")
+    (out / f"{outputs.PARTS_PREFIX}{dead}-abc_1234").mkdir()  # mkdtemp's 8 characters
+    (out / f"{outputs.PARTS_PREFIX}{dead}-abc_1234" / "x").write_bytes(b"\0" * 64)
+    (out / ".summary.json.x1y2z3w4.tmp").write_text("{")  # mkstemp's
     assert _run(out) == 0  # not refused as "not empty"
     assert sorted(os.listdir(out)) == ["summary.json", "trajectory.npz"]
 
@@ -754,3 +754,24 @@ def test_extends_is_relative_to_the_extending_file_wherever_it_runs(tmp_path, mo
     for cwd, path in ((proj, "child.toml"), (tmp_path, "proj/child.toml")):
         monkeypatch.chdir(cwd)
         assert load(path).horizon == 1.0
+
+
+def test_taking_a_folder_removes_only_this_packages_temporaries_and_only_once_taken(
+        tmp_path, capsys):
+    # N2: taking an --out folder deleted any .*.tmp file and .*.tmp/ tree, the user's own
+    # included, even when the run then refused the folder.
+    out = tmp_path / "o"
+    out.mkdir()
+    (out / ".notes.tmp").write_text("mine")
+    (out / ".cache.tmp").mkdir()
+    (out / ".cache.tmp" / "f").write_text("mine")
+    ours = out / ".trajectory.npz.abcd1234.tmp"
+    ours.write_bytes(b"PK")
+    (out / "results.txt").write_text("a finished folder: not empty")
+    assert _run(out) == 2  # refused: not empty, and nothing in it touched
+    assert ours.exists() and (out / ".notes.tmp").exists()
+    assert _run(out, "--overwrite") == 0
+    assert not ours.exists()  # a killed run's temporary, removed once the folder is taken
+    assert (out / ".notes.tmp").read_text() == "mine"
+    assert (out / ".cache.tmp" / "f").read_text() == "mine"
+    assert "removed 1 temporary file(s)" in capsys.readouterr().err
