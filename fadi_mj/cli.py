@@ -654,8 +654,14 @@ def cmd_keys(args: argparse.Namespace) -> int:
     except (OSError, ValueError):
         raise InputError(f"--update {args.update}: no readable file with keys:start/end "
                          f"markers") from None
-    args.update.write_text(f"{head}<!-- keys:start -->\n{schema_table()}\n<!-- keys:end -->"
-                           f"{tail}")
+    from .outputs import atomic_write
+
+    new = f"{head}<!-- keys:start -->\n{schema_table()}\n<!-- keys:end -->{tail}"
+    try:  # whole or not at all: a full disk leaves the file as it was (N15)
+        atomic_write(args.update, lambda fh: fh.write(new), mode="w")
+    except OSError as exc:
+        raise InputError(f"--update {args.update}: cannot write it: {exc.strerror or exc}; "
+                         f"the file is unchanged") from None
     print(f"updated the key table in {args.update}")
     return EXIT_OK
 

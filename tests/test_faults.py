@@ -775,3 +775,20 @@ def test_taking_a_folder_removes_only_this_packages_temporaries_and_only_once_ta
     assert (out / ".notes.tmp").read_text() == "mine"
     assert (out / ".cache.tmp" / "f").read_text() == "mine"
     assert "removed 1 temporary file(s)" in capsys.readouterr().err
+
+
+def test_keys_update_on_a_full_disk_leaves_the_file_whole(tmp_path, monkeypatch, capsys):
+    # N15: keys --update rewrote the file in place; on a full disk README was cut mid-table
+    readme = tmp_path / "README.md"
+    before = "# x\n<!-- keys:start -->\nold\n<!-- keys:end -->\ntail\n"
+    readme.write_text(before)
+
+    def full(path, write, mode="wb"):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(outputs, "atomic_write", full)
+    assert cli.main(["keys", "--update", str(readme)]) == 2
+    assert readme.read_text() == before
+    assert capsys.readouterr().err.strip() == (
+        f"fadi-mj: --update {readme}: cannot write it: No space left on device; the file is "
+        f"unchanged")
