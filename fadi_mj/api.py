@@ -343,23 +343,39 @@ def load_result(folder: str | os.PathLike[str]) -> SimulationResult:
     FileNotFoundError
         No ``trajectory.npz`` in ``folder``.
     ValueError
-        A file that is not a fadi-mj trajectory (names the missing array).
+        A file that is not a fadi-mj trajectory (names the missing array), or a damaged or
+        truncated one (arrays of different lengths, a zip or JSON that does not read).
     """
     folder = Path(folder)
     path = folder / "trajectory.npz"
     if not path.is_file():
         raise FileNotFoundError(f"{path}: no trajectory.npz (run fadi-mj run --out {folder})")
-    with np.load(path, allow_pickle=False) as data:
-        names = set(data.files)
-        missing = [k for k in ARRAY_FIELDS if k not in names and k != "d_hat"]
-        if missing:
-            raise ValueError(f"{path}: not a fadi-mj trajectory (no {', '.join(missing)})")
-        arrays = {k: data[k] for k in ARRAY_FIELDS if k != "d_hat"}
-        extras = {k[6:]: data[k] for k in sorted(names) if k.startswith("extra_")}
-        meta = json.loads(str(data["meta"])) if "meta" in names else {}
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            names = set(data.files)
+            missing = [k for k in ARRAY_FIELDS if k not in names and k != "d_hat"]
+            if missing:
+                raise ValueError(f"{path}: not a fadi-mj trajectory (no {', '.join(missing)})")
+            arrays = {k: data[k] for k in ARRAY_FIELDS if k != "d_hat"}
+            extras = {k[6:]: data[k] for k in sorted(names) if k.startswith("extra_")}
+            meta = json.loads(str(data["meta"])) if "meta" in names else {}
+    except ValueError:
+        raise
+    except Exception as exc:  # a truncated or damaged file: zip, npy or JSON errors
+        raise ValueError(f"{path}: damaged or truncated ({type(exc).__name__}: "
+                         f"{str(exc)[:120]})") from None
+    rows = {k: v.shape[0] for k, v in [*arrays.items(), *extras.items()]
+            if v.ndim == 2} if all(v.ndim == 2 for v in arrays.values()) else None
+    if rows is None or len(set(rows.values())) > 1:
+        shapes = {k: v.shape for k, v in arrays.items()}
+        raise ValueError(f"{path}: damaged: its arrays are not (samples, columns) of one "
+                         f"length: {shapes}")
     summary = folder / "summary.json"
     if summary.is_file():
-        meta.setdefault("summary", json.loads(summary.read_text()))
+        try:
+            meta.setdefault("summary", json.loads(summary.read_text()))
+        except (ValueError, UnicodeDecodeError) as exc:
+            raise ValueError(f"{summary}: damaged or truncated ({exc})") from None
         for key in ("status", "message"):
             meta.setdefault(key, meta["summary"].get(key))
     if not meta:  # a trajectory from before the labels were stored: what the arrays say

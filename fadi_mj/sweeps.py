@@ -92,8 +92,9 @@ SCENARIO_KEY = "scenario"
 MAX_POINTS = 1_000_000
 
 
-class SweepError(ValueError):
-    """A sweep that cannot be run; the message names the option and what is wrong."""
+class SweepError(ScenarioError):
+    """A sweep that cannot be run; the message names the option and what is wrong (a
+    :class:`~fadi_mj.scenario.ScenarioError`, so bad input is one exception type)."""
 
 
 # ------------------------------------------------------------------ axes ---------------------

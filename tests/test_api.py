@@ -241,3 +241,19 @@ def test_a_result_shows_a_short_summary_not_its_arrays():
                            "(measured) | 1001 samples over 0.01 s") and len(text) < 200
     html = r._repr_html_()
     assert "<table>" in html and "<td style='text-align:left'>ok</td>" in html
+
+
+def test_api_input_errors_are_scenario_errors_and_damaged_results_say_so(tmp_path):
+    # N13: a numpy-array override raised a raw ValueError from numpy; SweepError was not the
+    # ScenarioError the docs promise; load_result on a truncated file raised BadZipFile.
+    from fadi_mj.sweeps import SweepError
+
+    assert fadi_mj.load("numerical", {"initial.x": np.array([1.0, 2.0])}).initial.x == (1.0,
+                                                                                        2.0)
+    assert issubclass(SweepError, fadi_mj.ScenarioError)
+    out = tmp_path / "r"
+    fadi_mj.run("numerical", {"horizon": 0.001}, kernel="python", out=out, record=False)
+    data = (out / "trajectory.npz").read_bytes()
+    (out / "trajectory.npz").write_bytes(data[: len(data) // 2])
+    with pytest.raises(ValueError, match=r"trajectory.npz: damaged or truncated \("):
+        fadi_mj.load_result(out)

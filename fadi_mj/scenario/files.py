@@ -213,6 +213,8 @@ def apply_overrides(raw: dict[str, Any], overrides: Mapping[str, Any] | Sequence
              else [split_set(s, flag) for s in overrides])
     out = copy.deepcopy(raw)
     for path, value in items:
+        if type(value).__module__ == "numpy" and hasattr(value, "tolist"):
+            value = value.tolist()  # an array or numpy scalar: its plain Python value
         if not isinstance(path, str) or not path:
             raise ScenarioError(f"{flag} {path!r}: expected a dotted key")
         if path == "extends":
