@@ -76,3 +76,19 @@ def test_a_model_without_what_the_plant_needs_is_one_line(tmp_path, cli):
     assert "the plant needs bodies 'mount' (a mocap body), 'link' and 'payload'" in line
     with pytest.raises(ScenarioError, match="no body named 'payload'"):
         load(str(f))
+
+
+def test_another_mocap_body_before_the_mount_turns_nothing_else(tmp_path):
+    # N4: the loop turned mocap body 0 whatever the model: a marker declared before the mount
+    # was turned instead (RMS 10.85 rad against 0.758). The mount's own mocap index is used.
+    text = MODEL_PATH.read_text()
+    marker = ('<body name="marker" mocap="true" pos="1 0 0"><geom name="marker_geom" '
+              'type="sphere" size="0.01" contype="0" conaffinity="0" mass="0"/></body>\n')
+    i = text.index('<body name="mount"')
+    (tmp_path / "marker.xml").write_text(text[:i] + marker + text[i:])
+    (tmp_path / "plain.xml").write_text(text)
+    runs = [run_scenario(load("arm_as_printed", {"horizon": 0.05, "plant.kind": "mujoco",
+                                                 "plant.model": str(tmp_path / f)}),
+                         kernel="python") for f in ("marker.xml", "plain.xml")]
+    assert np.array_equal(runs[0].x, runs[1].x)
+    assert np.array_equal(runs[0].extras["pose"], runs[1].extras["pose"])

@@ -20,7 +20,7 @@ dist = None
 
 #: Indices in ``MujocoArmData.idx``: hinge qpos and dof, motor actuator, payload, mount and link
 #: bodies, mount hinge qpos and dof and its servo (dynamic mount).
-I_QA, I_VA, I_ACT, I_PAYLOAD, I_MOUNT, I_LINK, I_MQ, I_MV, I_SERVO = range(9)
+I_QA, I_VA, I_ACT, I_PAYLOAD, I_MOUNT, I_LINK, I_MQ, I_MV, I_SERVO, I_MOCAP = range(10)
 #: Constants in ``MujocoArmData.c``: L_a [H], K_tau [N m/A], K_m [V s/rad], H [Ohm], the joint
 #: inertia D K_tau [kg m^2], the current's decay exp(-H dt/L_a) and its step mean.
 C_LA, C_KT, C_KM, C_H, C_INERTIA, C_DECAY, C_MEAN = range(7)
@@ -69,10 +69,10 @@ def mujoco_arm_step(PL, t, dt, v, x, dv, EX, RS, W):
         PL.xp[2] = PL.aux[1]
         dist(t + dt, PL.xp, PL.dp2, EX.cd, RS)
         PL.aux[0] = PL.aux[0] + 0.5 * dt * (d1_start + PL.dp2[0])
-        PL.mocap_quat[0, 0] = math.cos(0.5 * PL.aux[0])
-        PL.mocap_quat[0, 1] = 0.0
-        PL.mocap_quat[0, 2] = -math.sin(0.5 * PL.aux[0])
-        PL.mocap_quat[0, 3] = 0.0
+        PL.mocap_quat[PL.idx[I_MOCAP], 0] = math.cos(0.5 * PL.aux[0])
+        PL.mocap_quat[PL.idx[I_MOCAP], 1] = 0.0
+        PL.mocap_quat[PL.idx[I_MOCAP], 2] = -math.sin(0.5 * PL.aux[0])
+        PL.mocap_quat[PL.idx[I_MOCAP], 3] = 0.0
         call_void_pp(PL.fn_kin, PL.mp, PL.dp)  # xpos, xquat of the moved mount's subtree
 
 

@@ -37,6 +37,7 @@ from .mujoco_loop import (
     C_MEAN,
     I_ACT,
     I_LINK,
+    I_MOCAP,
     I_MOUNT,
     I_MQ,
     I_MV,
@@ -306,7 +307,7 @@ class MujocoArmPlant:
         self.data = mujoco.MjData(self.model)
         m, d = self.model, self.data
         dynamic = mount == "dynamic"
-        idx = np.zeros(9, dtype=np.int64)
+        idx = np.zeros(10, dtype=np.int64)
         idx[I_QA] = m.joint("hinge").qposadr[0]
         idx[I_VA] = m.joint("hinge").dofadr[0]
         idx[I_ACT] = m.actuator("motor").id
@@ -317,6 +318,8 @@ class MujocoArmPlant:
             idx[I_MQ] = m.joint("mount_hinge").qposadr[0]
             idx[I_MV] = m.joint("mount_hinge").dofadr[0]
             idx[I_SERVO] = m.actuator("mount_servo").id
+        else:  # the mount's own mocap index: a model may declare other mocap bodies first
+            idx[I_MOCAP] = m.body("mount").mocapid[0]
         d.qpos[idx[I_QA]] = float(x0[0])
         d.qvel[idx[I_VA]] = float(x0[1])
         decay = math.exp(-p.H * dt / p.L_a)
@@ -335,7 +338,7 @@ class MujocoArmPlant:
         if dynamic:
             d.qvel[idx[I_MV]] = self._open_loop().disturbance(0.0)[0]
         else:
-            d.mocap_quat[0] = hinge_quat_wxyz(0.0)
+            d.mocap_quat[idx[I_MOCAP]] = hinge_quat_wxyz(0.0)
         mujoco.mj_forward(m, d)
 
     # ---------------------------------------------------------------- the loop interface
