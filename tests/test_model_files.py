@@ -92,3 +92,38 @@ def test_another_mocap_body_before_the_mount_turns_nothing_else(tmp_path):
                          kernel="python") for f in ("marker.xml", "plain.xml")]
     assert np.array_equal(runs[0].x, runs[1].x)
     assert np.array_equal(runs[0].extras["pose"], runs[1].extras["pose"])
+
+
+@pytest.mark.parametrize("edit,words", [
+    (('<joint name="hinge"/>', '<joint name="hinge" axis="0 1 0"/>'),
+     "joint 'hinge' turns about [0. 1. 0.] in the world, not the mount's axis (0, -1, 0)"),
+    (('<motor name="motor" joint="hinge" gear="0.9"/>',
+      '<position name="motor" joint="hinge" gear="0.9" kp="50"/>'),
+     "actuator 'motor' must be a <motor> (torque = gear * ctrl, ctrl = the current I)"),
+    (('<motor name="motor" joint="hinge" gear="0.9"/>',
+      '<motor name="motor" joint="hinge" gear="0.9" ctrlrange="-0.2 0.2"/>'),
+     "actuator 'motor' clamps its control or force (ctrlrange/forcerange)"),
+])
+def test_a_model_whose_drive_is_not_eq_51s_is_refused(tmp_path, edit, words):
+    # N18: a <position> 'motor' ran, ok, RMS 5.58 rad; a flipped hinge axis, RMS 20.8 rad; a
+    # ctrlrange let MuJoCo apply 0.18 N m while the recorded torque reached 3.05 N m.
+    text = MODEL_PATH.read_text()
+    assert edit[0] in text
+    (tmp_path / "m.xml").write_text(text.replace(edit[0], edit[1]))
+    with pytest.raises(ScenarioError) as exc:
+        load("arm_as_printed", {"plant.kind": "mujoco", "plant.model": str(tmp_path / "m.xml")})
+    assert words in str(exc.value) and "\n" not in str(exc.value)
+
+
+def test_the_scenario_sets_the_step_and_integrator_whatever_the_file_says(tmp_path):
+    # N18: the file's <option timestep integrator> is replaced by plant.dt and
+    # plant.integrator (the MJCF's comment says so): the same arrays as the shipped file.
+    text = MODEL_PATH.read_text()
+    i = text.index("<mujoco model=")
+    j = text.index(">", i) + 1
+    (tmp_path / "o.xml").write_text(text[:j] + '\n  <option timestep="0.005" '
+                                    'integrator="Euler"/>' + text[j:])
+    runs = [run_scenario(load("arm_as_printed", {"horizon": 0.02, "plant.kind": "mujoco",
+                                                 "plant.model": str(p)}), kernel="python")
+            for p in (tmp_path / "o.xml", MODEL_PATH)]
+    assert np.array_equal(runs[0].x, runs[1].x)

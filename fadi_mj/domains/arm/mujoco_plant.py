@@ -84,6 +84,33 @@ def _elements(spec: mujoco.MjSpec, path: Any) -> dict[str, Any]:
             "motor": find(spec, "actuator", "motor", path, NEEDS)}
 
 
+def _check_drive(model: mujoco.MjModel, path: Any) -> None:
+    """Refuse a model whose joint or motor is not what eq. (51) and the loop assume (N18):
+    the hinge turns about the mount's axis -y, in its sense (the mount angle adds to it), and
+    'motor' is a plain torque motor, neither clamped nor a servo (the loop sets its ctrl to
+    the current, and the torque is K_tau I)."""
+    j = model.joint("hinge")
+    d = mujoco.MjData(model)
+    mujoco.mj_kinematics(model, d)
+    axis = d.xaxis[j.id]
+    if not np.allclose(axis, (0.0, -1.0, 0.0), atol=1e-9):
+        raise ModelError(f"plant.model: {path}: joint 'hinge' turns about {axis.round(6)} "
+                         f"in the world, not the mount's axis (0, -1, 0): theta and the mount "
+                         f"angle would not add (eq. 51)")
+    a = model.actuator("motor")
+    plain = (int(a.gaintype[0]) == mujoco.mjtGain.mjGAIN_FIXED
+             and int(a.biastype[0]) == mujoco.mjtBias.mjBIAS_NONE
+             and int(a.dyntype[0]) == mujoco.mjtDyn.mjDYN_NONE and float(a.gainprm[0]) == 1.0)
+    if not plain:
+        raise ModelError(f"plant.model: {path}: actuator 'motor' must be a <motor> (torque "
+                         f"= gear * ctrl, ctrl = the current I); this one has a gain, bias "
+                         f"or dynamics of its own (a <position> or <velocity> servo?)")
+    if bool(a.ctrllimited[0]) or bool(a.forcelimited[0]):
+        raise ModelError(f"plant.model: {path}: actuator 'motor' clamps its control or force "
+                         f"(ctrlrange/forcerange): the loop's torque K_tau I would not be "
+                         f"what MuJoCo applies; the saturation is the controller's M")
+
+
 def read_parameters(path: Path | str, base: ArmParameters,
                     overrides: Mapping[str, float]) -> tuple[ArmParameters,
                                                               tuple[float, float, float]]:
@@ -115,6 +142,7 @@ def read_parameters(path: Path | str, base: ArmParameters,
     over = {k: float(v) for k, v in overrides.items() if k in IN_MODEL}
     p = dataclasses.replace(base, **{**values, **over})
     model = compile_model(p, path=path, apply=tuple(over))
+    _check_drive(model, path)
     d = mujoco.MjData(model)
     q = model.joint("hinge").qposadr[0]
     v = model.joint("hinge").dofadr[0]
