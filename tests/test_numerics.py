@@ -57,9 +57,10 @@ COMPILED_SCENARIOS = ("numerical", "arm_as_printed", "two_link_track")
 COMPILED_EXTRA = ("arm_dynamic_mount-mujoco-base", "arm_payload_mismatch-analytic-base",
                   "arm_expressions-analytic-base")
 #: Compiled in the slow run only (CI runs it; README.md): the extra kinds, the two-link arm,
-#: and the modules of the analytic arm that its MuJoCo twin compiles too (the same steps: the
-#: plant alone differs). The quick run compiles 13 modules in all.
-SLOW_MODULES = {("arm_as_printed-analytic", "implicit"), ("arm_as_printed-analytic", "noise")}
+#: and the arm's implicit-controller and noise modules (example 1 compiles the same steps
+#: in the quick run: the system alone differs). The quick run compiles 11 golden modules.
+SLOW_MODULES = {(f"arm_as_printed-{plant}", module) for plant in ("analytic", "mujoco")
+                for module in ("implicit", "noise")}
 
 
 def _shipped_cases():

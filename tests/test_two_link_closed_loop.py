@@ -57,6 +57,7 @@ def test_polar_factor_of_a_scalar_is_its_sign():
         assert U[0, 0] == np.sign(a)
 
 
+@pytest.mark.slow  # a two-link loop: a compile of 1-3 minutes on 2 cores
 def test_two_inputs_run_through_every_layer():
     r = fadi_mj.run(TRACK, {"horizon": 0.01, "plant.kind": "analytic"})
     assert r.meta["m"] == 2 and r.meta["chain_starts"] == [0, 3]
@@ -187,6 +188,7 @@ def test_references_beyond_the_limits_lose_the_arm():
     assert np.mean(np.abs(r.u[:, 0]) >= 12.0) > 0.9
 
 
+@pytest.mark.slow  # a two-link loop: a compile of 1-3 minutes on 2 cores
 def test_python_path_is_the_compiled_loop_on_mujoco():
     # the same generated functions uncompiled: bit-identical (measured 0.0)
     over = {"horizon": 0.02, "plant.kind": "mujoco"}
@@ -209,6 +211,7 @@ def test_bad_two_link_input_is_one_line_naming_the_key(over, match):
         fadi_mj.load(TRACK, over)
 
 
+@pytest.mark.slow  # a two-link loop: a compile of 1-3 minutes on 2 cores
 def test_recording_has_a_stream_per_joint_and_both_links(tmp_path):
     # the two-link recording: per-output references, per-input raw/applied/limits, both
     # motors' streams, both links posed in 3D (the elbow moving with link 1) and the trace
@@ -234,6 +237,7 @@ def test_recording_has_a_stream_per_joint_and_both_links(tmp_path):
     assert summary["max_abs_error"] == max(summary["per_output"]["max_abs_error"])
 
 
+@pytest.mark.slow  # a two-link loop: a compile of 1-3 minutes on 2 cores
 def test_compare_differences_are_per_input_and_output():
     from fadi_mj.comparison import pair_difference
 
