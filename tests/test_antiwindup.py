@@ -11,6 +11,7 @@ from fadi_mj.runner import run_scenario
 from fadi_mj.scenario import ScenarioError, load
 
 
+@pytest.mark.slow  # 3 s of arm_dawson, 3 x 2 runs: its loops compile for 30 s a plant
 @pytest.mark.parametrize("plant", ["analytic", "mujoco"])
 def test_antiwindup_bounds_the_raw_u_where_omega_lets_it_grow(plant):
     # arm_dawson saturates ~85 % of the time. With the paper's omega, Q_n reads fh_n at sat(u)

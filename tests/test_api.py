@@ -119,7 +119,7 @@ def test_labels_cover_every_column_of_every_plant_and_controller():
 
 
 def test_python_control_names_and_orientation():
-    r = fadi_mj.run("arm_as_printed", {"horizon": 0.01})
+    r = fadi_mj.run("arm_as_printed", {"horizon": 0.01}, kernel="python")
     assert r.time.shape == (101,) and r.states.shape == (3, 101)
     assert np.shares_memory(r.states, r.x)  # a view, not a copy
     assert r.inputs.shape == (1, 101) and r.outputs.shape == (1, 101)

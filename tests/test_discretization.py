@@ -94,7 +94,7 @@ def test_the_updated_input_is_what_the_row_and_the_plant_hold(name):
     # last row's its own sat(u); on the arm the motor voltage extra is that input plus
     # L_a d_3 (to rounding: 1e-12 V).
     sc = load(name, {"horizon": 0.2, **IMPLICIT, "controller.applied": "updated"})
-    r = run_scenario(sc)
+    r = run_scenario(sc, kernel="python")  # the compiled loop gives these bits (goldens)
     M = sc.nominal.system.limits[0]
     u, v = r.u[:, 0], r.u_applied[:, 0]
     assert np.array_equal(v[:-1], np.clip(u[1:], -M, M))

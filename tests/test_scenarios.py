@@ -251,7 +251,8 @@ def test_expression_outside_its_domain_stops_the_run_with_a_message(cli, tmp_pat
     # names the disturbance; no traceback, the one sample computed is kept.
     out = tmp_path / "d"
     p = cli("run", "numerical", "--set", "horizon=0.01", "--set",
-            'disturbance.d=["log(x1 - 100)", "0"]', "--no-record", "--out", str(out))
+            'disturbance.d=["log(x1 - 100)", "0"]', "--set", "output.kernel=python",
+            "--no-record", "--out", str(out))  # uncompiled: its own expression shape
     assert p.returncode == 3, p.stderr
     assert "disturbance d1 is nan at t = 0 s" in p.stderr and "Traceback" not in p.stderr
     assert (out / "trajectory.npz").exists()
