@@ -94,6 +94,7 @@ def _metrics(res: SimulationResult) -> dict[str, Any]:
         conv.append(_settle_time(t, d_hat[:, i] - res.d[:, i], 0.05 * scale))
     s["observer_settle_time"] = conv  # |z^i_1 - d_i| < 5 % of max(1, max |d_i|) from then on
     s["wall_time_s"] = None  # machine-dependent: kept out of the committed report
+    s.pop("setup_time_s", None)  # (the compile or load of the loop) likewise
     return s
 
 
