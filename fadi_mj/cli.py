@@ -362,7 +362,9 @@ def _run_folder(out: Path | None, base: str, overwrite: bool) -> Path:
         raise InputError(f"{parent}: cannot create a run folder there: "
                          f"{exc.strerror or exc}") from None
     fresh = _output_folder(fresh, False)
-    point_latest(fresh)
+    lock = _HELD[-1]
+    lock.created = True  # removed on release if nothing was written (a refused run)
+    lock.on_release = point_latest  # latest names a folder that holds results
     return fresh
 
 

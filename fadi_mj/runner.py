@@ -68,6 +68,8 @@ class FolderLock:
         self.fd: int | None = None
         self.created = False
         self.removed = 0
+        #: Called with the folder on release where it is kept (not removed as empty).
+        self.on_release: Callable[[Path], None] | None = None
 
     def acquire(self) -> FolderLock:
         """Take the lock; raise ``BlockingIOError`` naming the holder where another run has it.
@@ -138,6 +140,8 @@ class FolderLock:
                 self.out.rmdir()  # only if empty
             except OSError:
                 pass
+        if self.on_release is not None and self.out.is_dir():
+            self.on_release(self.out)
 
     def __enter__(self) -> FolderLock:
         return self.acquire()

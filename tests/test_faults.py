@@ -792,3 +792,23 @@ def test_keys_update_on_a_full_disk_leaves_the_file_whole(tmp_path, monkeypatch,
     assert capsys.readouterr().err.strip() == (
         f"fadi-mj: --update {readme}: cannot write it: No space left on device; the file is "
         f"unchanged")
+
+
+def test_a_run_refused_after_its_folder_is_made_leaves_no_empty_folder(tmp_path, monkeypatch,
+                                                                      capsys):
+    # A run without --out whose plant cannot be built (exit 2) took runs/<name>/<stamp>: the
+    # empty folder is removed again and latest is not pointed at it.
+    from fadi_mj import runner
+
+    def refuse(*a, **k):
+        raise ValueError("plant.model: the model does not compile")
+
+    monkeypatch.chdir(tmp_path)
+    assert cli.main(["run", "numerical", "--set", "horizon=0.001", "--set",
+                     "output.kernel=python", "--no-progress", "--no-record"]) == 0
+    first = os.readlink(tmp_path / "runs" / "numerical" / "latest")
+    monkeypatch.setattr(runner, "run_to_files", refuse)
+    assert cli.main(["run", "numerical", "--no-progress", "--no-record"]) == 2
+    assert "the model does not compile" in capsys.readouterr().err
+    assert sorted(os.listdir(tmp_path / "runs" / "numerical")) == [first, "latest"]
+    assert os.readlink(tmp_path / "runs" / "numerical" / "latest") == first
