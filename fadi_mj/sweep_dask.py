@@ -119,7 +119,8 @@ def _connect(address: str | None, jobs: int) -> tuple[Any, Any, int]:
 
 
 def run_dask(tasks: Sequence[dict[str, Any]], jobs: int | None, scheduler: str | None,
-             progress: Progress | None = None, retries: int = 2) -> EngineRun:
+             progress: Progress | None = None, retries: int = 2,
+             into: EngineRun | None = None) -> EngineRun:
     """Run ``tasks`` as Dask tasks of :func:`~fadi_mj.sweeps.run_point`; the rows as they
     complete.
 
@@ -139,12 +140,16 @@ def run_dask(tasks: Sequence[dict[str, Any]], jobs: int | None, scheduler: str |
         ``retries`` of each task (a task that raises is run again; :func:`run_point` returns
         a row instead of raising, so this covers the worker's side, e.g. a failed import).
         The points of a worker that dies are run again by the scheduler whatever this is.
+    into
+        The :class:`~fadi_mj.sweeps.EngineRun` to fill as rows complete (so that an
+        interrupt while the cluster closes loses none).
 
     Returns
     -------
     EngineRun
         The rows finished; on Ctrl-C (KeyboardInterrupt) the rest are cancelled and the
-        rows finished so far returned (``interrupted``).
+        rows finished so far returned (``interrupted``), also when the interrupt lands
+        while the client or the cluster closes.
     """
     require()
     from distributed import as_completed
@@ -152,8 +157,9 @@ def run_dask(tasks: Sequence[dict[str, Any]], jobs: int | None, scheduler: str |
     address = scheduler_address(scheduler)
     client, cluster, n = _connect(address, jobs or default_jobs())
     token = uuid.uuid4().hex[:8]  # keys of their own on a shared cluster
-    rows: list[dict[str, Any]] = []
-    lost: list[dict[str, Any]] = []
+    run = into if into is not None else EngineRun([], 0)
+    rows, lost = run.rows, run.lost
+    run.jobs = n
     interrupted = False
     futures: list[Any] = []
     try:
@@ -182,7 +188,10 @@ def run_dask(tasks: Sequence[dict[str, Any]], jobs: int | None, scheduler: str |
         except Exception:  # pragma: no cover - the cluster is going anyway
             pass
     finally:
-        client.close()
-        if cluster is not None:
-            cluster.close()
-    return EngineRun(rows, n, interrupted, lost)
+        for close in (client.close, *((cluster.close,) if cluster is not None else ())):
+            try:
+                close()
+            except KeyboardInterrupt:  # while closing: close the rest, keep the rows
+                interrupted = True
+    run.interrupted = run.interrupted or interrupted
+    return run

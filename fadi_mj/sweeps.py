@@ -532,7 +532,9 @@ class SweepResult:
 @dataclass
 class EngineRun:
     """What an engine hands back to :func:`run_sweep`: the finished rows in any order, the
-    number of workers, whether it was interrupted, and the lost workers."""
+    number of workers, whether it was interrupted, and the lost workers. The engine fills it
+    as it goes (``into=``), so that an interrupt that escapes the engine, while it stops its
+    workers or closes its cluster, still leaves every finished row with :func:`run_sweep`."""
 
     rows: list[dict[str, Any]]
     jobs: int
@@ -612,6 +614,7 @@ def run_sweep(sweep: Sweep, jobs: int | None = None, progress: Progress | None =
     if retries < 0:
         raise SweepError(f"retries must be >= 0, got {retries}")
     t0 = time.perf_counter()
+    run = EngineRun([], 0)  # filled by the engine as rows finish: an interrupt loses none
     try:
         sweep.check()
         tasks = sweep.tasks()
@@ -623,11 +626,11 @@ def run_sweep(sweep: Sweep, jobs: int | None = None, progress: Progress | None =
         if engine == "dask":
             from .sweep_dask import run_dask
 
-            run = run_dask(tasks, jobs, scheduler, progress, retries)
+            run_dask(tasks, jobs, scheduler, progress, retries, into=run)
         else:
-            run = run_local(tasks, jobs or default_jobs(), progress, retries)
-    except KeyboardInterrupt:  # before the engine started: nothing has run
-        run = EngineRun([], 0, interrupted=True)
+            run_local(tasks, jobs or default_jobs(), progress, retries, into=run)
+    except KeyboardInterrupt:  # wherever it lands (an engine stopping too): the rows it holds
+        run.interrupted = True
     wall = time.perf_counter() - t0
     rows = sorted(run.rows, key=lambda r: r["point"])
     return SweepResult(rows, columns(rows, sweep.keys()), run.jobs, wall, run.interrupted,
@@ -741,21 +744,23 @@ def _stop(workers: Sequence[_Worker], now: bool) -> None:
 
 
 def run_local(tasks: Sequence[dict[str, Any]], jobs: int, progress: Progress | None = None,
-              retries: int = RETRIES) -> EngineRun:
+              retries: int = RETRIES, into: EngineRun | None = None) -> EngineRun:
     """Run ``tasks`` on ``jobs`` spawned worker processes, one point at a time each.
 
     A worker that dies (SIGKILL from the out-of-memory killer, a crash in C) costs only the
     point it was running: a fresh worker takes its place and the point is run again, up to
     ``retries`` times, then it is a ``failed`` row naming the lost worker. Ctrl-C
-    (KeyboardInterrupt) terminates the workers and keeps the finished rows.
+    (KeyboardInterrupt) terminates the workers and keeps the finished rows, also when it
+    lands while the workers stop (they are then terminated); ``into`` holds the rows as
+    they finish (:class:`EngineRun`).
     """
     from multiprocessing.connection import wait
 
     ctx = multiprocessing.get_context("spawn")  # no fork of a process holding threads
     todo = deque(tasks)
     total = len(todo)
-    rows: list[dict[str, Any]] = []
-    lost: list[dict[str, Any]] = []
+    run = into if into is not None else EngineRun([], 0)
+    rows, lost = run.rows, run.lost
     tries: Counter[int] = Counter()
     workers: list[_Worker] = []
     interrupted = False
@@ -797,6 +802,7 @@ def run_local(tasks: Sequence[dict[str, Any]], jobs: int, progress: Progress | N
 
     try:
         workers.extend(_Worker(ctx) for _ in range(min(jobs, total)))
+        run.jobs = len(workers)
         for i in range(len(workers)):
             feed(i)
         while True:
@@ -820,8 +826,13 @@ def run_local(tasks: Sequence[dict[str, Any]], jobs: int, progress: Progress | N
     except KeyboardInterrupt:
         interrupted = True
     finally:
-        _stop(workers, now=interrupted or any(w.task is not None for w in workers))
-    return EngineRun(rows, len(workers), interrupted, lost)
+        try:
+            _stop(workers, now=interrupted or any(w.task is not None for w in workers))
+        except KeyboardInterrupt:  # while they stop: stop them at once, keep the rows
+            interrupted = True
+            _stop(workers, now=True)
+    run.interrupted = run.interrupted or interrupted
+    return run
 
 
 def columns(rows: Sequence[dict[str, Any]], keys: Sequence[str]) -> list[str]:

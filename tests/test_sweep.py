@@ -224,25 +224,59 @@ def test_cli_writes_the_table_and_says_what_went_wrong(tmp_path, capsys):
         assert msg in capsys.readouterr().err
 
 
+def wait_for_points(out, count, proc, timeout=300.0):
+    """Wait until ``count`` points of the sweep writing ``out`` (``--keep-trajectories``)
+    have finished, failing if ``proc`` exits first or ``timeout`` [s] passes."""
+    import time
+
+    end = time.monotonic() + timeout
+    while len(list(out.glob("points/*/summary.json"))) < count:
+        assert proc.poll() is None, proc.stderr.read()
+        assert time.monotonic() < end, f"fewer than {count} points finished in {timeout} s"
+        time.sleep(0.2)
+
+
+def test_an_interrupt_while_the_workers_stop_keeps_the_finished_rows(monkeypatch):
+    # N1: Ctrl-C landing in the engine's clean-up (joining the workers after the last row)
+    # used to escape into run_sweep's "nothing has run" branch: every row was dropped.
+    from fadi_mj import sweeps
+
+    real_stop, calls = sweeps._stop, []
+
+    def interrupted_stop(workers, now):
+        calls.append(now)
+        if len(calls) == 1:
+            raise KeyboardInterrupt
+        real_stop(workers, now)
+
+    monkeypatch.setattr(sweeps, "_stop", interrupted_stop)
+    sw = Sweep("numerical", [parse_grid("initial.u=0.1,0.2")], [],
+               sets=["horizon=0.001", "output.kernel=python"])
+    res = run_sweep(sw, jobs=2)
+    assert res.interrupted and len(res.rows) == 2  # both finished before the interrupt
+    assert {r["status"] for r in res.rows} == {"ok"}
+    assert calls == [False, True]  # a graceful stop, interrupted: then terminated at once
+
+
 def test_an_interrupted_sweep_keeps_the_finished_rows(tmp_path):
-    # A real SIGTERM to a real sweep: 40 points of 0.3 s of example 1 (30,000 steps, ~0.1 s
-    # each after the workers' ~1 s start-up); the signal lands after ~3 s.
+    # A real SIGTERM to a real sweep: 400 points of 0.3 s of example 1 (30,000 steps, ~0.1 s
+    # each after the workers' start-up); the signal lands once two points have finished.
     import os
     import signal
     import subprocess
     import sys
-    import time
 
     from tests.conftest import ROOT as ROOT_DIR
 
     out = tmp_path / "s"
     proc = subprocess.Popen([sys.executable, "-m", "fadi_mj.cli", "sweep", "numerical",
                              "--set", "horizon=0.3", "--range", "initial.u=-1:1", "--samples",
-                             "400", "--jobs", "2", "--out", str(out), "--no-record"],
+                             "400", "--jobs", "2", "--out", str(out), "--no-record",
+                             "--keep-trajectories"],
                             cwd=ROOT_DIR, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True)
     assert proc.stdout.readline().startswith("fadi-mj sweep: numerical | 400 points")
-    time.sleep(3.0)
+    wait_for_points(out, 2, proc)  # the workers may compile first (cold caches: ~20 s)
     proc.send_signal(signal.SIGTERM)
     _, stderr = proc.communicate(timeout=60)
     assert proc.returncode == 143, stderr

@@ -24,6 +24,7 @@ pytest.importorskip("distributed", reason='the dask extra is not installed: pip 
 from fadi_mj.cli import main  # noqa: E402
 from fadi_mj.sweeps import Sweep, parse_grid, parse_range, run_sweep  # noqa: E402
 from tests.conftest import ROOT  # noqa: E402
+from tests.test_sweep import wait_for_points  # noqa: E402
 
 # ok, diverged (u beyond a bound of 100 within a step) and invalid (eps > eps1) points, 0.05 s
 # of example 1 each
@@ -207,11 +208,12 @@ def test_ctrl_c_keeps_the_finished_rows_on_dask(tmp_path):
     proc = subprocess.Popen([sys.executable, "-m", "fadi_mj.cli", "sweep", "numerical",
                              "--set", "horizon=0.3", "--range", "initial.u=-1:1", "--samples",
                              "400", "--jobs", "2", "--engine", "dask", "--out", str(out),
-                             "--no-record"], cwd=ROOT, env=env, stdout=subprocess.PIPE,
+                             "--no-record", "--keep-trajectories"], cwd=ROOT, env=env,
+                            stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, start_new_session=True,
                             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     assert proc.stdout.readline().startswith("fadi-mj sweep: numerical | 400 points")
-    time.sleep(5.0)
+    wait_for_points(out, 2, proc)  # the workers may compile first (cold caches: ~20 s)
     os.killpg(proc.pid, signal.SIGINT)
     _, stderr = proc.communicate(timeout=120)
     assert proc.returncode == 130, stderr
@@ -221,6 +223,32 @@ def test_ctrl_c_keeps_the_finished_rows_on_dask(tmp_path):
         rows = list(csv.DictReader(fh))
     assert info["interrupted"] and 0 < len(rows) == info["done"] < 400
     assert {r["status"] for r in rows} == {"ok"}
+
+
+def test_an_interrupt_while_the_cluster_closes_keeps_the_finished_rows(monkeypatch):
+    # N1 on Dask: Ctrl-C landing in cluster.close() used to drop every finished row.
+    from fadi_mj import sweep_dask
+
+    real_connect = sweep_dask._connect
+
+    def connect(address, jobs):
+        client, cluster, n = real_connect(address, jobs)
+        real_close = cluster.close
+
+        def close():
+            real_close()
+            raise KeyboardInterrupt
+
+        cluster.close = close
+        return client, cluster, n
+
+    monkeypatch.setattr(sweep_dask, "_connect", connect)
+    monkeypatch.delenv("DASK_SCHEDULER_ADDRESS", raising=False)
+    sw = Sweep("numerical", [parse_grid("initial.u=0.1,0.2")], [],
+               sets=["horizon=0.001", "output.kernel=python"])
+    res = run_sweep(sw, jobs=1, engine="dask")
+    assert res.interrupted and len(res.rows) == 2
+    assert {r["status"] for r in res.rows} == {"ok"}
 
 
 def test_a_scheduler_that_cannot_be_reached_is_bad_input(capsys):
