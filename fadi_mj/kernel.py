@@ -1,30 +1,39 @@
 """Builds the closed loop of one system on one plant from the core's kernels, and caches it.
 
-A loop is a generated Python module: the system's f (an import of a built-in domain's kernel,
-or code generated from the scenario's expressions), the scenario's disturbances, reference and
-noise as generated code (:class:`fadi_mj.expr.CodeGen`), and the source of the templates that
-make the loop (:func:`fadi_mj.loops.closed_loop` and the plant's read, step and extras), every
-function decorated with :func:`fadi_mj.core.jit.kernel`. The module is named by a hash of its
-source and of the package's source, written under the cache folder (``FADI_MJ_CACHE_DIR``, or
-``~/.cache/fadi-mj``) and imported; numba caches its compiled code beside it, so a second
-process starts stepping at once. Numbers (constants of the system, of the expressions) are
-arguments, not source: scenarios that differ only in numbers share one module, as long as the
-same numbers are equal in both (equal numbers share one constant, so that the expressions'
-equal subtrees are computed once; and the plant's first RK4 stage reuses the observers' f only
-where the plant's constants equal the controller's). The integers that fix the loop's shape are
-source (:func:`structure`: the chains and the observers' offsets, which follow from the system):
-with them constant, and the loop compiled ``noalias`` where its plant's arrays are all its own
-(the analytic plant, not MuJoCo's), LLVM resolves every slot and every f_i at compile time and
-computes a call the step makes twice with equal arguments once (libm's functions are pure).
-The bits stay the uncompiled path's: the constants are integers, and no power of a float gets
-an exponent LLVM could fold (it would turn ``x ** 0.5`` into ``sqrt``, which glibc's ``pow``
-does not always equal; the explicit observers read their orders from the controller's own
-arrays, :func:`fadi_mj.loops.closed_loop`).
+A loop is a generated Python module that holds only imports, constants and bindings:
+
+- the system's kernels, imported by module and name (:class:`fadi_mj.core.system.SystemKernel`;
+  a system given by expressions has its own generated module, :func:`source_module`), and
+  central differences where it gives no slot derivative;
+- the integers that fix the loop's shape (:func:`structure`);
+- the scenario's disturbances, reference and noise as generated functions
+  (:class:`fadi_mj.expr.CodeGen`: only node kinds, whitelisted names and indices, no user
+  text);
+- one line per template, ``name = KERNEL(bind(module.template, globals(), "name"))``
+  (:func:`fadi_mj.core.jit.bind`): the template's own code (in its own file: tracebacks and
+  an IDE lead there) with its slots (:class:`fadi_mj.core.jit.Slot`) looked up in this module.
+
+No source is copied or edited. The module is named by a hash of its text and of the package's
+compiled source, written under the cache folder (``FADI_MJ_CACHE_DIR``, or
+``~/.cache/fadi-mj``) and imported; numba caches each bound template's compiled code under the
+template's file and a name that carries the module's hash, so a second process starts
+stepping at once. Numbers (constants of the system, of the expressions) are arguments, not
+source: scenarios that differ only in numbers share one module, as long as the same numbers
+are equal in both (equal numbers share one constant, so that the expressions' equal subtrees
+are computed once; and the plant's first RK4 stage reuses the observers' f only where the
+plant's constants equal the controller's). With the shape constant, and the loop compiled
+``noalias`` where its plant's arrays are all its own (the analytic plant, not MuJoCo's), LLVM
+resolves every slot and every f_i at compile time and computes a call the step makes twice
+with equal arguments once (libm's functions are pure). The bits stay the uncompiled path's:
+the constants are integers, and no power of a float gets an exponent LLVM could fold (it
+would turn ``x ** 0.5`` into ``sqrt``, which glibc's ``pow`` does not always equal; the
+explicit observers read their orders from the controller's own arrays,
+:func:`fadi_mj.loops.closed_loop`).
 
 The pure-Python reference path runs the same module's functions uncompiled
 (:func:`fadi_mj.core.jit.pure`). Python functions given by a user (a system's ``f``, a
-disturbance ``d(t, x)``) enter the module by reference; numba compiles them where it can
-(not cached on disk), and :class:`LoopModule` says why not where it cannot.
+disturbance ``d(t, x)``) enter the module by reference (:func:`injected`); numba compiles them
+where it can (not cached on disk), and :class:`LoopModule` says why not where it cannot.
 """
 
 from __future__ import annotations
@@ -40,7 +49,6 @@ import re
 import shutil
 import sys
 import tempfile
-import textwrap
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -51,13 +59,8 @@ import numpy as np
 
 from . import expr
 from .core import jit
-from .core.system import PureFeedbackSystem, SystemKernel
+from .core.system import PureFeedbackSystem
 from .loops import Work
-
-#: Names the generated module defines itself (never imported from a template's module).
-BOUND_NAMES = ("sys_f", "sys_dfds", "sys_dfdsj", "plant_f", "plant_dfds", "dist", "noise",
-               "reference", "plant_read", "plant_step", "plant_extras", "fixed_params",
-               "plant_cstart", "plant_clen", "ired_fixed")
 
 _INJECTED: dict[str, dict[str, Any]] = {}
 _MODULES: dict[str, ModuleType] = {}
@@ -101,48 +104,64 @@ class PlantCode:
     own_memory: bool = False
 
 
-def _system_source(system: PureFeedbackSystem, prefix: str, inject: dict[str, Any],
-                   jacobian: bool = False) -> str:
-    """Source binding ``{prefix}_f(k, x, s, p)`` and ``{prefix}_dfds`` to the system's f and
-    its slot derivative (``sys_``: the controller's model; ``plant_``: the true plant's), and
-    with ``jacobian`` ``{prefix}_dfdsj(k, j, x, s, p)``, df_k/ds_j (the system's own, or
-    central differences of its f)."""
+def _importable(fn: Any) -> tuple[str, str] | None:
+    """(module, name) by which ``fn`` (a kernel or a Python function) is imported, or None
+    where its module does not hold it under its name."""
+    py = getattr(fn, "py_func", fn)
+    mod, name = getattr(py, "__module__", None), getattr(py, "__name__", None)
+    if mod and name and getattr(sys.modules.get(mod), name, None) is fn:
+        return mod, name
+    return None
+
+
+def _system_lines(system: PureFeedbackSystem, prefix: str, inject: dict[str, Any],
+                  used: list[Callable[..., Any]], jacobian: bool = False
+                  ) -> tuple[list[str], list[str]]:
+    """(imports, assignments) binding ``{prefix}_f(k, x, s, p)`` to the system's f and, for
+    the controller's model (``sys``), ``sys_dfds`` to its slot derivative and, with
+    ``jacobian``, ``sys_dfdsj(k, j, x, s, p)``: the system's own kernels by import, or central
+    differences of its f (:func:`fadi_mj.loops.difference_dfds`) where it has none. A Python
+    ``f`` (the ``python`` system kind) enters by reference (:func:`injected`). The templates
+    the assignments bind are appended to ``used``."""
+    from . import loops
+
+    imports, assigns = [], []
     kern = system.kernel
-    if kern is not None:
-        src = kern.source.strip()
-        out = src.replace("sys_", f"{prefix}_") + "\n"
-        if not re.search(r"\bsys_dfds\b", src):  # no derivative of its own: differences
-            out += _difference_dfds(prefix, f"{prefix}_f(k, x, s, p)")
-        if jacobian and not re.search(r"\bsys_dfdsj\b", src):
-            out += _difference_dfdsj(prefix, f"{prefix}_f(k, x, s, p)")
-        return out
-    if jacobian:
-        raise ValueError("controller.coupling: 'jacobian' needs a system given as a kernel "
-                         "(a built-in domain or expressions), not a Python function")
-    key = f"user_{prefix}"
-    inject[key] = system.f
-    return (f"{key} = injected(TOKEN, {key!r})\n\n\n@KERNEL\n"
-            f"def {prefix}_f(k, x, s, p):\n    return {key}(k, x, s[k])\n"
-            + _difference_dfds(prefix, f"{key}(k, x, s[k])"))
-
-
-def _difference_dfds(prefix: str, call: str) -> str:
-    """``{prefix}_dfds`` by a central difference of ``call`` in the slot s[k] (for a system
-    that gives no derivative of its own)."""
-    return (f"\n\n@KERNEL\ndef {prefix}_dfds(k, x, s, p):\n"
-            f"    s0 = s[k]\n    h = 1e-6 * max(1.0, abs(s0))\n"
-            f"    s[k] = s0 + h\n    hi = {call}\n"
-            f"    s[k] = s0 - h\n    lo = {call}\n"
-            f"    s[k] = s0\n    return (hi - lo) / (2.0 * h)\n")
-
-
-def _difference_dfdsj(prefix: str, call: str) -> str:
-    """``{prefix}_dfdsj`` by a central difference of ``call`` in the slot s[j]."""
-    return (f"\n\n@KERNEL\ndef {prefix}_dfdsj(k, j, x, s, p):\n"
-            f"    s0 = s[j]\n    h = 1e-6 * max(1.0, abs(s0))\n"
-            f"    s[j] = s0 + h\n    hi = {call}\n"
-            f"    s[j] = s0 - h\n    lo = {call}\n"
-            f"    s[j] = s0\n    return (hi - lo) / (2.0 * h)\n")
+    if kern is None:
+        if jacobian:
+            raise ValueError("controller.coupling: 'jacobian' needs a system given as a kernel "
+                             "(a built-in domain or expressions), not a Python function")
+        key = f"user_{prefix}"
+        inject[key] = system.f
+        assigns += [f"{key} = injected(TOKEN, {key!r})",
+                    f"{prefix}_f = KERNEL(bind(fadi_mj.loops.user_channel, globals(), "
+                    f"{prefix + '_f'!r}, user_f={key}))"]
+        used.append(loops.user_channel)
+        given = {"f": system.f}
+    else:
+        given = {"f": kern.f, "dfds": kern.dfds, "dfdsj": kern.dfdsj}
+        for role, fn in given.items():
+            if fn is None or (role != "f" and prefix != "sys") or (role == "dfdsj"
+                                                                    and not jacobian):
+                continue
+            where = _importable(fn)
+            if where is None:  # not importable by name: by reference, not cached
+                key = f"user_{prefix}_{role}"
+                inject[key] = fn
+                assigns.append(f"{prefix}_{role} = injected(TOKEN, {key!r})")
+            else:
+                imports.append(f"from {where[0]} import {where[1]} as {prefix}_{role}")
+    if prefix == "sys" and (given.get("dfds") is None or (jacobian and given.get("dfdsj")
+                                                          is None)):
+        name = "sys_dfdsj" if jacobian and given.get("dfdsj") is None else "sys_difference"
+        assigns.append(f"{name} = KERNEL(bind(fadi_mj.loops.difference_dfdsj, globals(), "
+                       f"{name!r}, f_of=sys_f))")
+        used.append(loops.difference_dfdsj)
+        if given.get("dfds") is None:
+            assigns.append(f"sys_dfds = KERNEL(bind(fadi_mj.loops.difference_dfds, globals(), "
+                           f"'sys_dfds', difference_of={name}))")
+            used.append(loops.difference_dfds)
+    return imports, assigns
 
 
 def structure(system: PureFeedbackSystem | None, plant: PlantCode, observers: str
@@ -176,43 +195,44 @@ def structure(system: PureFeedbackSystem | None, plant: PlantCode, observers: st
     return out
 
 
-def _structure_source(shape: dict[str, Any], observers: str) -> str:
-    """The constants of :func:`structure`, ``fixed_params(P)`` (the controller's parameters
-    with those constants in place of its arrays) and, for ``implicit`` observers,
-    ``ired_fixed``: :func:`fadi_mj.core.ftdo.ired_update` as one call of
-    :func:`~fadi_mj.core.ftdo.ired_observer` per observer, its offsets and order written in
-    (LLVM does not unroll ired_update's loop over observers: its body is too large)."""
-    from .core.adi import ControllerParams
+def _structure_lines(shape: dict[str, Any], observers: str, used: list[Callable[..., Any]]
+                     ) -> tuple[list[str], list[str]]:
+    """(constants, bindings): the constants of :func:`structure`, and the templates that read
+    them: ``fixed_params(P)`` (the controller's parameters with those constants in place of
+    its arrays, :func:`fadi_mj.loops.fixed_params`) and, for ``implicit`` observers,
+    ``ired_fixed`` (:func:`_ired_lines`); those templates are appended to ``used``."""
+    from . import loops
 
-    lines = ["from fadi_mj.core.adi import ControllerParams",
-             "from fadi_mj.core.ftdo import ired_observer", ""]
-    lines += [f"{k.upper() if not k.startswith('plant_') else k} = {v!r}"
+    consts = [f"{k.upper() if not k.startswith('plant_') else k} = {v!r}"
               for k, v in shape.items()]
+    binds = []
     if "cstart" in shape:
-        fields = ", ".join(k.upper() if k in shape else f"P.{k}"
-                           for k in ControllerParams._fields)
-        lines += ["", "", "@KERNEL", "def fixed_params(P):",
-                  '    """P with its shape (chains, observers) constants of this module."""',
-                  f"    return ControllerParams({fields})"]
+        binds.append("fixed_params = KERNEL(bind(fadi_mj.loops.fixed_params, globals()))")
+        used.append(loops.fixed_params)
     if "zoff" in shape and observers == "implicit":
-        lines += ["", "", "@KERNEL", "def ired_fixed(zs, z, zoff, kg, an, kq, cof, xm, F, dt, g):",
-                  '    """ired_update over this module\'s observers (zoff is ZOFF), those of one',
-                  '    order in one loop (the observers are independent: any order of them',
-                  '    gives the same numbers)."""']
-        zoff = shape["zoff"]
-        orders = [zoff[i + 1] - zoff[i] - 1 for i in range(len(zoff) - 1)]
-        c0 = [sum((r + 1) * (r + 1) for r in orders[:i]) for i in range(len(orders))]
-        for r in dict.fromkeys(orders):  # each order once, in first appearance
-            idx = [i for i, ri in enumerate(orders) if ri == r]
-            if len(idx) == 1:
-                i = idx[0]
-                lines.append(f"    ired_observer(zs, z, {zoff[i]}, {r}, {c0[i]}, kg, an, "
-                             f"kq[{i}], cof, xm[{i}], F[{i}], dt, g)")
-            else:
-                lines += [f"    for i, o, c in {tuple((i, zoff[i], c0[i]) for i in idx)!r}:",
-                          f"        ired_observer(zs, z, o, {r}, c, kg, an, kq[i], cof, xm[i], "
-                          "F[i], dt, g)"]
-    return "\n".join(lines) + "\n"
+        binds += _ired_lines(shape["zoff"])
+        used += [loops.ired_group, loops.ired_end]
+    return consts, binds
+
+
+def _ired_lines(zoff: Sequence[int]) -> list[str]:
+    """``ired_fixed``: :func:`fadi_mj.core.ftdo.ired_update` over the observers at offsets
+    ``zoff`` as a chain of :func:`fadi_mj.loops.ired_group` bindings, one per order (in order
+    of first appearance), each with its order and its observers' offsets and coefficients as
+    constants (LLVM does not unroll ired_update's loop over observers: its body is too
+    large)."""
+    orders = [zoff[i + 1] - zoff[i] - 1 for i in range(len(zoff) - 1)]
+    c0 = [sum((r + 1) * (r + 1) for r in orders[:i]) for i in range(len(orders))]
+    groups = [(r, tuple((i, zoff[i], c0[i]) for i, ri in enumerate(orders) if ri == r))
+              for r in dict.fromkeys(orders)]
+    names = ["ired_fixed", *(f"ired_fixed_{g + 1}" for g in range(len(groups)))]
+    lines = [f"{names[-1]} = KERNEL(bind(fadi_mj.loops.ired_end, globals(), {names[-1]!r}))"]
+    for g in reversed(range(len(groups))):
+        r, group = groups[g]
+        lines.append(f"{names[g]} = KERNEL(bind(fadi_mj.loops.ired_group, globals(), "
+                     f"{names[g]!r}, IRED_ORDER={r}, IRED_GROUP={group!r}, "
+                     f"ired_next={names[g + 1]}))")
+    return lines
 
 
 def _functions_source(name: str, args: str, items: Sequence[Any], call: str,
@@ -237,13 +257,10 @@ def _functions_source(name: str, args: str, items: Sequence[Any], call: str,
             + "\n    return 0\n")
 
 
-def template_source(fn: Callable[..., Any]) -> str:
-    """The source of template ``fn`` under the name it is bound as, without decorators."""
-    lines = textwrap.dedent(inspect.getsource(fn)).splitlines()
-    first = next(i for i, line in enumerate(lines) if line.startswith("def "))
-    lines = lines[first:]
-    lines[0] = re.sub(r"^def \w+\(", f"def {fn.__fadi_template__}(", lines[0])
-    return "@KERNEL\n" + "\n".join(lines) + "\n"
+def _binding(fn: Callable[..., Any]) -> str:
+    """The line binding template ``fn`` in a generated module, under its ``bound_as``."""
+    return (f"{fn.__fadi_template__} = KERNEL(bind({fn.__module__}.{fn.__name__}, "
+            f"globals(), {fn.__fadi_template__!r}))")
 
 
 def _global_names(code: Any) -> set[str]:
@@ -254,18 +271,28 @@ def _global_names(code: Any) -> set[str]:
     return names
 
 
-def _template_imports(templates: Sequence[Callable[..., Any]]) -> str:
-    """Imports of what the templates use from their own modules."""
-    own = {t.__fadi_template__ for t in templates} | set(BOUND_NAMES)
-    lines = []
+def _template_imports(templates: Sequence[Callable[..., Any]], defined: set[str]
+                      ) -> list[str]:
+    """Imports of what the templates call from their own modules (kernels, constants), but
+    not their slots nor what the generated module defines itself (``defined``), and of the
+    templates' modules."""
+    lines = set()
     for t in templates:
-        mod = t.__module__
-        glb = t.__globals__
-        names = sorted(n for n in _global_names(t.__code__)
-                       if n in glb and n not in own and glb[n] is not None)
-        for n in names:
-            lines.append(f"from {mod} import {n}")
-    return "\n".join(sorted(set(lines))) + "\n"
+        mod, glb = t.__module__, t.__globals__
+        lines.add(f"import {mod}")
+        for n in sorted(_global_names(t.__code__)):
+            val = glb.get(n)
+            if n in defined or val is None or isinstance(val, jit.Slot):
+                continue
+            if inspect.ismodule(val):
+                lines.add(f"import {val.__name__}" + (f" as {n}" if n != val.__name__ else ""))
+                continue
+            where = _importable(val) if callable(val) else None
+            if where is not None and where[1] == n:  # from where it is defined
+                lines.add(f"from {where[0]} import {n}")
+            else:
+                lines.add(f"from {mod} import {n}")
+    return sorted(lines)
 
 
 #: What marks a source file as compiled into loops: its kernels and templates.
@@ -305,7 +332,8 @@ def _source_digest(source: str) -> str:
     """The cache key's dependency part for a generated ``source``: the package's compiled
     source and that of every other module the source imports from."""
     outside = sorted({ln.split()[1] for ln in source.splitlines()
-                      if ln.startswith("from ") and not ln.split()[1].startswith("fadi_mj")})
+                      if ln.startswith(("from ", "import "))
+                      and not ln.split()[1].startswith(("fadi_mj", "math", "numpy"))})
     return package_digest() + "".join(_module_digest(m) for m in outside)
 
 
@@ -492,7 +520,7 @@ def _observed_is_plant_f(system: PureFeedbackSystem | None, plant: PlantCode, ob
     if system is None or plant.system is None or observers == "none" or functions.noise:
         return False
     a, b = system.kernel, plant.system.kernel
-    return (a is not None and b is not None and a.source == b.source
+    return (a is not None and b is not None and a.functions() == b.functions()
             and system.chain_lengths == plant.system.chain_lengths  # the same slots
             and [float(v).hex() for v in a.params] == [float(v).hex() for v in b.params])
 
@@ -505,27 +533,40 @@ def build(system: PureFeedbackSystem | None, plant: PlantCode, functions: Functi
     ``observers`` and ``controller`` discretizations and the controller's ``coupling``
     (:func:`steps`).
 
+    The module holds imports (the system's kernels, what the templates call), the shape
+    constants (:func:`structure`), the scenario's expressions as generated functions, and one
+    binding per template (:func:`fadi_mj.core.jit.bind`): the templates' own code, their slots
+    resolved in the module.
+
     Returns
     -------
     LoopModule
     """
     inject: dict[str, Any] = {}
+    used: list[Callable[..., Any]] = []  # templates bound by assignments
     shape = structure(system, plant, observers)
-    parts = [_structure_source(shape, observers)]
+    consts, binds = _structure_lines(shape, observers, used)
+    imports: list[str] = []
+    assigns: list[str] = []
     if system is not None:
-        parts.append(_system_source(system, "sys", inject, jacobian=coupling == "jacobian"))
+        i, a = _system_lines(system, "sys", inject, used, jacobian=coupling == "jacobian")
+        imports, assigns = imports + i, assigns + a
     if plant.system is not None:
         same = (system is not None and system.kernel is not None and plant.system.kernel
-                is not None and plant.system.kernel.source == system.kernel.source)
-        parts.append("plant_f = sys_f\n" if same else
-                     _system_source(plant.system, "plant", inject))
+                is not None and plant.system.kernel.f is system.kernel.f)
+        if same:
+            assigns.append("plant_f = sys_f")
+        else:
+            i, a = _system_lines(plant.system, "plant", inject, used)
+            imports, assigns = imports + i, assigns + a
     gens = {"cd": expr.CodeGen("c"), "cr": expr.CodeGen("c"), "cn": expr.CodeGen("c")}
-    parts.append(_functions_source("dist", "t, x, out, c, rs", functions.disturbances,
-                                   "{}(t, x)", inject, gens["cd"]))
-    parts.append(_functions_source("reference", "t, out, c", functions.reference, "{}(t)",
-                                   inject, gens["cr"]))
-    parts.append(_functions_source("noise", "t, x, out, c, rs", functions.noise or (),
-                                   "{}(t, x)", inject, gens["cn"]))
+    generated = [
+        _functions_source("dist", "t, x, out, c, rs", functions.disturbances, "{}(t, x)",
+                          inject, gens["cd"]),
+        _functions_source("reference", "t, out, c", functions.reference, "{}(t)", inject,
+                          gens["cr"]),
+        _functions_source("noise", "t, x, out, c, rs", functions.noise or (), "{}(t, x)",
+                          inject, gens["cn"])]
     from .loops import closed_loop, control_observe, control_sample
 
     templates = list(plant.templates) + ([*steps(observers, controller, coupling),
@@ -535,13 +576,14 @@ def build(system: PureFeedbackSystem | None, plant: PlantCode, functions: Functi
             system, plant, observers, functions)):
         templates = [plant.observed_step if getattr(t, "__fadi_template__", "") == "plant_step"
                      else t for t in templates]
-    parts += [template_source(t) for t in templates]
-    body = "\n\n".join(parts)
     cacheable = not inject and (system is None or system.kernel is None or
                                 system.kernel.cacheable)
     constants = {k: np.array(g.constants or [0.0]) for k, g in gens.items()}
     noalias = plant.own_memory and with_loop and not inject  # a user's code: no promise
-    lm = LoopModule(_load(body, templates, inject, cacheable, noalias), constants, cacheable)
+    module = _load(_Source(imports, consts, assigns, generated,
+                           binds + [_binding(t) for t in templates], [*used, *templates]),
+                   inject, cacheable, noalias)
+    lm = LoopModule(module, constants, cacheable)
     lm.structure, lm.noalias = shape, noalias and jit.NOALIAS
     return lm
 
@@ -556,31 +598,67 @@ def controller_module(system: PureFeedbackSystem, observers: str, controller: st
     from .loops import control_observe, control_sample, python_advance, python_evaluate
 
     inject: dict[str, Any] = {}
+    used: list[Callable[..., Any]] = []
     shape = structure(system, PlantCode(()), observers)
+    consts, binds = _structure_lines(shape, observers, used)
+    imports, assigns = _system_lines(system, "sys", inject, used,
+                                     jacobian=coupling == "jacobian")
     templates = (*steps(observers, controller, coupling), control_sample, control_observe,
                  python_evaluate, python_advance)
-    body = "\n\n".join([_structure_source(shape, observers),
-                         _system_source(system, "sys", inject, jacobian=coupling == "jacobian"),
-                         *(template_source(t) for t in templates)])
     cacheable = not inject and (system.kernel is None or system.kernel.cacheable)
-    lm = LoopModule(_load(body, templates, inject, cacheable), {}, cacheable)
+    module = _load(_Source(imports, consts, assigns, [],
+                           binds + [_binding(t) for t in templates], [*used, *templates]),
+                   inject, cacheable)
+    lm = LoopModule(module, {}, cacheable)
     lm.structure = shape
     return lm
 
 
-def system_function(kern: SystemKernel, n: int) -> Callable[[int, Any, float], float]:
-    """The Python ``f(i, x, s)`` of a system given as a kernel source (a system written as
-    expressions): its generated ``sys_f``, compiled where numba is."""
-    from .core.system import kernel_channel_function
-
-    module = _load(kern.source.strip() + "\n", (), {}, True)
-    return kernel_channel_function(module.sys_f, kern.params, n)
+def source_module(source: str) -> ModuleType:
+    """The module of generated kernel ``source`` (functions decorated ``@KERNEL``; a system
+    given by expressions), written to the cache folder and imported once per process: its
+    functions are imported by name into the loop modules that use them."""
+    return _load(_Source([], [], [], [source], [], ()), {}, True)
 
 
-def _load(body: str, templates: Sequence[Callable[..., Any]], inject: dict[str, Any],
-          cacheable: bool, noalias: bool = False) -> ModuleType:
-    """Write (where new) and import the module of ``body`` and ``templates`` (its functions
-    compiled ``noalias`` with ``noalias``)."""
+@dataclass(frozen=True)
+class _Source:
+    """The parts of a generated module, in the order it holds them: imports, shape constants,
+    assignments (the system's f), generated functions (expressions), template bindings (and
+    the templates, for the imports of what they call)."""
+
+    imports: list[str]
+    constants: list[str]
+    assigns: list[str]
+    generated: list[str]
+    bindings: list[str]
+    templates: Sequence[Callable[..., Any]]
+
+    def body(self) -> str:
+        parts = ["\n".join(self.constants), "\n".join(self.assigns),
+                 *(g.strip() for g in self.generated),
+                 "\n".join(["# the templates, bound in this module (fadi_mj.core.jit.bind)",
+                            *self.bindings]) if self.bindings else ""]
+        return "\n\n\n".join(p for p in parts if p) + "\n"
+
+    def defined(self) -> set[str]:
+        """The names the module defines itself (never imported from a template's module)."""
+        out: set[str] = set()
+        for line in (*self.constants, *self.assigns, *self.bindings):
+            out.add(line.split("=", 1)[0].strip())
+        for line in self.imports:
+            out.add(line.rsplit(" ", 1)[-1])
+        for src in self.generated:
+            out |= set(re.findall(r"^def (\w+)", src, re.M))
+            out |= set(re.findall(r"^(\w+) = ", src, re.M))
+        return out
+
+
+def _load(src: _Source, inject: dict[str, Any], cacheable: bool, noalias: bool = False
+          ) -> ModuleType:
+    """Write (where new) and import the module of ``src`` (its functions compiled ``noalias``
+    with ``noalias``)."""
+    body = src.body()
     runtime = expr.runtime_calls(body)
     head = [
         '"""Generated by fadi_mj.kernel: a closed loop of fadi-mj. Do not edit."""',
@@ -588,20 +666,24 @@ def _load(body: str, templates: Sequence[Callable[..., Any]], inject: dict[str, 
         "",
         "import numpy as np",
         "",
-        "from fadi_mj.core.jit import kernel",
+        "import fadi_mj.loops",
+        "from fadi_mj.core.jit import bind, kernel",
         "from fadi_mj.kernel import injected",
     ]
     if runtime:
         head.append(f"from fadi_mj.expr_runtime import {', '.join(runtime)}")
-    head.append(_template_imports(templates))
+    for line in (*_template_imports(src.templates, src.defined()), *src.imports):
+        if line not in head:
+            head.append(line)
     opts = ([] if cacheable else ["cache=False"]) + (["noalias=True"] if noalias else [])
     decorator = f"kernel({', '.join(opts)})" if opts else "kernel"
-    source = "\n".join(head) + f"\nKERNEL = {decorator}\n\n\n" + body
-    key = hashlib.sha256((source + _source_digest(source)).encode()).hexdigest()[:20]
+    text = "\n".join(head) + f"\n\nKERNEL = {decorator}\n\n" + body
+    key = hashlib.sha256((text + _source_digest(text)).encode()).hexdigest()[:20]
     if cacheable and key in _MODULES:
         return _MODULES[key]
     token = key if cacheable else f"{key}-{next(_TOKENS)}"
-    source = source.replace("\nKERNEL = ", f"\nTOKEN = {token!r}\nKERNEL = ", 1)
+    source = ("\n".join(head) + f"\n\nTOKEN = {token!r}  # names this module's compiled code"
+              f"\nKERNEL = {decorator}\n\n" + body)
     _INJECTED[token] = inject
     name = f"fadi_mj_loop_{key}" + ("" if cacheable else f"_{token.rsplit('-', 1)[1]}")
     path = (cache_dir() if cacheable else _user_dir()) / f"{name[len('fadi_mj_'):]}.py"

@@ -14,6 +14,7 @@ import math
 from collections import namedtuple
 
 from .core.adi import (
+    ControllerParams,
     applied_input,
     controller_advance,
     controller_evaluate,
@@ -21,14 +22,34 @@ from .core.adi import (
     coupled_evaluate,
     observer_slots,
 )
-from .core.ftdo import ftdo_init, ftdo_update, observer_increment
-from .core.jit import kernel, template
+from .core.ftdo import ftdo_init, ftdo_update, ired_observer, observer_increment
+from .core.jit import Slot, kernel, template
 
-# Bound per system by fadi_mj.kernel (placeholders so the names exist here): the system, the
-# expressions, the plant, and the steps of the discretizations the run uses (below).
-sys_f = dist = noise = reference = plant_read = plant_step = plant_extras = fixed_params = None
-observer_before = observer_sample = observer_after = controller_step = None
-controller_implicit = controller_eval = coupled_implicit = sys_dfdsj = ired_fixed = None
+# The slots of the templates below: each generated loop module (fadi_mj.kernel.build) binds
+# them, by import or assignment, to the system's kernels, the scenario's expressions, the
+# plant's templates and the steps of the discretizations the run uses.
+sys_f = Slot("the controller's model: f_k(k, x, s, p) of channel k, slot values s, constants p")
+sys_dfdsj = Slot("df_k/ds_j(k, j, x, s, p) of the controller's model (coupling 'jacobian')")
+f_of = Slot("the f(k, x, s, p) a central difference differentiates (difference_dfdsj)")
+difference_of = Slot("difference_dfdsj bound with the f_of of difference_dfds")
+user_f = Slot("a user's Python f(k, x, s_k) (system kind 'python', --trust-code)")
+dist = Slot("the disturbances d(t, x, out, c, rs): out[i] = d_i, constants c, draws rs")
+noise = Slot("the measurement noise n(t, x, out, c, rs), as dist")
+reference = Slot("the reference r(t, out, c): out[2c], out[2c+1] = y_r, dy_r/dt of chain c")
+plant_read = Slot("the plant's read(PL, x): its state into x")
+plant_step = Slot("the plant's step(PL, t, dt, v, x, dv, EX, RS, W) over dt [s], v held")
+plant_extras = Slot("the plant's extra streams extras(PL, out, j, col, t, x, v, dv)")
+observer_before = Slot("the observers' step on a new sample (implicit) or nothing")
+observer_sample = Slot("what the observers keep of a sample (implicit) or nothing")
+observer_after = Slot("the observers' step after the controller's (explicit) or nothing")
+controller_step = Slot("the controller's fast states' step (euler, implicit)")
+controller_eval = Slot("the controller's fast derivatives (uncoupled, coupled)")
+controller_implicit = Slot("fadi_mj.core.adi.controller_implicit, a template bound beside")
+coupled_implicit = Slot("fadi_mj.core.adi.coupled_implicit, a template bound beside")
+ired_fixed = Slot("ired_update over the module's implicit observers (ired_group chain)")
+ired_next = Slot("the next group of ired_fixed's chain (or ired_end)")
+IRED_ORDER = IRED_GROUP = Slot("an ired_group's order r and (index, offset, coefficient) each")
+CSTART = CLEN = ZOFF = HAS_OBS = Slot("the module's shape constants (fadi_mj.kernel.structure)")
 
 #: Status codes of :func:`closed_loop`.
 ST_OK, ST_END, ST_DIVERGED = 0, 1, 2
@@ -289,9 +310,70 @@ def python_advance(P0, CS, W, EX, xm, dt, updated):
     return control_observe(P, P0, CS, W, EX, xm, dt, updated)
 
 
+# ---------------------------------------------------------------- the module's shape
+@template()
+def fixed_params(P):
+    """P with the module's shape constants (chains, observers) in place of its arrays, which
+    equal them (:func:`fadi_mj.kernel.structure`)."""
+    return ControllerParams(CSTART, CLEN, ZOFF, P.lam, P.k, P.sigma, P.M, P.eps, P.eps1, P.Tt,
+                            P.virtual, HAS_OBS, P.omega_on, P.saturate, P.antiwindup, P.disc,
+                            P.coupled)
+
+
+assert ControllerParams._fields[:4] == ("cstart", "clen", "zoff", "lam")  # fixed_params's
+assert ControllerParams._fields[11] == "has_obs"  # order of the fields
+
+
+@template()
+def ired_group(zs, z, zoff, kg, an, kq, cof, xm, F, dt, g):
+    """:func:`fadi_mj.core.ftdo.ired_update` over the implicit observers of one order
+    (``IRED_ORDER``; ``IRED_GROUP``: index, offset and first coefficient of each, constants of
+    the binding), then over the rest (``ired_next``): bound once per order, the chain is
+    ``ired_fixed``, every order and offset a constant of its code (LLVM does not unroll
+    ired_update's own loop over the observers: its body is too large). The observers are
+    independent: any order of them gives the same numbers."""
+    for i, o, c in IRED_GROUP:
+        ired_observer(zs, z, o, IRED_ORDER, c, kg, an, kq[i], cof, xm[i], F[i], dt, g)
+    ired_next(zs, z, zoff, kg, an, kq, cof, xm, F, dt, g)
+
+
+@template()
+def ired_end(zs, z, zoff, kg, an, kq, cof, xm, F, dt, g):
+    """The end of the ``ired_fixed`` chain (:func:`ired_group`)."""
+    return 0
+
+
+# ---------------------------------------------------------------- f where a system lacks it
+@template()
+def difference_dfds(k, x, s, p):
+    """df_k/ds_k by a central difference of ``f_of`` in the slot s[k] (a system that gives
+    no slot derivative of its own): ``difference_of``, :func:`difference_dfdsj` bound with
+    the same ``f_of``, at j = k."""
+    return difference_of(k, k, x, s, p)
+
+
+@template()
+def difference_dfdsj(k, j, x, s, p):
+    """df_k/ds_j by a central difference of ``f_of`` in the slot s[j]."""
+    s0 = s[j]
+    h = 1e-6 * max(1.0, abs(s0))
+    s[j] = s0 + h
+    hi = f_of(k, x, s, p)
+    s[j] = s0 - h
+    lo = f_of(k, x, s, p)
+    s[j] = s0
+    return (hi - lo) / (2.0 * h)
+
+
+@template()
+def user_channel(k, x, s, p):
+    """A user's Python ``f(k, x, s_k)`` as a system kernel (its constants are its own)."""
+    return user_f(k, x, s[k])
+
+
 # ---------------------------------------------------------------- the steps, by discretization
 # The generator binds observer_before / observer_sample / observer_after / controller_step to
-# one of these each (fadi_mj.kernel.STEPS), so a loop holds only the code its run uses.
+# one of these each (fadi_mj.kernel.steps), so a loop holds only the code its run uses.
 
 @template("observer_before")
 def observer_implicit(P, OM, xm, W, EX, dt, z, update):

@@ -173,7 +173,7 @@ def test_a_system_written_as_expressions_runs_like_the_built_in(tmp_path):
     # plant.constants makes the true plant differ without another compilation
     c = load(str(f), {**sets, "plant.constants.D": 2 * consts["D"]})
     assert c.true.system.kernel.params != c.nominal.system.kernel.params
-    assert c.true.system.kernel.source == c.nominal.system.kernel.source
+    assert c.true.system.kernel.functions() == c.nominal.system.kernel.functions()
 
 
 @pytest.mark.parametrize("edit,message", [

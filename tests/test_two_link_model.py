@@ -98,8 +98,7 @@ def _plain_rk4_plant(x0):
         n=6, f=kernel_channel_function(two_link_f, pk, 6), sigma=(1,) * 6, M=(P.M, P.M),
         state_labels=STATE_LABELS, state_units=STATE_UNITS, input_label=("V1", "V2"),
         input_unit=("V", "V"), name="two_link", chains=(3, 3),
-        kernel=SystemKernel("from fadi_mj.domains.two_link.model import two_link_f as sys_f, "
-                            "two_link_dfds as sys_dfds", pk))
+        kernel=SystemKernel(two_link_f, pk, dfds=two_link_dfds))
     return AnalyticPlant(system, [expr.parse(0)] * 6, x0)
 
 

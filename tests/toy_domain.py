@@ -45,8 +45,7 @@ def heater_system(p: HeaterParameters) -> PureFeedbackSystem:
     params = (p.a, p.b, p.T_amb)
     return PureFeedbackSystem(1, kernel_channel_function(heater_f, params, 1), (1,), p.M,
                               ("T",), ("K",), "P", "W", "heater",
-                              SystemKernel("from tests.toy_domain import heater_f as sys_f",
-                                           params))
+                              SystemKernel(heater_f, params))
 
 
 class HeaterDomain(Domain):

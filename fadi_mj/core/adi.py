@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from .ftdo import FTDOBank
-from .jit import kernel, template
+from .jit import Slot, kernel, template
 from .reconstruction import offsets, reconstruct
 from .system import PureFeedbackSystem, sat
 
@@ -43,8 +43,10 @@ COUPLINGS = ("none", "jacobian")
 NEWTON_ITERS = 8
 NEWTON_TOL = 1e-13
 
-# Bound per system by fadi_mj.kernel (the implicit step evaluates the system's f):
-sys_f = sys_dfds = None
+# The slots of the implicit step's templates (it evaluates the system's f): each generated
+# loop module binds them (fadi_mj.kernel.build).
+sys_f = Slot("the controller's model f_k(k, x, s, p)")
+sys_dfds = Slot("the controller's model's df_k/ds_k(k, x, s, p)")
 
 
 @dataclass(frozen=True)

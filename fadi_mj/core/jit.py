@@ -21,6 +21,7 @@ numba were absent.
 from __future__ import annotations
 
 import os
+import re
 import types
 from collections.abc import Callable
 from typing import Any
@@ -139,17 +140,53 @@ def pure(fn: Any) -> Callable[..., Any]:
     return new
 
 
-_TEMPLATES: dict[str, tuple[str, Callable[..., Any]]] = {}
+class Slot:
+    """A name a template calls that each generated loop module fills (:mod:`fadi_mj.kernel`):
+    the system's ``sys_f``, the plant's ``plant_step``, the observers' step, ... Declared where
+    the templates that call it are written, with what it must be; never called there."""
+
+    def __init__(self, what: str) -> None:
+        self.what = what
+
+    def __repr__(self) -> str:
+        return f"<slot: {self.what}>"
+
+    def __call__(self, *args: Any) -> Any:
+        raise RuntimeError(f"a template's slot ({self.what}) was called outside a generated "
+                           "loop module: templates run through fadi_mj.kernel.build")
 
 
 def template(bound_as: str | None = None) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
-    """Mark a function as a *template*: a kernel written once whose free names (the system's
-    ``sys_f``, the scenario's ``dist``, ...) are bound per system by :mod:`fadi_mj.kernel`,
-    which compiles its source into a generated module, named there ``bound_as`` (default: its
-    own name). A template is not called where it is defined."""
+    """Mark a function as a *template*: a kernel written once whose free names (its
+    :class:`Slot` s: the system's ``sys_f``, the scenario's ``dist``, ...) are resolved in a
+    generated module of :mod:`fadi_mj.kernel`, which binds it there (:func:`bind`) as
+    ``bound_as`` (default: its own name). A template is not called where it is defined."""
 
     def mark(fn: Callable[..., Any]) -> Callable[..., Any]:
         fn.__fadi_template__ = bound_as or fn.__name__  # type: ignore[attr-defined]
         return fn
 
     return mark
+
+
+def bind(fn: Callable[..., Any], namespace: dict[str, Any], name: str | None = None,
+         **names: Any) -> Callable[..., Any]:
+    """Template ``fn`` as a function of the generated module whose globals are ``namespace``:
+    its own code, its free names (slots, the kernels it calls) looked up there, and with
+    ``names`` those names given these values instead (a snapshot: for leaf templates whose
+    slots differ per binding, such as a central difference of a given f).
+
+    The function is named ``name`` (default: the template's ``bound_as``); its qualified name
+    carries the module's ``TOKEN`` (unique per module source), so that numba's disk cache,
+    which files the compiled code by the template's source file and this name, keeps every
+    module's code apart. Decorate the result with the module's kernel decorator."""
+    name = name or getattr(fn, "__fadi_template__", fn.__name__)
+    glb = namespace if not names else {**namespace, **names}
+    tag = re.sub(r"\W", "_", str(namespace.get("TOKEN", "")))
+    qual = f"{name}__{tag}" if tag else name
+    new = types.FunctionType(fn.__code__.replace(co_name=name, co_qualname=qual), glb, name,
+                             fn.__defaults__, fn.__closure__)
+    new.__qualname__, new.__doc__ = qual, fn.__doc__
+    new.__module__ = namespace.get("__name__", fn.__module__)
+    new.__fadi_template_of__ = fn  # type: ignore[attr-defined]
+    return new

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -31,20 +32,28 @@ def sat(s: float, M: float) -> float:
 
 @dataclass(frozen=True)
 class SystemKernel:
-    """How the compiled loop evaluates a system's f_i.
+    """How the compiled loop evaluates a system's f_i: its kernels, by reference.
 
-    ``source`` is Python source that binds, in the generated loop module, the kernels
-    ``sys_f(k, x, s, p) -> float``: f of 0-based channel ``k`` at state ``x`` with the slot
+    ``f(k, x, s, p) -> float`` is f of 0-based channel ``k`` at state ``x`` with the slot
     values ``s`` (one per channel: ``s[k]`` is what channel k's last argument holds), reading
-    its constants from the array ``p``, and ``sys_dfds(k, x, s, p)``, its derivative with
-    respect to the slot ``s[k]`` (what an implicit step of the controller needs). For a
-    built-in system it is an import of the domain's kernels; for a system given by
-    expressions, generated code. ``params`` is ``p``.
+    its constants from the array ``p`` (``params``). ``dfds(k, x, s, p)`` is its derivative
+    with respect to the slot ``s[k]`` (what an implicit step of the controller needs) and
+    ``dfdsj(k, j, x, s, p)`` with respect to ``s[j]`` (the ``jacobian`` coupling); where
+    either is None the loop takes central differences of f. Each is a kernel
+    (:func:`fadi_mj.core.jit.kernel`) that its module's import makes (a built-in domain's, a
+    system given by expressions: generated code); a generated loop module imports it by its
+    module and name.
     """
 
-    source: str
+    f: Callable[..., float]
     params: tuple[float, ...]
+    dfds: Callable[..., float] | None = None
+    dfdsj: Callable[..., float] | None = None
     cacheable: bool = True
+
+    def functions(self) -> tuple[Any, ...]:
+        """(f, dfds, dfdsj): two kernels with the same functions compute the same f."""
+        return (self.f, self.dfds, self.dfdsj)
 
 
 @dataclass(frozen=True)

@@ -9,13 +9,14 @@ from typing import Any
 
 import numpy as np
 
-from ..core.jit import template
+from ..core.jit import Slot, template
 from ..core.system import PureFeedbackSystem
-from ..loops import no_extras
+from ..loops import dist, no_extras
 
-# Bound per system by fadi_mj.kernel: the true system's f, the disturbances, and its chains
-# (first channel and length of each: constants of the generated module).
-plant_f = dist = plant_cstart = plant_clen = None
+# The slots of these templates (and the disturbances, fadi_mj.loops.dist): each generated
+# module binds them to the true system's kernels and its chains.
+plant_f = Slot("the true system's f_k(k, x, s, p)")
+plant_cstart = plant_clen = Slot("the true system's chains: first channel and length of each")
 
 #: The analytic plant's data in the loop: its state ``x`` (advanced in place), the constants
 #: of its extra streams ``ec``, RK4's scratch, and ``fault`` = (channel, value) of the first

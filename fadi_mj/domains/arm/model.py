@@ -145,8 +145,7 @@ def arm_system(p: ArmParameters, coefficients: tuple[float, float, float] | None
         input_label="V",
         input_unit="V",
         name="arm",
-        kernel=SystemKernel("from fadi_mj.domains.arm.model import arm_f as sys_f, arm_dfds as "
-                            "sys_dfds", params),
+        kernel=SystemKernel(arm_f, params, dfds=arm_dfds),
     )
 
 

@@ -13,10 +13,8 @@ import math
 from collections import namedtuple
 
 from ...core.jit import template
+from ...loops import dist  # a slot: the generated module binds it (fadi_mj.loops)
 from ...plants.native import call_void_pp
-
-# Bound per system by fadi_mj.kernel:
-dist = None
 
 #: Indices in ``MujocoArmData.idx``: hinge qpos and dof, motor actuator, payload, mount and link
 #: bodies, mount hinge qpos and dof and its servo (dynamic mount).

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from ... import expr
-from ...core.system import PureFeedbackSystem, SystemKernel
+from ...core.system import PureFeedbackSystem, SystemKernel, kernel_channel_function
 from ...keys import key
 from .. import register
 from ..base import Domain, Model
@@ -118,7 +118,10 @@ def system_kernel(trees: list[expr.Node], names: list[str], values: dict[str, fl
             else:
                 lines += [f"    {ln}" for ln in body]
         lines += ["", ""]
-    return SystemKernel("\n".join(lines).rstrip() + "\n", tuple(consts))
+    from ...kernel import source_module
+
+    module = source_module("\n".join(lines).rstrip() + "\n")
+    return SystemKernel(module.sys_f, tuple(consts), dfds=module.sys_dfds)
 
 
 def _sigma(spec: Any, trees: list[expr.Node], names: list[str], values: dict[str, float]
@@ -193,17 +196,8 @@ class ExpressionDomain(Domain):
 
 
 def _python_f(kern: SystemKernel, n: int) -> Any:
-    """The Python ``f(i, x, s)`` of a generated kernel (built on first use)."""
-    cache: list[Any] = []
-
-    def f(i: int, x: Any, s: float) -> float:
-        if not cache:
-            from ...kernel import system_function
-
-            cache.append(system_function(kern, n))
-        return cache[0](i, x, s)
-
-    return f
+    """The Python ``f(i, x, s)`` of a generated kernel."""
+    return kernel_channel_function(kern.f, kern.params, n)
 
 
 register(ExpressionDomain())

@@ -64,6 +64,5 @@ def numerical_system(p: NumericalParameters = NumericalParameters()) -> PureFeed
         input_label="u",
         input_unit="1",
         name="numerical",
-        kernel=SystemKernel("from fadi_mj.domains.numerical.model import numerical_f as sys_f, "
-                            "numerical_dfds as sys_dfds", params),
+        kernel=SystemKernel(numerical_f, params, dfds=numerical_dfds),
     )

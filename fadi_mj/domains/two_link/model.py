@@ -473,13 +473,10 @@ def two_link_system(p: TwoLinkParameters, nominal: str = "coupled") -> PureFeedb
         raise ValueError(f"L_a: the motors need L_a > 0 and R_a > 0, got {p.L_a}, {p.R_a}")
     params = two_link_params(p)
     if nominal == "coupled":
-        src = ("from fadi_mj.domains.two_link.model import two_link_f as sys_f, two_link_dfds "
-               "as sys_dfds, two_link_dfdsj as sys_dfdsj")
-        fk = two_link_f
+        kern = SystemKernel(two_link_f, params, dfds=two_link_dfds, dfdsj=two_link_dfdsj)
     else:
-        src = ("from fadi_mj.domains.two_link.model import two_link_decoupled_f as sys_f, "
-               "two_link_decoupled_dfds as sys_dfds")
-        fk = two_link_decoupled_f
+        kern = SystemKernel(two_link_decoupled_f, params, dfds=two_link_decoupled_dfds)
+    fk = kern.f
     return PureFeedbackSystem(
         n=6,
         f=kernel_channel_function(fk, params, 6),
@@ -490,6 +487,6 @@ def two_link_system(p: TwoLinkParameters, nominal: str = "coupled") -> PureFeedb
         input_label=INPUT_LABELS,
         input_unit=("V", "V"),
         name=f"two_link ({nominal})",
-        kernel=SystemKernel(src, params),
+        kernel=kern,
         chains=(3, 3),
     )

@@ -14,10 +14,8 @@ import math
 from collections import namedtuple
 
 from ...core.jit import template
+from ...loops import dist  # a slot: the generated module binds it (fadi_mj.loops)
 from ...plants.native import call_void_pp
-
-# Bound per system by fadi_mj.kernel:
-dist = None
 
 #: Indices in ``MujocoTwoLinkData.idx``: shoulder and elbow qpos and dof, the two actuators,
 #: bodies link1, link2 and payload.

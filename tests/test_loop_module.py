@@ -1,0 +1,73 @@
+"""The generated loop module: imports, constants and bindings of the templates, no source copied.
+
+The numbers these modules compute are pinned by the goldens (tests/test_numerics.py); here,
+what a reader of a generated module, an IDE and numba's disk cache rely on.
+"""
+
+from __future__ import annotations
+
+import ast
+
+import pytest
+
+from fadi_mj.core import jit
+from fadi_mj.runner import _prepare
+from fadi_mj.scenario import load
+from fadi_mj.simulation import Loop, run_meta
+
+
+def _loop(name, sets=(), plant=None):
+    sc = load(name, ["horizon=0.01", *sets])
+    p, ctrl, meta = _prepare(sc, plant)
+    return Loop(p, ctrl, sc.ref, run_meta(p, ctrl, sc.horizon, sc.dt, meta), 1e6, 16, "python")
+
+
+@pytest.mark.parametrize("name,sets,plant", [
+    ("numerical", [], None),
+    ("arm_as_printed", ["observer.discretization=implicit"], "mujoco"),
+    ("arm_expressions", [], "analytic"),                 # a system given as expressions
+    ("two_link_track", ["controller.coupling=jacobian"], "analytic"),
+])
+def test_a_module_holds_imports_constants_and_bindings_only(name, sets, plant):
+    # The only functions written out are the scenario's expressions (dist, reference, noise);
+    # every template is a binding line naming it by module, and none of its code is copied.
+    lm = _loop(name, sets, plant).lm
+    tree = ast.parse(lm.path.read_text())
+    defs, bound = set(), {}
+    for node in tree.body:
+        if isinstance(node, ast.FunctionDef):
+            defs.add(node.name)
+        elif isinstance(node, ast.Assign) and isinstance(node.value, ast.Call):
+            call = node.value
+            if getattr(call.func, "id", "") == "KERNEL" and call.args:
+                inner = call.args[0]
+                assert getattr(inner.func, "id", "") == "bind", ast.unparse(node)
+                bound[node.targets[0].id] = ast.unparse(inner.args[0])
+        else:
+            assert isinstance(node, (ast.Import, ast.ImportFrom, ast.Assign, ast.Expr)), \
+                ast.unparse(node)
+    assert defs <= {"dist", "reference", "noise"}
+    assert bound["closed_loop"] == "fadi_mj.loops.closed_loop"
+    assert bound["control_sample"] == "fadi_mj.loops.control_sample"
+    text = lm.path.read_text()
+    assert "def closed_loop" not in text and "sys_" not in text.split("import", 1)[0]
+
+
+def test_a_bound_template_runs_its_own_code_under_a_name_of_its_module():
+    # Tracebacks and an IDE lead to the template's file; numba files the compiled code by
+    # that file and the function's qualified name, which carries the module's hash: two
+    # modules binding one template never share a cache entry.
+    a, b = _loop("numerical").lm.module, _loop("arm_as_printed", [], "analytic").lm.module
+    fa, fb = (m.closed_loop.py_func if jit.available() else m.closed_loop for m in (a, b))
+    assert fa.__code__.co_filename.endswith("fadi_mj/loops.py")
+    assert fa.__qualname__ == f"closed_loop__{a.TOKEN}" != fb.__qualname__
+    assert fa.__globals__ is vars(a) and fb.__globals__ is vars(b)
+
+
+def test_a_slot_is_filled_by_the_module_not_where_it_is_declared():
+    from fadi_mj import loops
+
+    with pytest.raises(RuntimeError, match="the controller's model: f_k"):
+        loops.sys_f(0, None, None, None)
+    assert "sys_f" not in vars(_loop("numerical").lm.module) or not isinstance(
+        _loop("numerical").lm.module.sys_f, jit.Slot)
