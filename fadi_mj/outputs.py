@@ -6,11 +6,13 @@ half-written file under the final name.
 
 from __future__ import annotations
 
+import io
 import json
 import os
-import shutil
+import struct
 import tempfile
 import zipfile
+import zlib
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -27,7 +29,8 @@ from .results import (
 )
 
 _BLOCK = 1 << 20  # bytes copied at a time when the npz is assembled
-#: Name prefix of the folder of a run's part files (``.trajectory-parts-<pid>-<random>``).
+#: Name prefix of the folder of a run's part files (``.trajectory-parts-<pid>-<random>``),
+#: which earlier versions wrote (a folder taken for a run still removes them).
 PARTS_PREFIX = ".trajectory-parts-"
 
 
@@ -60,86 +63,228 @@ def _columns(chunk: SimulationResult) -> dict[str, np.ndarray]:
     return chunk.arrays()
 
 
+def _pwrite(fd: int, data: Any, offset: int) -> None:
+    """Write all of ``data`` at ``offset`` of file ``fd``."""
+    view = memoryview(data)
+    if view.nbytes == 0:  # an array of no columns (ABB's z)
+        return
+    view = view.cast("B")
+    while view:
+        n = os.pwrite(fd, view, offset)
+        view, offset = view[n:], offset + n
+
+
+#: The zip records NpzSink writes (the layouts of Python's zipfile; every member zip64).
+_LOCAL = struct.Struct("<4s2B4HL2L2H")
+_CENTRAL = struct.Struct("<4s4B4HL2L5H2L")
+_END64 = struct.Struct("<4sQ2H2L4Q")
+_LOCATOR64 = struct.Struct("<4sLQL")
+_END = struct.Struct("<4s4H2LH")
+_DOSDATE = (0 << 9) | (1 << 5) | 1  # 1980-01-01, 00:00 (the files' times are the folder's)
+_FULL32 = 0xFFFFFFFF
+
+
+def _npy_header(rows: int, cols: int, rows_max: int) -> bytes:
+    """The ``.npy`` header of a (rows, cols) float64 array, as long as that of rows_max rows
+    (padded with spaces, as numpy pads it), so that one can replace the other in place."""
+    def header(r: int) -> bytes:
+        buf = io.BytesIO()
+        np.lib.format.write_array_header_1_0(buf, {"descr": "<f8", "fortran_order": False,
+                                                   "shape": (r, cols)})
+        return buf.getvalue()
+
+    full, mine = header(rows_max), header(rows)
+    if len(mine) == len(full):
+        return mine
+    pad = len(full) - len(mine)  # fewer digits: the same length, more spaces before "\n"
+    return mine[:8] + struct.pack("<H", len(full) - 10) + mine[10:-1] + b" " * pad + b"\n"
+
+
 class NpzSink:
     """Streams every array of a run to ``path`` (a ``.npz``) with memory bounded by one chunk.
 
-    Each array goes to a raw part file as chunks arrive; :meth:`close` writes the ``.npy``
-    headers for the rows actually written and copies the parts into the archive (stored,
-    zip64), which ``numpy.load`` reads like any ``np.savez`` file. Beside the arrays: ``labels``
-    and ``units`` (JSON text: array name -> one name / SI unit per column) and ``meta`` (JSON
-    text: the run's metadata and resolved scenario), read back by
-    :func:`fadi_mj.load_result`.
+    The archive is laid out when the run opens, one stored (uncompressed) zip64 member per
+    array, sized for every row the run can have (``meta["rows"]``), and each chunk's rows are
+    written straight to their place (and into each member's CRC-32) as they arrive: the
+    bytes are written once, as one ``numpy.savez`` of the same arrays writes them.
+    :meth:`close` fills in the members' headers and writes ``labels`` and ``units`` (JSON
+    text: array name -> one name / SI unit per column), ``meta`` (JSON text: the run's
+    metadata and resolved scenario, read back by :func:`fadi_mj.load_result`) and the zip
+    directory; ``numpy.load`` reads it like any ``np.savez`` file. A run that stops early
+    (diverged, interrupted) has fewer rows than laid out: then the members are copied into
+    an archive of their own size. The archive is written under a temporary name beside
+    ``path`` and renamed into place.
+
+    With ``every`` = k > 1 it keeps the rows k j only (``output.trajectory_rate``; the
+    metadata says ``trajectory_every``).
     """
 
-    def __init__(self, path: Path) -> None:
+    def __init__(self, path: Path, every: int = 1) -> None:
+        if every < 1:
+            raise ValueError(f"every: must be >= 1 (keep every k-th row), got {every}")
         self.path = Path(path)
-        self._parts: dict[str, tuple[Any, int]] = {}
-        self._dir: str | None = None
+        self.every = int(every)
+        self._fd = -1
+        self._tmp = ""
+        #: per array: [offset of its local header, columns, CRC-32 so far, offset of its
+        #: first row, bytes of its member]
+        self._members: dict[str, list[int]] = {}
+        self._data_end = 0
         self.rows = 0
+        self.rows_max = 0
 
     def open(self, meta: dict[str, Any]) -> None:
         from .simulation import widths
 
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._dir = tempfile.mkdtemp(dir=self.path.parent, prefix=f"{PARTS_PREFIX}{os.getpid()}-")
+        fd, self._tmp = tempfile.mkstemp(dir=self.path.parent, prefix=f".{self.path.name}.",
+                                         suffix=".tmp")
+        os.fchmod(fd, FILE_MODE)
+        self._fd = fd
         # Every array from the start, so a run stopped before its first chunk still has them
         # all (with 0 rows).
         cols = dict(widths(meta), d_hat=meta["n"])
         cols.update({f"extra_{k}": len(v) for k, v in meta.get("extra_labels", {}).items()})
-        for name, c in cols.items():
-            fh = open(os.path.join(self._dir, name), "wb")  # noqa: SIM115 - kept open
-            self._parts[name] = (fh, c)
+        self.rows_max = -(-int(meta["rows"]) // self.every)
+        offset = 0
+        for name in (*ARRAY_FIELDS, *sorted(k for k in cols if k not in ARRAY_FIELDS)):
+            if name not in cols:
+                continue
+            c = cols[name]
+            header = _npy_header(self.rows_max, c, self.rows_max)
+            data = offset + self._local_size(name) + len(header)
+            size = len(header) + 8 * c * self.rows_max
+            _pwrite(fd, header, data - len(header))
+            self._members[name] = [offset, c, zlib.crc32(header), data, size]
+            offset = data + 8 * c * self.rows_max
+        self._data_end = offset
+
+    def _local_size(self, name: str) -> int:
+        return _LOCAL.size + len(f"{name}.npy") + 20  # 20: the zip64 extra field
 
     def write(self, chunk: SimulationResult, start: int) -> None:
+        k = self.every
+        first = (-start) % k  # the chunk's first row of index k j
+        row0 = (start + first) // k  # its row in the archive
         for name, arr in _columns(chunk).items():
-            if name not in self._parts:
-                fh = open(os.path.join(self._dir, name), "wb")  # noqa: SIM115 - kept open
-                self._parts[name] = (fh, arr.shape[1])
-            self._parts[name][0].write(np.ascontiguousarray(arr, dtype="<f8"))  # no bytes copy
-        self.rows = start + chunk.t.shape[0]
+            member = self._members.get(name)
+            if member is None:
+                raise ValueError(f"trajectory.npz: {name} was not declared when the run "
+                                 "opened")
+            keep = np.ascontiguousarray(arr if k == 1 else arr[first::k], dtype="<f8")
+            if keep.shape[0] == 0:
+                continue
+            if row0 + keep.shape[0] > self.rows_max:
+                raise ValueError(f"trajectory.npz: more rows than the run's {self.rows_max}")
+            _pwrite(self._fd, keep, member[3] + 8 * member[1] * row0)
+            member[2] = zlib.crc32(keep, member[2])
+        end = start + chunk.t.shape[0]
+        self.rows = (end + k - 1) // k  # rows 0, k, 2k, ... below end
 
     def abort(self) -> None:
-        """Remove the part files (a run that cannot finish its files leaves no temporaries)."""
-        for fh, _ in self._parts.values():
+        """Remove the temporary archive (a run that cannot finish its files leaves none)."""
+        if self._fd >= 0:
             try:
-                fh.close()
-            except OSError:  # the disk that failed the writes may fail the flush too
+                os.close(self._fd)
+            except OSError:  # the disk that failed the writes may fail the close too
                 pass
-        if self._dir:
-            shutil.rmtree(self._dir, ignore_errors=True)
-            self._dir = None
+            self._fd = -1
+        if self._tmp and os.path.exists(self._tmp):
+            os.unlink(self._tmp)
+        self._tmp = ""
 
     def close(self, meta: dict[str, Any]) -> None:
         labels, units = column_labels(meta), column_units(meta)
+        kept = dict(meta, trajectory_every=self.every)
+        texts = [(name, _text_npy(text)) for name, text in (
+            ("labels", json.dumps(labels)), ("units", json.dumps(units)),
+            ("meta", json.dumps(jsonable(kept), default=str)))]
         try:
-            for fh, _ in self._parts.values():
-                fh.close()
+            if self.rows == self.rows_max:
+                self._finish(texts)
+                os.close(self._fd)
+                self._fd = -1
+                os.replace(self._tmp, self.path)
+                self._tmp = ""
+            else:
+                self._compact(texts)
+        except BaseException:
+            self.abort()
+            raise
+        self.abort()
 
-            def write(zfh: Any) -> None:
-                with zipfile.ZipFile(zfh, "w", zipfile.ZIP_STORED, allowZip64=True) as zf:
-                    for name in (*ARRAY_FIELDS, *sorted(k for k in self._parts
-                                                        if k not in ARRAY_FIELDS)):
-                        if name not in self._parts:
-                            continue
-                        cols = self._parts[name][1]
-                        with zf.open(f"{name}.npy", "w", force_zip64=True) as out:
-                            np.lib.format.write_array_header_1_0(
-                                out, {"descr": "<f8", "fortran_order": False,
-                                      "shape": (self.rows, cols)})
-                            with open(os.path.join(self._dir, name), "rb") as src:
-                                shutil.copyfileobj(src, out, _BLOCK)
-                    # What the columns are and the run that made them (load_result reads
-                    # them back): text arrays, which numpy.load reads without pickle.
-                    for name, text in (("labels", json.dumps(labels)),
-                                       ("units", json.dumps(units)),
-                                       ("meta", json.dumps(jsonable(meta), default=str))):
-                        with zf.open(f"{name}.npy", "w") as out:
-                            np.lib.format.write_array(out, np.array(text))
+    def _finish(self, texts: list[tuple[str, bytes]]) -> None:
+        """Fill in the members' local headers, append the text members and the directory."""
+        entries = []
+        for name, (off, _, crc, _, size) in self._members.items():
+            _pwrite(self._fd, self._local(name, crc, size), off)
+            entries.append((name, off, crc, size))
+        offset = self._data_end
+        for name, data in texts:
+            crc = zlib.crc32(data)
+            _pwrite(self._fd, self._local(name, crc, len(data)) + data, offset)
+            entries.append((name, offset, crc, len(data)))
+            offset += self._local_size(name) + len(data)
+        directory = _directory(entries, offset)
+        _pwrite(self._fd, directory, offset)
+        os.ftruncate(self._fd, offset + len(directory))
 
-            atomic_write(self.path, write)
-        finally:
-            if self._dir:
-                shutil.rmtree(self._dir, ignore_errors=True)
+    @staticmethod
+    def _local(name: str, crc: int, size: int) -> bytes:
+        fname = f"{name}.npy".encode()
+        return (_LOCAL.pack(b"PK\003\004", 45, 0, 0, 0, 0, _DOSDATE, crc, _FULL32, _FULL32,
+                            len(fname), 20) + fname + struct.pack("<HHQQ", 1, 16, size, size))
+
+    def _compact(self, texts: list[tuple[str, bytes]]) -> None:
+        """A run shorter than laid out: the rows written, copied into an archive of their
+        own size (with zipfile), under the final name."""
+        src = self._fd
+
+        def write(zfh: Any) -> None:
+            with zipfile.ZipFile(zfh, "w", zipfile.ZIP_STORED, allowZip64=True) as zf:
+                for name, (_, c, _, data, _) in self._members.items():
+                    with zf.open(f"{name}.npy", "w", force_zip64=True) as out:
+                        out.write(_npy_header(self.rows, c, self.rows))
+                        pos, left = data, 8 * c * self.rows
+                        while left > 0:
+                            block = os.pread(src, min(left, _BLOCK), pos)
+                            if not block:
+                                raise OSError("trajectory.npz: its rows end early")
+                            out.write(block)
+                            pos, left = pos + len(block), left - len(block)
+                for name, data in texts:
+                    with zf.open(f"{name}.npy", "w") as out:
+                        out.write(data)
+
+        atomic_write(self.path, write)
+
+
+def _text_npy(text: str) -> bytes:
+    """``text`` as the ``.npy`` of a numpy text scalar (what numpy.load reads without
+    pickle)."""
+    buf = io.BytesIO()
+    np.lib.format.write_array(buf, np.array(text))
+    return buf.getvalue()
+
+
+def _directory(entries: list[tuple[str, int, int, int]], offset: int) -> bytes:
+    """The zip's central directory of ``entries`` (name, local header offset, CRC-32, size;
+    stored, zip64) starting at ``offset``, and its zip64 and plain end records."""
+    out = []
+    for name, off, crc, size in entries:
+        fname = f"{name}.npy".encode()
+        extra = struct.pack("<HHQQQ", 1, 24, size, size, off)
+        out.append(_CENTRAL.pack(b"PK\001\002", 45, 3, 45, 0, 0, 0, 0, _DOSDATE, crc, _FULL32,
+                                 _FULL32, len(fname), len(extra), 0, 0, 0, 0o600 << 16,
+                                 _FULL32) + fname + extra)
+    central = b"".join(out)
+    n, end64 = len(entries), offset + len(central)
+    tail = (_END64.pack(b"PK\006\006", _END64.size - 12, 45, 45, 0, 0, n, n, len(central),
+                        offset)
+            + _LOCATOR64.pack(b"PK\006\007", 0, end64, 1)
+            + _END.pack(b"PK\005\006", 0, 0, min(n, 0xFFFF), min(n, 0xFFFF), _FULL32,
+                        _FULL32, 0))
+    return central + tail
 
 
 class SummarySink:

@@ -27,7 +27,7 @@ import rerun.sinks
 from ._version import __version__
 from .domains.base import View
 from .outputs import FILE_MODE
-from .results import SimulationResult, summary_metrics
+from .results import SimulationResult, decimation, summary_metrics
 
 APPLICATION_ID = "fadi-mj"
 TIMELINE = "sim_time"
@@ -387,13 +387,6 @@ def _versions() -> dict[str, str]:
 
     return {"fadi_mj": __version__, "rerun_sdk": rr.__version__, "mujoco": version("mujoco"),
             "numpy": np.__version__, "python": platform.python_version()}
-
-
-def decimation(dt: float, rate: float) -> int:
-    """Steps between recorded samples for step ``dt`` [s] and ``rate`` [Hz] (0: every step)."""
-    if rate <= 0 or dt <= 0:
-        return 1
-    return max(1, int(round(1.0 / (rate * dt))))
 
 
 #: How long a live viewer gets at the end of a run to take the rest of the stream [s].

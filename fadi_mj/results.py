@@ -257,6 +257,15 @@ class SimulationResult:
         )
 
 
+def decimation(dt: float, rate: float) -> int:
+    """Steps between kept samples for step ``dt`` [s] and ``rate`` [Hz] (0: every step):
+    ``output.record_rate`` for the recording, ``output.trajectory_rate`` for
+    ``trajectory.npz``."""
+    if rate <= 0 or dt <= 0:
+        return 1
+    return max(1, int(round(1.0 / (rate * dt))))
+
+
 def _optional(module: str, what: str, extra: str) -> Any:
     """Import an optional dependency, or say in one line what to install."""
     import importlib

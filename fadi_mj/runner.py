@@ -15,7 +15,7 @@ from typing import Any
 from ._version import __version__
 from .outputs import PARTS_PREFIX, NpzSink, SummarySink
 from .plants.base import Plant
-from .results import SimulationResult
+from .results import SimulationResult, decimation
 from .scenario import Scenario
 from .simulation import MemorySink, OutputError, run_loop
 
@@ -306,7 +306,7 @@ def run_to_files(sc: Scenario, out: Path, plant_kind: str | None = None, record:
     out = Path(out)
     # The trajectory closes before the summary, so the summary (then the recording, which
     # carries it) is written only once the arrays it describes are complete.
-    npz = NpzSink(out / "trajectory.npz")
+    npz = NpzSink(out / "trajectory.npz", every=decimation(sc.dt, sc.output.trajectory_rate))
     summary = SummarySink(out / "summary.json")
     sinks: list[Any] = [npz, summary]
     mem = MemorySink() if keep else None

@@ -67,3 +67,24 @@ def test_a_run_that_compiles_says_so_and_keeps_it_out_of_the_step_time(tmp_path,
     shown = float(per_step.split()[-2])  # printed to 4 digits
     assert shown == pytest.approx(1e6 * (s["wall_time_s"] - s["setup_time_s"]) / s["steps"],
                                   rel=1e-3)
+
+
+def test_trajectory_rate_keeps_every_kth_row_and_the_metrics_keep_every_step(tmp_path):
+    # output.trajectory_rate = 10 kHz at dt = 1e-5 s keeps rows 0, 10, 20, ...: exactly the
+    # full run's rows of those indices (the same loop), and the summary is the full run's.
+    from fadi_mj import cli, load_result
+
+    full, thin = tmp_path / "full", tmp_path / "thin"
+    args = ["run", "numerical", "--set", "horizon=0.0105", "--no-progress", "--no-record"]
+    assert cli.main([*args, "--out", str(full)]) == 0
+    assert cli.main([*args, "--set", "output.trajectory_rate=1e4", "--out", str(thin)]) == 0
+    a, b = load_result(full), load_result(thin)
+    assert a.t.shape[0] == 1051 and b.t.shape[0] == 106  # rows 0, 10, ..., 1050
+    for k, v in a.arrays().items():
+        assert np.array_equal(b.arrays()[k], v[::10], equal_nan=True), k
+    assert b.meta["trajectory_every"] == 10 and a.meta["trajectory_every"] == 1
+    sa, sb = (json.loads((f / "summary.json").read_text()) for f in (full, thin))
+    for key in ("rms_error", "max_abs_u", "saturated_fraction", "steps"):
+        assert sa[key] == sb[key], key
+    assert cli.main([*args, "--set", "output.trajectory_rate=-1", "--out",
+                     str(tmp_path / "bad")]) == 2

@@ -210,6 +210,19 @@ def _failing(err: int, after: int = 0):
     return fail, state
 
 
+def _failing_close(monkeypatch, err: int) -> None:
+    """trajectory.npz's writes fail with ``err`` from its close on (its members' headers,
+    the text members, the zip directory: what follows the rows written during the run)."""
+    fail, _ = _failing(err)
+    orig = NpzSink._finish
+
+    def finish(self, texts):
+        monkeypatch.setattr(outputs, "_pwrite", fail)
+        return orig(self, texts)
+
+    monkeypatch.setattr(NpzSink, "_finish", finish)
+
+
 @pytest.mark.parametrize("err", [errno.ENOSPC, errno.EIO])
 @pytest.mark.parametrize("where", ["parts", "assembly", "summary"])
 def test_a_failing_disk_gives_one_line_and_leaves_nothing(tmp_path, monkeypatch, capsys, err,
@@ -219,9 +232,8 @@ def test_a_failing_disk_gives_one_line_and_leaves_nothing(tmp_path, monkeypatch,
         def write(self, chunk, start):
             raise OSError(err, os.strerror(err))
         monkeypatch.setattr(NpzSink, "write", write)
-    elif where == "assembly":  # the archive's copy of the parts
-        fail, _ = _failing(err)
-        monkeypatch.setattr(outputs.shutil, "copyfileobj", fail)
+    elif where == "assembly":  # the archive's headers and directory, when it closes
+        _failing_close(monkeypatch, err)
     else:  # the summary, once the trajectory is in place
         orig_atomic = outputs.atomic_write
 
@@ -239,15 +251,14 @@ def test_a_failing_disk_gives_one_line_and_leaves_nothing(tmp_path, monkeypatch,
     assert e.count("\n") == 1 and e.startswith("fadi-mj: cannot write ")
     assert os.strerror(err) in e and "no results written" in e
     assert not (out / "summary.json").exists() and not (out / "trajectory.npz").exists()
-    assert not _hidden(out)  # no .trajectory-parts-*, no .summary.json.*.tmp
+    assert not _hidden(out)  # no .trajectory.npz.*.tmp, no .summary.json.*.tmp
 
 
 def test_a_full_disk_with_overwrite_leaves_no_mixed_set(tmp_path, monkeypatch, capsys):
     # An older run's summary must not stay beside (or instead of) this run's trajectory.
     out = tmp_path / "o"
     assert _run(out) == 0
-    fail, _ = _failing(errno.ENOSPC)
-    monkeypatch.setattr(outputs.shutil, "copyfileobj", fail)
+    _failing_close(monkeypatch, errno.ENOSPC)
     assert _run(out, "--overwrite") == 2
     assert sorted(os.listdir(out)) == []
 

@@ -95,8 +95,9 @@ def check(raw: Mapping[str, Any]) -> tuple[ScenarioSpec, Domain]:
     if sections["plant"].dt <= 0:
         raise ScenarioError(f"plant.dt: must be > 0 s, got {sections['plant'].dt:g}")
     out = sections["output"]
-    if out.record_rate < 0:
-        raise ScenarioError(f"output.record_rate: must be >= 0 Hz, got {out.record_rate:g}")
+    for name in ("record_rate", "trajectory_rate"):
+        if not getattr(out, name) >= 0:
+            raise ScenarioError(f"output.{name}: must be >= 0 Hz, got {getattr(out, name):g}")
     if out.divergence_bound <= 0:
         raise ScenarioError(f"output.divergence_bound: must be > 0, got "
                             f"{out.divergence_bound:g}")

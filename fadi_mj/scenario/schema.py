@@ -178,8 +178,11 @@ class ObserverSection:
 class OutputSection:
     record_rate: float = key("float", 1000.0, "Hz",
                              "Sample rate of the scalar streams in recording.rrd (decimated "
-                             "from 1/dt; 0: every step). trajectory.npz always holds every "
-                             "step.")
+                             "from 1/dt; 0: every step).")
+    trajectory_rate: float = key("float", 0.0, "Hz",
+                                 "Sample rate of trajectory.npz: every k-th step from t = 0, "
+                                 "k = round(1/(rate dt)) (0: every step). The summary's "
+                                 "metrics and the API's in-memory result use every step.")
     kernel: str = key("str", "auto", "-",
                       "`auto`: the compiled loop (numba) where it can run, else the same "
                       "functions uncompiled; `python`: always uncompiled; `compiled`: "
