@@ -24,3 +24,31 @@ def run_cli(*args: str, cwd: Path | None = None,
 @pytest.fixture
 def cli():
     return run_cli
+
+
+#: The loops the quick run compiles (tests/test_numerics.py QUICK_COMPILED, as scenario and
+#: overrides): every other quick test that runs compiled runs one of these.
+QUICK_LOOPS = (("numerical", ["plant.kind=analytic"]),
+               ("arm_as_printed", ["plant.kind=mujoco"]),
+               ("arm_as_printed", ["plant.kind=analytic"]))
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _quick_loops_compiled_first(request):
+    """Compile (or load) the quick run's loops before its first test, each xdist worker its
+    share: a loop compiles in 15-25 s on 2 cores, and two workers that meet a new loop at
+    once each compile it. Only where the session runs the compiled goldens of these loops
+    (the whole quick run, or test_numerics.py): a few tests run without it."""
+    from fadi_mj.core.jit import available
+
+    wanted = any(item.name.startswith("test_compiled_equals_its_golden[")
+                 and item.get_closest_marker("slow") is None for item in request.session.items)
+    if not (available() and wanted):
+        return
+    from fadi_mj.runner import run_scenario
+    from fadi_mj.scenario import load
+
+    worker = os.environ.get("PYTEST_XDIST_WORKER", "gw0")
+    index, count = int(worker[2:]), int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1"))
+    for name, sets in QUICK_LOOPS[index::count]:
+        run_scenario(load(name, ["horizon=0.0003", *sets]), kernel="compiled")

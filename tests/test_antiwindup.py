@@ -44,8 +44,9 @@ def test_antiwindup_is_validated():
 
 def test_clamp_with_omega_never_engages_omega():
     # With clamp, sat(u) = u at every step, so Q_w = -omega and omega stays at omega(0) = 0.
+    # uncompiled (10,000 steps, ~3 s): its loop is this test's own
     res = run_scenario(load("arm_dawson", ["horizon=1", "plant.kind=analytic",
-                                           "controller.antiwindup=clamp"]))
+                                           "controller.antiwindup=clamp"]), kernel="python")
     assert np.all(res.omega == 0.0)
 
 
@@ -60,6 +61,7 @@ def test_core_clamp_projects_u_and_backcalc_pulls_it_back():
         obs = FTDOBank(2, [[1.1, 1.5, 2.0], [1.1, 1.5]], [5.0, 5.0], [[0.0, 0.0, 0.0],
                                                                     [0.0, 0.0]])
         c = fadi_controller(sysm, gains, obs, [0.0], 15.0, antiwindup=AntiWindup(aw, 1e-3))
+        c.kernel_mode = "python"  # one step: not worth compiling a controller module
         c.evaluate(0.0, [-1.0, 0.0], 0.0, 0.0)
         c.advance(1e-5)
         return c.u

@@ -184,6 +184,7 @@ def test_implicit_controller_holds_where_euler_blows_up():
     X = [0.7, -0.4]
     gains = ControllerGains((2.0, 3.0), 0.01, 0.1, "virtual")
     ctrl = abb_controller(sysm, gains, [0.0], 0.0, discretization="implicit")
+    ctrl.kernel_mode = "python"  # 250 steps: not worth compiling a controller module
     for _ in range(200):
         ctrl.evaluate(0.0, X, 0.3, 0.0)
         ctrl.advance(0.1)
@@ -191,6 +192,7 @@ def test_implicit_controller_holds_where_euler_blows_up():
     assert 2.0 * (X[0] - 0.3) + sysm.f(0, X, a1) == pytest.approx(0.0, abs=1e-8)
     assert 3.0 * (X[1] - a1) + sysm.f(1, X, u) == pytest.approx(0.0, abs=1e-8)
     euler = abb_controller(sysm, gains, [0.0], 0.0)
+    euler.kernel_mode = "python"
     for _ in range(50):
         euler.evaluate(0.0, X, 0.3, 0.0)
         euler.advance(0.1)

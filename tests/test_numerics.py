@@ -56,11 +56,15 @@ MULTI_INPUT = ("two_link_track", ("implicit", "updated", "default"))
 COMPILED_SCENARIOS = ("numerical", "arm_as_printed", "two_link_track")
 COMPILED_EXTRA = ("arm_dynamic_mount-mujoco-base", "arm_payload_mismatch-analytic-base",
                   "arm_expressions-analytic-base")
-#: Compiled in the slow run only (CI runs it; README.md): the extra kinds, the two-link arm,
-#: and the arm's implicit-controller and noise modules (example 1 compiles the same steps
-#: in the quick run: the system alone differs). The quick run compiles 11 golden modules.
-SLOW_MODULES = {(f"arm_as_printed-{plant}", module) for plant in ("analytic", "mujoco")
-                for module in ("implicit", "noise")}
+#: Compiled in the quick run (the README's test command): the loops every other quick test
+#: and a user's first run compile, the scenarios' own discretizations (variant ``default``),
+#: which tests/conftest.py compiles before the tests start, one per core. Every other
+#: compiled case (another observer or controller step, ABB, noise, the extra kinds, the
+#: two-link arm) compiles a loop of its own, 10-40 s each on 2 cores (1-3 minutes for two
+#: links): they run in the slow set, which CI runs (README.md). Their uncompiled runs are in
+#: the quick set (test_python_path_equals_the_golden), with the same functions.
+QUICK_COMPILED = ("numerical-analytic-default", "arm_as_printed-mujoco-default",
+                  "arm_as_printed-analytic-default")
 
 
 def _shipped_cases():
@@ -93,8 +97,7 @@ def _compiled_param(case):
     scenario_plant, variant = cid.rsplit("-", 1)
     module = VARIANT_MODULE[variant]
     marks = [pytest.mark.xdist_group(f"{scenario_plant}-{module}")]
-    if (name == MULTI_INPUT[0]  # a two-link loop compiles for 1-3 minutes on 2 cores
-            or cid in COMPILED_EXTRA or (scenario_plant, module) in SLOW_MODULES):
+    if cid not in QUICK_COMPILED:
         marks.append(pytest.mark.slow)
     return pytest.param(*case, id=cid, marks=marks)
 
@@ -153,6 +156,7 @@ def test_compiled_equals_its_golden(cid, name, sets):
 
 
 @needs_numba
+@pytest.mark.slow  # two loops of their own (the explicit observers'), 20 s each on 2 cores
 @pytest.mark.parametrize("obs", ["euler", "taylor"])
 def test_explicit_observers_take_pow_on_both_paths(obs):
     # With the loop's shape constant, LLVM unrolls the explicit observers of a two-state
@@ -264,7 +268,7 @@ def test_a_loop_holds_its_shape_as_constants(name, sets, plant, noalias):
 @pytest.mark.parametrize("chains", [(6,), (3, 3), (2, 2, 2)])
 def test_the_unrolled_implicit_observers_are_ired_update_bit_for_bit(chains):
     # A loop runs the implicit observers as ired_observer calls with their offsets and orders
-    # written in, those of one order in one loop (kernel._structure_source); the shipped
+    # constants, those of one order in one loop (kernel._ired_lines); the shipped
     # orders (1 to 3, each once a chain, and the two-link arm's 3, 2, 1 twice) are covered by
     # the compiled-against-Python cases above (the goldens pin euler observers). Here orders
     # 1 to 6, and repeated orders across chains, compiled both ways, on states drawn so that
@@ -275,8 +279,12 @@ def test_the_unrolled_implicit_observers_are_ired_update_bit_for_bit(chains):
 
     orders = FTDOBank.orders(6, chains)  # (6 .. 1), (3, 2, 1) twice, (2, 1) three times
     zoff = tuple(int(v) for v in observer_offsets(orders))
-    ns = {"KERNEL": jit.kernel(cache=False)}
-    exec(K._structure_source({"zoff": zoff, "cstart": (0,), "clen": (6,)}, "implicit"), ns)
+    import fadi_mj.loops
+    from fadi_mj.core.ftdo import ired_observer
+
+    ns = {"KERNEL": jit.kernel(cache=False), "bind": jit.bind, "fadi_mj": fadi_mj,
+          "ired_observer": ired_observer, "TOKEN": f"test_{len(chains)}"}
+    exec("\n".join(K._ired_lines(zoff)), ns)
     lam = [[2.0 + j for j in range(r + 1)] for r in orders]
     mem = FTDOBank(6, lam, [1.0] * 6, [[0.0] * (r + 1) for r in orders], chains=chains).memory
     rng = np.random.default_rng(7)

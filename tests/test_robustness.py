@@ -249,8 +249,9 @@ def test_generated_scenarios_end_only_with_documented_codes(tmp_path, capsys, ed
     except TypeError:  # a value TOML cannot hold; not the program's concern
         return
     out = tmp_path / "o"
-    code = cli.main(["run", str(f), "--set", "horizon=0.0002", "--no-record", "--overwrite",
-                     "--no-progress", "--out", str(out)])
+    # uncompiled: an edit may give the loop another shape (a module of its own to compile)
+    code = cli.main(["run", str(f), "--set", "horizon=0.0002", "--set", "output.kernel=python",
+                     "--no-record", "--overwrite", "--no-progress", "--out", str(out)])
     captured = capsys.readouterr()
     assert code in (0, 2, 3), captured.err
     assert "Traceback" not in captured.err

@@ -65,6 +65,7 @@ def test_python_step_equals_the_loop_bit_for_bit(name, sets):
 
 
 @pytest.mark.skipif(not available(), reason="numba not installed")
+@pytest.mark.slow  # compiles a loop and a controller module of their own (~60 s on 2 cores)
 def test_the_compiled_python_step_equals_the_compiled_loop():
     # the defaults (implicit observers, Euler fast states) on example 1: compiled both ways
     sc = load("numerical", ["horizon=0.012"])
