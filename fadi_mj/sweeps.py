@@ -237,12 +237,23 @@ class Sweep:
     name: str = ""
     description: str = ""
     trust_code: bool = False
+    #: The folder the scenario paths are relative to: a sweep file's own ("" for the
+    #: command line's: the current directory).
+    folder: str = ""
     #: What :meth:`check` last passed (its signature), so a sweep is validated once.
     _checked: str = field(default="", repr=False, compare=False)
 
     def _signature(self) -> str:
         return repr((self.scenario, self.grid, self.ranges, self.samples, self.seed,
-                     self.sets, self.metrics, self.trust_code))
+                     self.sets, self.metrics, self.trust_code, self.folder))
+
+    def scenario_file(self, name: Any) -> str:
+        """Scenario ``name`` (a built-in name or a path, as the sweep writes it) as it is
+        opened: a relative path made absolute against :attr:`folder` (or the current
+        directory), so that a worker in another folder opens the same file."""
+        from .scenario.files import in_folder
+
+        return in_folder(str(name), Path(self.folder) if self.folder else Path.cwd())
 
     def keys(self) -> list[str]:
         """The swept keys, grid axes first."""
@@ -270,8 +281,10 @@ class Sweep:
         from . import domains
 
         mods = domains.modules()
-        return [{"scenario": self.scenario, "sets": list(self.sets), "trust_code":
-                 self.trust_code, "domain_modules": mods, **p} for p in self.points()]
+        files = {str(v): self.scenario_file(v) for v in self.grid_values(SCENARIO_KEY)}
+        return [{"scenario": self.scenario_file(self.scenario), "scenario_files": files,
+                 "sets": list(self.sets), "trust_code": self.trust_code,
+                 "domain_modules": mods, **p} for p in self.points()]
 
     def check(self) -> None:
         """Raise :class:`SweepError` for a sweep that cannot run (before any process starts).
@@ -307,7 +320,8 @@ class Sweep:
         scen = [str(v) for v in self.grid_values(SCENARIO_KEY)] or [self.scenario]
         for name in scen:
             try:
-                raw = apply_overrides(load_raw(name), self.sets, defaults=DEFAULTS)
+                raw = apply_overrides(load_raw(self.scenario_file(name)), self.sets,
+                                      defaults=DEFAULTS)
                 check(raw)
             except ScenarioError as exc:
                 raise SweepError(f"{name}: {exc}") from None
@@ -386,7 +400,8 @@ def load_sweep(name_or_path: str) -> Sweep | None:
     sets = [f"{k}={toml_value(v)}" for k, v in sw.set.items()]
     metrics = sw.metric.split(",") if isinstance(sw.metric, str) else list(sw.metric)
     return Sweep(base, grid, ranges, sw.samples, sw.seed, sets,
-                 [m.strip() for m in metrics], p.stem, sw.description)
+                 [m.strip() for m in metrics], p.stem, sw.description,
+                 folder=str(p.resolve().parent))
 
 
 # ------------------------------------------------------------------ one point ----------------
@@ -407,6 +422,7 @@ def run_point(task: dict[str, Any]) -> dict[str, Any]:
     vals = dict(task["values"])
     row: dict[str, Any] = {"point": task["point"], "sample": task["sample"], **vals}
     scen = str(vals.get(SCENARIO_KEY, task["scenario"]))
+    scen = task.get("scenario_files", {}).get(scen, scen)
     overrides = [*task["sets"], *(f"{k}={toml_value(v)}" for k, v in vals.items()
                                   if k != SCENARIO_KEY)]
     t0 = time.perf_counter()
@@ -951,7 +967,7 @@ def units(sweep: Sweep) -> dict[str, str]:
     ys, us, docs = set(), set(), []
     for name in [str(v) for v in sweep.grid_values(SCENARIO_KEY)] or [sweep.scenario]:
         try:
-            sc = load(name, sweep.sets, trust_code=sweep.trust_code)
+            sc = load(sweep.scenario_file(name), sweep.sets, trust_code=sweep.trust_code)
         except (ScenarioError, ValueError):
             continue
         ys.add(sc.nominal.system.state_units[0])

@@ -767,6 +767,56 @@ def test_extends_is_relative_to_the_extending_file_wherever_it_runs(tmp_path, mo
         assert load(path).horizon == 1.0
 
 
+def test_a_model_path_in_an_extended_file_is_relative_to_that_file(tmp_path, monkeypatch):
+    # N5 (b): plant.model in a file another one extends resolved against the extending
+    # (top-level) file's folder: arm/base.toml's "arm.xml" was looked for in proj/.
+    import shutil
+
+    from fadi_mj.scenario import load, load_raw, to_toml
+    from tests.conftest import ROOT
+
+    (tmp_path / "arm").mkdir()
+    (tmp_path / "proj").mkdir()
+    shutil.copy(ROOT / "models" / "one_link_arm.xml", tmp_path / "arm" / "arm.xml")
+    raw = load_raw("arm_as_printed")
+    raw["plant"]["model"] = "arm.xml"
+    (tmp_path / "arm" / "base.toml").write_text(to_toml(raw))
+    (tmp_path / "proj" / "child.toml").write_text('extends = "../arm/base.toml"\n')
+    monkeypatch.chdir(tmp_path)
+    sc = load("proj/child.toml")
+    assert Path(sc.spec.plant.model) == tmp_path / "arm" / "arm.xml"
+    # a path given on the command line is the command line's: relative to where it runs
+    monkeypatch.chdir(tmp_path / "arm")
+    assert Path(load(str(tmp_path / "proj" / "child.toml"),
+                     ["plant.model='arm.xml'"]).spec.plant.model) == Path("arm.xml")
+
+
+def test_a_sweep_files_scenario_is_relative_to_it_and_workers_get_absolute_paths(
+        tmp_path, monkeypatch):
+    # N5 (c, d): a sweep file's scenario resolved against the current directory, and a
+    # worker (a Dask worker in a folder of its own) opened a relative path in its own.
+    from fadi_mj.scenario import load_raw, to_toml
+    from fadi_mj.sweeps import load_sweep, run_point
+
+    (tmp_path / "study").mkdir()
+    raw = load_raw("numerical")
+    raw["horizon"] = 0.001
+    (tmp_path / "study" / "mine.toml").write_text(to_toml(raw))
+    (tmp_path / "study" / "s.toml").write_text(
+        '[sweep]\nscenario = ["mine.toml", "numerical"]\n'
+        '[sweep.set]\n"output.kernel" = "python"\n')
+    monkeypatch.chdir(tmp_path)
+    sw = load_sweep("study/s.toml")
+    sw.check()
+    tasks = sw.tasks()
+    assert tasks[0]["values"]["scenario"] == "mine.toml"  # the table shows it as written
+    assert tasks[0]["scenario_files"]["mine.toml"] == str(tmp_path / "study" / "mine.toml")
+    monkeypatch.chdir(tmp_path / "study" / "..")  # anywhere: the task holds the file
+    (tmp_path / "elsewhere").mkdir()
+    monkeypatch.chdir(tmp_path / "elsewhere")
+    assert run_point(tasks[0])["status"] == "ok"
+
+
 def test_taking_a_folder_removes_only_this_packages_temporaries_and_only_once_taken(
         tmp_path, capsys):
     # N2: taking an --out folder deleted any .*.tmp file and .*.tmp/ tree, the user's own

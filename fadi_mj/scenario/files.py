@@ -57,6 +57,30 @@ def resolve_path(name_or_path: str | Path, relative_to: Path | None = None) -> P
         f"{did_you_mean(s, builtin_names())} (built-ins: {', '.join(builtin_names())})")
 
 
+def is_path(name: str) -> bool:
+    """True where a scenario's name is a file's path (a ``.toml`` file or a path with a
+    folder), not a built-in name."""
+    return Path(name).suffix == ".toml" or "/" in name or os.sep in name
+
+
+def in_folder(name: str, folder: Path) -> str:
+    """A scenario name or path as written in a file (or on the command line) of ``folder``:
+    a relative path made absolute against that folder; names and absolute paths unchanged
+    (so a worker of a sweep, in a folder of its own, opens the file meant)."""
+    if is_path(name) and not Path(name).is_absolute():
+        return str(folder / name)
+    return name
+
+
+def _paths_of_file(raw: dict[str, Any], folder: Path) -> None:
+    """A file's own relative paths (``plant.model``) made absolute against its folder, so
+    that a file another one extends keeps meaning its own neighbours."""
+    plant = raw.get("plant")
+    if isinstance(plant, dict) and isinstance(plant.get("model"), str) and plant["model"]:
+        if not Path(plant["model"]).is_absolute():
+            plant["model"] = str(folder / plant["model"])
+
+
 def read_text(path: Path, what: str = "scenario file") -> str:
     """The UTF-8 text of a regular file of at most :data:`MAX_BYTES`; every failure a
     :class:`ScenarioError` of one line.
@@ -152,6 +176,7 @@ def load_raw(name_or_path: str | Path, _chain: tuple[Path, ...] = ()) -> dict[st
     if path in _chain:
         raise ScenarioError(f"extends: cycle through {path.name}")
     raw = read_toml(path)
+    _paths_of_file(raw, path.parent)
     own_name = raw.get("name", path.stem)
     parent = raw.get("extends", "")
     if parent:

@@ -178,13 +178,14 @@ class ArmDomain(Domain):
 
 
 def model_path(spec: Any, source: str) -> Path | None:
-    """The user's MJCF file of a scenario (relative to the scenario file), or None."""
+    """The user's MJCF file of a scenario, or None. A path written in a scenario file is
+    relative to that file (made absolute when the file is read,
+    :func:`fadi_mj.scenario.files.load_raw`); one given with ``--set`` to the current
+    directory."""
     m = spec.plant.model
     if not m:
         return None
     p = Path(m)
-    if not p.is_absolute() and source and Path(source).suffix == ".toml":
-        p = Path(source).parent / p
     if not p.is_file():
         raise ValueError(f"plant.model: no such MJCF file {str(p)!r}")
     return p
