@@ -596,6 +596,17 @@ def evaluate_at(node: Node, point: dict[str, float]) -> float:
     return evaluate(substitute(node, {k: Num(float(v)) for k, v in point.items()}), 0.0)
 
 
+#: The evaluators of trees met by :func:`evaluate`, by identity (the tree kept alive beside
+#: its function, so an id is never reused while its entry stands): a loop that evaluates one
+#: tree at many t generates and compiles its code once.
+_EVALUATORS: dict[int, tuple[Node, Callable[[float, Sequence[float]], float]]] = {}
+
+
 def evaluate(node: Node, t: float) -> float:
     """Value of a tree of t alone at ``t`` [s]."""
-    return _compile(node)(t, ())
+    hit = _EVALUATORS.get(id(node))
+    if hit is None or hit[0] is not node:
+        if len(_EVALUATORS) >= 256:
+            _EVALUATORS.clear()
+        hit = _EVALUATORS[id(node)] = (node, _compile(node))
+    return hit[1](t, ())

@@ -449,10 +449,28 @@ class Fallback:
         with np.errstate(all="ignore"):  # IEEE results, as compiled; no warnings
             return self.fn(*args)
 
+    def _user_functions_first(self) -> None:
+        """Compile a user's Python functions of the module alone, with the types the loop
+        calls them with, before the loop: one that numba cannot compile is known in
+        milliseconds, not after typing most of the loop (20 s)."""
+        nb = jit.numba
+        x = nb.typeof(np.zeros(1))
+        sigs = {"user_sys": (nb.int64, x, nb.float64), "user_plant": (nb.int64, x, nb.float64),
+                "user_dist": (nb.float64, x), "user_noise": (nb.float64, x),
+                "user_reference": (nb.float64,)}
+        for key in _INJECTED.get(getattr(self.lm.module, "TOKEN", ""), {}):
+            sig = next((v for k, v in sigs.items() if key == k or key.startswith(k + "_")),
+                       None)
+            fn = getattr(self.lm.module, key, None)
+            if sig is not None and jit.is_kernel(fn):
+                fn.compile(sig)
+
     def _compile(self, args: tuple[Any, ...]) -> None:
         """Compile for the types of ``args`` now, before anything runs: a failure here is
         numba's (typing a user's function), never a failure of the run itself."""
         try:
+            if not self.lm.cacheable:
+                self._user_functions_first()
             self.fn.compile(tuple(jit.numba.typeof(a) for a in args))
         except Exception as exc:
             if self.lm.cacheable:

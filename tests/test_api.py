@@ -34,9 +34,10 @@ def test_run_returns_the_same_arrays_as_the_runner_and_shorthands_override():
     ref = run_scenario(sc)
     for k, v in ref.arrays().items():
         assert np.array_equal(r.arrays()[k], v, equal_nan=True), k
-    abb = fadi_mj.run(sc, controller="abb")
+    short = fadi_mj.load("numerical", {"horizon": 0.001})  # uncompiled: loops of their own
+    abb = fadi_mj.run(short, controller="abb", kernel="python")
     assert abb.meta["controller"] == "abb" and abb.z.shape[1] == 0
-    assert fadi_mj.run(sc, reading="virtual").meta["reading"] == "virtual"
+    assert fadi_mj.run(short, reading="virtual", kernel="python").meta["reading"] == "virtual"
 
 
 def test_a_diverged_run_raises_with_its_partial_result():
@@ -111,7 +112,7 @@ def test_trajectory_npz_carries_labels_units_and_meta(tmp_path):
 def test_labels_cover_every_column_of_every_plant_and_controller():
     for name, over in (("numerical", {}), ("arm_as_printed", {"plant.kind": "analytic"}),
                        ("arm_as_printed", {"controller.kind": "abb"})):
-        r = fadi_mj.run(name, {"horizon": 0.01, **over})
+        r = fadi_mj.run(name, {"horizon": 0.01, **over}, kernel="python")  # 100 steps
         L, U = r.labels(), r.units()
         for k, arr in r.arrays().items():
             assert len(L[k]) == len(U[k]) == arr.shape[1], (name, k)
@@ -176,7 +177,8 @@ def test_plot_draws_the_output_disturbances_and_input():
 
 
 def test_compare_runs_every_plant_and_controller():
-    cmp = fadi_mj.compare("arm_as_printed", {"horizon": 0.2})
+    # uncompiled (2,000 steps a run): ABB's loops would be this test's own to compile
+    cmp = fadi_mj.compare("arm_as_printed", {"horizon": 0.2, "output.kernel": "python"})
     assert list(cmp.runs) == ["run/mujoco/fadi", "run/analytic/fadi", "run/mujoco/abb",
                               "run/analytic/abb"]
     d = cmp.pairs["run/mujoco/fadi vs run/analytic/fadi"]["x1_theta"]["max"]

@@ -32,6 +32,7 @@ def test_converged_values_are_current():
         assert v == pytest.approx(CONVERGED[k], rel=1e-4 if k != "5" else 1e-3), k
 
 
+@pytest.mark.slow  # a loop of its own (both steps implicit) over 10 s: 50 s cold on 2 cores
 @pytest.mark.parametrize("dt", [1e-4, 2e-4])
 def test_implicit_options_hold_example_1_at_10x_and_20x_the_step(dt):
     # Explicit Euler diverges within 2 ms at these steps (below); with both implicit options

@@ -118,14 +118,14 @@ def test_generated_values_of_the_right_type_end_with_documented_codes(tmp_path_f
         assert _finals(out) == {"trajectory.npz", "summary.json"}
 
 
-def _in_process(tasks, jobs, progress=None, retries=0):
+def _in_process(tasks, jobs, progress=None, retries=0, into=None):
     """run_local's contract, each point run here (the syntax, not the engine, is tested)."""
-    rows = []
+    run = into if into is not None else sweeps.EngineRun([], 1)
     for t in tasks:
-        rows.append(sweeps.run_point(t))
+        run.rows.append(sweeps.run_point(t))
         if progress is not None:
-            progress(len(rows), len(tasks), rows[-1])
-    return sweeps.EngineRun(rows, 1)
+            progress(len(run.rows), len(tasks), run.rows[-1])
+    return run
 
 
 _counts = st.one_of(st.integers(1, 3).map(str), st.sampled_from(
