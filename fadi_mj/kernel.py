@@ -417,6 +417,8 @@ class Fallback:
 
     def __init__(self, lm: LoopModule, name: str, pure: bool, strict: bool = False) -> None:
         self.lm, self.name, self.strict = lm, name, strict
+        #: One line for the user where the disk cache had to be rebuilt (set by the loop).
+        self.notify: Callable[[str], None] | None = None
         self.compiled = not pure
         self.note = ""
         self._ready = False
@@ -449,6 +451,24 @@ class Fallback:
         with np.errstate(all="ignore"):  # IEEE results, as compiled; no warnings
             return self.fn(*args)
 
+    def _compile_again(self, args: tuple[Any, ...], exc: Exception) -> None:
+        """The package's own loop failed to compile or load: where numba's disk cache holds
+        an entry for it (a cache file truncated by a full disk or a killed process fails
+        every later load), drop the entry, say so (:attr:`notify`) and compile once more;
+        a failure then is the package's own, raised."""
+        cache = getattr(self.fn, "_cache", None)
+        index = getattr(getattr(cache, "_cache_file", None), "_index_path", "")
+        if not index or not os.path.exists(index):
+            raise exc
+        try:
+            cache.flush()  # an empty index: numba compiles and writes a fresh entry
+        except OSError:
+            raise exc from None
+        if self.notify is not None:
+            self.notify(f"the cached compiled loop could not be loaded ({_first_line(exc)}); "
+                        f"compiling it again")
+        self.fn.compile(tuple(jit.numba.typeof(a) for a in args))
+
     def _user_functions_first(self) -> None:
         """Compile a user's Python functions of the module alone, with the types the loop
         calls them with, before the loop: one that numba cannot compile is known in
@@ -474,7 +494,9 @@ class Fallback:
             self.fn.compile(tuple(jit.numba.typeof(a) for a in args))
         except Exception as exc:
             if self.lm.cacheable:
-                raise
+                self._compile_again(args, exc)
+                self._ready = True
+                return
             why = f"a Python-defined function is not compilable by numba ({_first_line(exc)})"
             if self.strict:
                 raise ValueError(f"output.kernel = \"compiled\": the compiled kernel cannot "

@@ -288,6 +288,7 @@ class Loop:
                    f"machine (about {COMPILE_GUESS_S[self.controller.system.m > 1]}; later "
                    f"runs load it from {self.lm.path.parent})")
         t0 = time.perf_counter()
+        self.fn.notify = notify
         self.fn.prepare(0, 0, *self.args, self.buf, self.O, self.info)
         #: Seconds the compile (or the load from the cache) took.
         self.compile_s = time.perf_counter() - t0
@@ -546,7 +547,10 @@ class deferred_signals:
         if threading.current_thread() is threading.main_thread():
             try:
                 for sig in self.SIGNALS:
-                    self.old[sig] = signal.getsignal(sig)
+                    old = signal.getsignal(sig)
+                    if old is signal.SIG_IGN:  # ignored (a background job): stays so
+                        continue
+                    self.old[sig] = old
                     signal.signal(sig, lambda s, f: self.pending.append(s))
             except BaseException:  # a signal between the two swaps: undo them
                 self._restore()

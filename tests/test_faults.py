@@ -873,3 +873,36 @@ def test_a_run_refused_after_its_folder_is_made_leaves_no_empty_folder(tmp_path,
     assert "the model does not compile" in capsys.readouterr().err
     assert sorted(os.listdir(tmp_path / "runs" / "numerical")) == [first, "latest"]
     assert os.readlink(tmp_path / "runs" / "numerical" / "latest") == first
+
+
+@pytest.mark.slow  # compiles example 1's loop twice in caches of its own (~50 s on 2 cores)
+def test_a_damaged_cache_file_is_compiled_again_with_one_line(tmp_path):
+    # A cache file cut short (a full disk, a killed process) failed every later run with a
+    # traceback until it was removed by hand. Now the loop is compiled again, and says so.
+    import subprocess
+    import sys
+
+    from tests.conftest import ROOT
+
+    env = dict(os.environ, FADI_MJ_CACHE_DIR=str(tmp_path / "f"),
+               NUMBA_CACHE_DIR=str(tmp_path / "n"))
+
+    def run(name):
+        return subprocess.run([sys.executable, "-m", "fadi_mj.cli", "run", "numerical",
+                               "--set", "horizon=0.001", "--no-record", "--no-progress",
+                               "--out", str(tmp_path / name)], cwd=ROOT, env=env,
+                              capture_output=True, text=True, timeout=600)
+
+    assert run("a").returncode == 0
+    damaged = list((tmp_path / "n").rglob("loops.closed_loop__*.nbc"))
+    assert damaged
+    for f in damaged:
+        f.write_bytes(f.read_bytes()[: f.stat().st_size // 2])
+    p = run("b")
+    assert p.returncode == 0, p.stderr
+    lines = [ln for ln in p.stderr.splitlines() if "could not be loaded" in ln]
+    assert len(lines) == 1 and lines[0].startswith("fadi-mj: the cached compiled loop could "
+                                                   "not be loaded (")
+    assert lines[0].endswith("); compiling it again") and "Traceback" not in p.stderr
+    again = run("c")
+    assert again.returncode == 0 and "could not be loaded" not in again.stderr
