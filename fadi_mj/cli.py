@@ -509,7 +509,10 @@ _LAST_SIGNAL = ["SIGINT"]
 
 class _signals_interrupt:
     """During a run: SIGINT and SIGTERM end it like Ctrl-C (partial results are written);
-    the first signal restores the default handlers, so a second one aborts at once."""
+    the first signal restores the default handlers, so a second one aborts at once. A signal
+    ignored when the program starts stays ignored: a POSIX shell starts a background job
+    (``fadi-mj run ... &``, ``nohup``) with SIGINT ignored, so that the terminal's Ctrl-C
+    does not reach it; SIGTERM still ends it (N21)."""
 
     def __enter__(self) -> _signals_interrupt:
         from .simulation import STOP
@@ -525,8 +528,9 @@ class _signals_interrupt:
             signal.signal(signal.SIGTERM, signal.SIG_DFL)
             raise KeyboardInterrupt
 
-        for sig in self._old:
-            signal.signal(sig, handler)
+        for sig, old in self._old.items():
+            if old is not signal.SIG_IGN:
+                signal.signal(sig, handler)
         return self
 
     def __exit__(self, *exc: Any) -> None:
@@ -693,15 +697,22 @@ def cmd_compare(args: argparse.Namespace) -> int:
     atomic_write(out / "comparison.json", lambda fh: fh.write(text), mode="w")
     keys = list(cmp.runs)
     w = max(len(k) for k in keys)
-    print(f"  {'run':<{w}}  {'status':>9} {'rms error':>10} {'max|u| raw':>11} {'saturated':>9}")
+    system = base.nominal.system
+    y_unit = system.state_units[0]
+    u_unit = (system.input_unit if isinstance(system.input_unit, str)
+              else ",".join(dict.fromkeys(system.input_unit)))
+    print(f"  {'run':<{w}}  {'status':>9} {'rms error':>12} {'max|u| raw':>12} "
+          f"{'saturated':>10}")
+    print(f"  {'':<{w}}  {'':>9} {f'[{y_unit}]':>12} {f'[{u_unit}]':>12} "
+          f"{'[fraction]':>10}")
     for k, s in cmp.summaries.items():
-        print(f"  {k:<{w}}  {s['status']:>9} {_fmt(s['rms_error']):>10} "
-              f"{_fmt(s['max_abs_u']):>11} {_fmt(s['saturated_fraction']):>9}")
+        print(f"  {k:<{w}}  {s['status']:>9} {_fmt(s['rms_error']):>12} "
+              f"{_fmt(s['max_abs_u']):>12} {_fmt(s['saturated_fraction']):>10}")
     for pair, d in cmp.pairs.items():
         first = next(iter(d))
         du = max(v["max"] for k, v in d.items() if k == "u" or k.startswith("u_"))
-        print(f"  {pair}: max |d {first}| = {d[first]['max']:.3g}, "
-              f"max |d u| = {du:.3g}" + ("" if "u" in d else " (over the inputs)"))
+        print(f"  {pair}: max |d {first}| = {d[first]['max']:.3g} {system.state_units[0]}, "
+              f"max |d u| = {du:.3g} {u_unit}" + ("" if "u" in d else " (over the inputs)"))
     if cmp.analysis.get("summary"):
         print(f"  {cmp.analysis['summary']}")
     if args.no_record:

@@ -26,6 +26,22 @@ def cli():
     return run_cli
 
 
+@pytest.fixture(autouse=True)
+def python_signals():
+    """Python's own dispositions of SIGINT and SIGTERM for every test, whatever the suite was
+    started with (a shell starts a background job with SIGINT ignored, and the tests that
+    signal themselves or a child then saw nothing), restored after it. A test that needs
+    another disposition sets it itself (test_robustness.py: SIGINT ignored)."""
+    import signal
+
+    old = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)}
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    yield
+    for sig, handler in old.items():
+        signal.signal(sig, handler)
+
+
 #: The loops the quick run compiles (tests/test_numerics.py QUICK_COMPILED, as scenario and
 #: overrides): every other quick test that runs compiled runs one of these.
 QUICK_LOOPS = (("numerical", ["plant.kind=analytic"]),

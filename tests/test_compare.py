@@ -19,6 +19,10 @@ def test_compare_mujoco_and_analytic_under_fadi(cli, tmp_path):
     # coupling only (1.8e-5 rad over 20 s, see test_arm_closed_loop): 1e-4 rad bounds it.
     assert pair["x1_theta"]["max"] < 1e-4
     assert pair["u"]["max"] < 0.1
+    lines = p.stdout.splitlines()  # the table says its units: the output's, the input's
+    head = next(i for i, ln in enumerate(lines) if "rms error" in ln)
+    assert lines[head + 1].split() == ["[rad]", "[V]", "[fraction]"]
+    assert "max |d x1_theta| = " in p.stdout and " rad, max |d u| = " in p.stdout
     paths = {ch.entity_path for ch in rrc.RrdReader(str(out / "recording.rrd")).stream()}
     assert "/run/mujoco/fadi/states/x1/true" in paths
     assert "/run/analytic/fadi/states/x1/true" in paths

@@ -57,6 +57,7 @@ def test_implicit_options_hold_example_1_at_10x_and_20x_the_step(dt):
         assert 0.3 < rel5 < 1.0
 
 
+@pytest.mark.slow  # a loop of its own (both steps implicit) over 10 s: 60 s cold on 2 cores
 @pytest.mark.parametrize("dt", [1e-4, 2e-4])
 def test_the_updated_input_holds_every_target_at_10x_and_20x_the_step(dt):
     # The same implicit options with `controller.applied = "updated"`: the plant holds sat(u)
@@ -111,7 +112,7 @@ def test_the_updated_input_is_checked_before_the_plant_holds_it():
     # holds it, before the plant steps with it.
     sc = load("numerical", {"controller.kind": "abb", "plant.dt": 1e-4,
                             "controller.applied": "updated"})
-    r = run_scenario(sc)
+    r = run_scenario(sc, kernel="python")  # it diverges within steps: ABB's loop uncompiled
     assert r.meta["status"] == "diverged"
     assert abs(r.u_applied[-1, 0]) >= 1e6 > abs(r.u[-1, 0])
     assert np.all(np.abs(r.x[-1]) < 1e6)

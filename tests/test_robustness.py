@@ -95,6 +95,23 @@ def test_signal_writes_partial_results(tmp_path, sig, code, scenario, sets, wait
     assert not [f for f in os.listdir(out) if f.startswith(".")]  # no temporaries left
 
 
+def test_a_run_started_with_sigint_ignored_keeps_it_ignored(tmp_path):
+    # N21: a POSIX shell starts a background job (`fadi-mj run ... &`, nohup) with SIGINT
+    # ignored, so the terminal's Ctrl-C does not reach it. The run keeps it so and finishes;
+    # SIGTERM would still stop it (test_signal_writes_partial_results).
+    out = tmp_path / "bg"
+    proc = subprocess.Popen([sys.executable, "-m", "fadi_mj.cli", "run", "numerical",
+                             "--set", "horizon=0.05", "--set", "output.kernel=python",
+                             "--no-record", "--out", str(out)], cwd=ROOT,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))
+    assert proc.stdout.readline().startswith("fadi-mj run: numerical")
+    proc.send_signal(signal.SIGINT)
+    _, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == 0, stderr
+    assert _summary(out)["status"] == "ok" and _rows(out) == 5001
+
+
 def test_first_signal_restores_default_handlers():
     # What makes a second Ctrl-C abort at once: the first one raises KeyboardInterrupt in the
     # run and puts the default handlers back.
