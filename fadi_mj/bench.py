@@ -64,6 +64,15 @@ def _run_time(sc: Any, plant_kind: str | None, record_dir: Path | None = None) -
     return wall / (final["rows"] - 1)
 
 
+def _whole_result(sc: Any) -> tuple[Any, dict[str, Any]]:
+    """The result and metadata of a whole in-process MuJoCo run of ``sc`` (in memory)."""
+    plant, ctrl, meta = _prepare(sc, "mujoco")
+    mem = MemorySink()
+    final = run_loop(plant, ctrl, sc.ref, sc.horizon, sc.dt, [mem], meta)
+    res = mem.result()
+    return res, dict(res.meta, **final)
+
+
 def _child_env(folder: Path, **extra: str) -> dict[str, str]:
     """The environment of a timed child process: this one's, with Python's bytecode cache on,
     in ``folder`` (where ``PYTHONDONTWRITEBYTECODE`` is set, as on some CI machines and
@@ -122,13 +131,63 @@ def _floor_time(folder: Path) -> float:
     return wall
 
 
+def _rows(res: Any, a: int, b: int) -> Any:
+    """Rows ``a .. b - 1`` of a result, as a chunk the sinks take."""
+    from .results import ARRAY_FIELDS, SimulationResult
+
+    return SimulationResult(**{k: getattr(res, k)[a:b] for k in ARRAY_FIELDS if k != "d_hat"},
+                            extras={k: v[a:b] for k, v in res.extras.items()}, meta=res.meta)
+
+
+def _writing_times(res: Any, meta: dict[str, Any], folder: Path, chunk: int = 65_536
+                   ) -> tuple[float, float]:
+    """(the run's ``trajectory.npz`` written as a run writes it: :class:`fadi_mj.outputs.\
+NpzSink` fed ``chunk`` rows at a time, then closed; one ``numpy.savez`` of the same arrays
+    into the same folder) [s]."""
+    import numpy as np
+
+    from .outputs import NpzSink
+
+    n = res.t.shape[0]
+    parts = [_rows(res, a, min(a + chunk, n)) for a in range(0, n, chunk)]
+    sink = NpzSink(folder / "trajectory.npz")
+    t0 = time.perf_counter()
+    sink.open(meta)
+    for i, part in enumerate(parts):
+        sink.write(part, i * chunk)
+    sink.close(meta)
+    mine = time.perf_counter() - t0
+    arrays = res.arrays()
+    t0 = time.perf_counter()
+    np.savez(folder / "plain.npz", **arrays)
+    plain = time.perf_counter() - t0
+    for f in ("trajectory.npz", "plain.npz"):
+        (folder / f).unlink()
+    return mine, plain
+
+
+#: A disturbance of a shape no loop has (its number of terms drawn per bench run): the
+#: scenario differs from a compiled one only in its expressions' text.
+def _new_expression(seed: int) -> str:
+    terms = 7 + seed % 40
+    d1 = " + ".join(f"0.0{k % 9 + 1}*sin({k + 1}*t)" for k in range(terms))
+    return f'disturbance.d=["{d1}", "0", "0"]'
+
+
+def _new_expression_start(folder: Path, seed: int) -> float:
+    """Wall time [s] from process start to the end of a one-step ``fadi-mj run`` of the
+    default scenario with a disturbance expression of a new shape (:func:`_new_expression`):
+    what a user waits after editing an expression's text."""
+    return _process_time(folder / "e", folder, ("horizon=1e-4", _new_expression(seed)))
+
+
 def run_bench(steps: int = 20_000, repeats: int = 3, python_steps: int = 2_000,
               record_horizon: float = 20.0,
               progress: Callable[[str, int, int], None] | None = None) -> dict[str, Any]:
     """Measure every case; returns the figures (seconds converted to microseconds).
 
     ``progress(label, done, total)`` is called before each case of each repeat (and before
-    the warm-up), ``total`` being ``2 + 16 * repeats``.
+    the warm-ups), ``total`` being ``3 + 18 * repeats``.
 
     ``analytic_step_us`` and ``analytic_arm_step_us`` time the first ``steps`` steps (the
     start-up, where the numerical example's implicit observers never slide: their costliest
@@ -142,6 +201,7 @@ def run_bench(steps: int = 20_000, repeats: int = 3, python_steps: int = 2_000,
     from .domains.arm.mujoco_plant import bare_step_time
     from .domains.two_link.mujoco_plant import compile_model as two_link_model
     from .plants.mujoco_common import bare_step_time as timed
+    from .plants.mujoco_common import native_step_time
 
     say = progress or (lambda label, k, n: None)
     arm = load("arm_as_printed", [f"horizon={steps * 1e-4:g}"])
@@ -151,8 +211,13 @@ def run_bench(steps: int = 20_000, repeats: int = 3, python_steps: int = 2_000,
     whole = load("arm_as_printed", [f"horizon={record_horizon:g}"])
     two = load("two_link_track", [f"horizon={steps * 1e-4:g}"])
     num_whole, arm_whole = load("numerical"), load("arm_as_printed")
+    from .domains.arm.mujoco_plant import compile_model as arm_compile
+
+    arm_model = arm_compile(arm.true.params, dt=1e-4)
     cases: list[tuple[str, str, Callable[[], float]]] = [
         ("bare", "bare mj_step", lambda: bare_step_time(arm.true.params, steps) / steps),
+        ("native", "MuJoCo's own C loop (mujoco.rollout)",
+         lambda: native_step_time(arm_model, steps) / steps),
         ("mujoco", "MuJoCo closed loop", lambda: _kernel_time(arm, "mujoco")),
         ("analytic_num", "analytic, numerical", lambda: _kernel_time(num, None)),
         ("analytic_arm", "analytic, arm", lambda: _kernel_time(arm, "analytic")),
@@ -167,6 +232,7 @@ def run_bench(steps: int = 20_000, repeats: int = 3, python_steps: int = 2_000,
         ("start", "fadi-mj run process, one step",
          lambda: _process_time(rec_dir / "s", rec_dir, ("horizon=1e-4",))),
         ("floor", "bare numpy + mujoco + numba process", lambda: _floor_time(rec_dir / "f")),
+        ("writing", "trajectory.npz of the whole run", lambda: write_once()),
         ("mujoco_py", "MuJoCo, Python path", lambda: _kernel_time(arm_py, "mujoco", "python")),
         ("analytic_py", "analytic, Python path",
          lambda: _kernel_time(arm_py, "analytic", "python")),
@@ -174,7 +240,7 @@ def run_bench(steps: int = 20_000, repeats: int = 3, python_steps: int = 2_000,
          lambda: timed(two_link_model(None, 1e-4, "rk4", two.true.params), steps) / steps),
         ("two_link", "MuJoCo closed loop, two-link", lambda: _kernel_time(two, "mujoco")),
     ]
-    total = 2 + len(cases) * repeats
+    total = 3 + len(cases) * repeats
     say("loading the compiled loops", 0, total)
     for sc, plant in ((arm, "mujoco"), (arm, "analytic"), (num, None), (user, None),
                       (two, "mujoco")):
@@ -185,7 +251,16 @@ def run_bench(steps: int = 20_000, repeats: int = 3, python_steps: int = 2_000,
         say("starting a fadi-mj run process (caches warm)", 1, total)
         _process_time(rec_dir / "warm", rec_dir)
         _floor_time(rec_dir / "f")
-        done = 2
+        whole_res, whole_meta = _whole_result(whole)
+        writes: list[tuple[float, float]] = []
+
+        def write_once() -> float:
+            writes.append(_writing_times(whole_res, whole_meta, rec_dir))
+            return writes[-1][0]
+
+        say("a disturbance of a new shape: compiling its loop", 2, total)
+        new_start = _new_expression_start(rec_dir, int(time.time()))
+        done = 3
         for rep in range(repeats):
             for key, label, measure in cases:
                 say(f"repeat {rep + 1}/{repeats}: {label}", done, total)
@@ -193,14 +268,18 @@ def run_bench(steps: int = 20_000, repeats: int = 3, python_steps: int = 2_000,
                 done += 1
     say("done", total, total)
     us = {k: [v * 1e6 for v in vals] for k, vals in samples.items()
-          if k not in ("process", "start", "floor")}
+          if k not in ("process", "start", "floor", "writing")}
     med = {k: statistics.median(v) for k, v in us.items()}
     loop_s = med["mujoco"] * 1e-6 * round(record_horizon / 1e-4)
     process = statistics.median(samples["process"])
     start = statistics.median(samples["start"])
     floor = statistics.median(samples["floor"])
+    writing = statistics.median(w for w, _ in writes)
+    npsave = statistics.median(p for _, p in writes)
     return {
         "bare_mj_step_us": med["bare"],
+        "native_mj_step_us": med["native"],
+        "closed_loop_over_native_mj_step": med["mujoco"] / med["native"],
         "mujoco_closed_loop_step_us": med["mujoco"],
         "closed_loop_over_mj_step": med["mujoco"] / med["bare"],
         "analytic_step_us": med["analytic_num"],
@@ -219,6 +298,11 @@ def run_bench(steps: int = 20_000, repeats: int = 3, python_steps: int = 2_000,
         "run_writing_s": process - start - loop_s,
         "run_floor_s": floor,
         "run_floor_ratio": (floor + loop_s) / loop_s,
+        "run_overhead_over_floor": process / loop_s - (floor + loop_s) / loop_s,
+        "writing_s": writing,
+        "npsave_s": npsave,
+        "writing_over_npsave": writing / npsave,
+        "new_expression_start_s": new_start,
         "python_mujoco_closed_loop_step_us": med["mujoco_py"],
         "python_analytic_step_us": med["analytic_py"],
         "python_over_compiled": med["mujoco_py"] / med["mujoco"],
@@ -239,10 +323,14 @@ def run_bench(steps: int = 20_000, repeats: int = 3, python_steps: int = 2_000,
     }
 
 
+#: The targets (bench/README.md). ``run_overhead_over_floor`` replaces the former
+#: ``run_overhead_ratio <= 1.4``, which lay below the floor numba's own import sets
+#: (``run_floor_ratio``): what fadi-mj adds beyond the libraries' floor.
 TARGETS = {"closed_loop_over_mj_step": 1.2, "analytic_step_us": 0.3,
            "analytic_arm_step_us": 0.3, "user_system_over_builtin": 1.5,
-           "run_overhead_ratio": 1.4, "recording_overhead_ratio": 1.10,
-           "two_link_closed_loop_over_mj_step": 1.5}
+           "run_overhead_over_floor": 0.25, "recording_overhead_ratio": 1.10,
+           "two_link_closed_loop_over_mj_step": 1.5, "writing_over_npsave": 1.5,
+           "new_expression_start_s": 1.5}
 
 
 def format_table(r: dict[str, Any]) -> str:
@@ -250,6 +338,7 @@ def format_table(r: dict[str, Any]) -> str:
     bare = r["bare_mj_step_us"]
     rows = [
         ("bare mj_step (Python loop)", r["bare_mj_step_us"]),
+        ("MuJoCo's own C loop (mujoco.rollout)", r["native_mj_step_us"]),
         ("MuJoCo closed loop (the loop alone)", r["mujoco_closed_loop_step_us"]),
         (f"  whole {r['record_horizon_s']:g} s run in process", r["mujoco_whole_run_step_us"]),
         (f"  whole {r['record_horizon_s']:g} s run + recording",
@@ -280,6 +369,13 @@ def format_table(r: dict[str, Any]) -> str:
                  f"function: {r['run_floor_s']:.2f} s (run_floor_ratio "
                  f"{r['run_floor_ratio']:.3f}: the least run_overhead_ratio a process with "
                  f"these libraries can have)")
+    lines.append(f"  trajectory.npz of the whole {r['record_horizon_s']:g} s run: "
+                 f"{r['writing_s']:.3f} s, one numpy.savez of the same arrays "
+                 f"{r['npsave_s']:.3f} s")
+    lines.append(f"  a disturbance of a new shape (its loop compiled): first step "
+                 f"{r['new_expression_start_s']:.2f} s after process start")
+    lines.append(f"  closed_loop_over_native_mj_step: "
+                 f"{r['closed_loop_over_native_mj_step']:.3f}")
     for key, target in TARGETS.items():
         lines.append(f"  {key}: {r[key]:.3f} (target <= {target:g})")
     return "\n".join(lines)

@@ -17,8 +17,15 @@ def test_bench_prints_the_documented_json(cli):
                 "analytic_whole_step_us", "analytic_arm_whole_step_us",
                 "mujoco_closed_loop_step_us", "bare_mj_step_us", "recording_overhead_ratio",
                 "run_overhead_ratio", "python_over_compiled", "user_system_over_builtin",
-                "two_link_closed_loop_over_mj_step"):
+                "two_link_closed_loop_over_mj_step", "native_mj_step_us",
+                "closed_loop_over_native_mj_step", "writing_over_npsave",
+                "new_expression_start_s"):
         assert r[key] > 0, key
+    assert r["closed_loop_over_native_mj_step"] == pytest.approx(
+        r["mujoco_closed_loop_step_us"] / r["native_mj_step_us"])
+    assert r["writing_over_npsave"] == pytest.approx(r["writing_s"] / r["npsave_s"])
+    assert r["run_overhead_over_floor"] == pytest.approx(
+        r["run_overhead_ratio"] - r["run_floor_ratio"])
     assert r["closed_loop_over_mj_step"] == pytest.approx(
         r["mujoco_closed_loop_step_us"] / r["bare_mj_step_us"])
     assert r["recording_overhead_ratio"] == pytest.approx(

@@ -12,6 +12,7 @@ import os
 from typing import Any
 
 import mujoco
+import numpy as np
 
 INTEGRATORS = {"euler": mujoco.mjtIntegrator.mjINT_EULER,
                "implicitfast": mujoco.mjtIntegrator.mjINT_IMPLICITFAST,
@@ -92,6 +93,27 @@ def instability(data: mujoco.MjData) -> str | None:
             text = mujoco.mju_warningText(getattr(mujoco.mjtWarning, name), int(w.lastinfo))
             return f"MuJoCo warned {int(w.number)} time(s): {text}"
     return None
+
+
+def native_step_time(model: mujoco.MjModel, steps: int) -> float:
+    """Wall time [s] of ``steps`` steps of ``model`` by MuJoCo's own C loop
+    (:func:`mujoco.rollout.rollout`, one trajectory, controls held at zero, from the ``home``
+    keyframe where it has one): the floor under :func:`bare_step_time`'s Python loop."""
+    import time
+
+    from mujoco import rollout
+
+    data = mujoco.MjData(model)
+    if model.nkey:
+        mujoco.mj_resetDataKeyframe(model, data, 0)
+    spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
+    state = np.zeros(mujoco.mj_stateSize(model, spec))
+    mujoco.mj_getState(model, data, state, spec)
+    control = np.zeros((1, steps, model.nu))
+    out = np.zeros((1, steps, state.size))
+    t0 = time.perf_counter()
+    rollout.rollout(model, data, state[None, :], control, nstep=steps, state=out)
+    return time.perf_counter() - t0
 
 
 def bare_step_time(model: mujoco.MjModel, steps: int) -> float:
