@@ -174,23 +174,28 @@ class SimulationResult:
         return df
 
     def to_xarray(self) -> Any:
-        """The arrays as an ``xarray.Dataset`` on dimension ``t`` [s], one variable per array
-        with its own column dimension (``x`` over ``state``, ``z`` over ``z_state`` ...) labelled
-        by name; units in each variable's ``attrs["units"]``. Needs xarray
+        """The arrays as an ``xarray.Dataset`` on dimension ``t`` [s], one variable per array.
+
+        Arrays of one kind share a dimension with one coordinate: ``x``, ``x_meas``, ``d``,
+        ``d_hat`` and ``e`` are over ``state`` (the state labels: ``ds.x - ds.x_meas`` is the
+        noise), ``u``, ``u_applied`` and ``omega`` over ``input``, ``y_ref`` and ``dy_ref``
+        over ``output``; every other array (``z``, ``alpha``, a plant's extras) over a
+        dimension of its own. Each variable keeps its columns' own names in
+        ``attrs["columns"]`` and their units in ``attrs["units"]``. Needs xarray
         (``pip install "fadi-mj[dataframes]"``)."""
         xr = _optional("xarray", "to_xarray()", '"fadi-mj[dataframes]"')
         labels, units = self.labels(), self.units()
-        dims = {"x": "state", "x_meas": "state", "d": "state", "e": "state", "z": "z_state",
-                "alpha": "alpha_index", "u": "input", "u_applied": "input", "omega": "input",
-                "y_ref": "output", "dy_ref": "output"}
+        shared = {"state": (("x", "x_meas", "d", "d_hat", "e"), labels["x"]),
+                  "input": (("u", "u_applied", "omega"), labels["u"]),
+                  "output": (("y_ref", "dy_ref"), self.output_labels)}
+        dim_of = {a: (d, coords) for d, (arrays, coords) in shared.items() for a in arrays}
         data = {}
         for name, arr in self.arrays().items():
             if name == "t":
                 continue
-            dim = dims.get(name, f"{name}_column")
-            data[name] = xr.DataArray(arr, dims=("t", dim),
-                                      coords={dim: labels[name]},
-                                      attrs={"units": units[name]})
+            dim, coords = dim_of.get(name, (f"{name}_column", labels[name]))
+            data[name] = xr.DataArray(arr, dims=("t", dim), coords={dim: list(coords)},
+                                      attrs={"units": units[name], "columns": labels[name]})
         return xr.Dataset(data, coords={"t": ("t", self.time, {"units": "s"})},
                           attrs={"scenario": str(self.meta.get("scenario", "")),
                                  "status": str(self.meta.get("status", ""))})

@@ -140,6 +140,14 @@ def test_to_pandas_and_to_xarray_label_and_unit_every_column():
     assert isinstance(ds, xr.Dataset)
     assert np.array_equal(ds["x"].sel(state="omega").to_numpy(), r.x[:, 1])
     assert ds["x"].attrs["units"] == ["rad", "rad/s", "A"]
+    # arrays of one kind share one coordinate (before, ds.x spanned the union of x's, x_meas's,
+    # d's and e's column names and was 75 % NaN); each keeps its own column names
+    assert ds.sizes["state"] == 3 and not any(np.isnan(ds[k]).any() for k in ("x", "x_meas"))
+    assert np.array_equal((ds.x - ds.x_meas).sel(state="theta").to_numpy(),
+                          r.x[:, 0] - r.x_meas[:, 0])
+    assert ds["x_meas"].attrs["columns"] == ["theta_meas", "omega_meas", "current_meas"]
+    assert ds["u"].dims == ds["u_applied"].dims == ("t", "input")
+    assert ds["z"].dims == ("t", "z_column")
 
 
 def test_a_missing_optional_package_says_what_to_install(monkeypatch):
