@@ -21,6 +21,9 @@ from .simulation import MemorySink, OutputError, run_loop
 
 #: The files of one run's result set in its folder.
 RESULT_FILES = ("trajectory.npz", "summary.json", "recording.rrd")
+#: Every file a command writes into its output folder (a run's, a sweep's, a comparison's).
+WRITTEN_FILES = (*RESULT_FILES, "sweep.csv", "sweep.parquet", "sweep.json", "sweep.png",
+                 "sweep.rrd", "comparison.json")
 
 
 #: The lock file a run holds in its output folder (``flock``-ed; it holds the run's pid).
@@ -217,6 +220,13 @@ def output_folder(out: Path, overwrite: bool = False, flag: str = "") -> Path:
             e.name != LOCK_NAME and not _is_temporary(e) for e in os.scandir(out)):
         raise FileExistsError(f"{flag}{out}: folder exists and is not empty (use "
                               f"{'--overwrite' if flag else 'overwrite=True'})")
+    for name in WRITTEN_FILES:  # overwrite replaces files, never a folder or a device
+        p = out / name
+        if (p.exists() or p.is_symlink()) and not p.is_file():
+            what = "a folder" if p.is_dir() else "not a regular file"
+            raise FileExistsError(f"{flag}{out}: {name} is {what}, which "
+                                  f"{'--overwrite' if flag else 'overwrite=True'} does not "
+                                  f"replace: remove it or choose another folder")
     return out
 
 

@@ -906,3 +906,16 @@ def test_a_damaged_cache_file_is_compiled_again_with_one_line(tmp_path):
     assert lines[0].endswith("); compiling it again") and "Traceback" not in p.stderr
     again = run("c")
     assert again.returncode == 0 and "could not be loaded" not in again.stderr
+
+
+@pytest.mark.parametrize("name", ["trajectory.npz", "summary.json", "recording.rrd"])
+def test_overwrite_refuses_a_folder_where_a_result_file_goes(tmp_path, capsys, name):
+    # N12: a folder named like a result file made --overwrite end in a traceback (exit 1)
+    # after the whole run; it is refused before the run, in one line, and left as it was.
+    out = tmp_path / "o"
+    (out / name).mkdir(parents=True)
+    (out / name / "mine").write_text("keep")
+    assert _run(out, "--overwrite") == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and f"{name} is a folder, which --overwrite does not " in err
+    assert (out / name / "mine").read_text() == "keep"
