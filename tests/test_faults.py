@@ -451,6 +451,29 @@ def test_a_scenario_that_is_not_a_small_regular_file_is_refused(tmp_path, capsys
     assert not (tmp_path / "o").exists()
 
 
+@pytest.mark.parametrize("where", ["include", "mesh"])
+def test_an_mjcf_naming_a_fifo_is_refused_not_waited_on(tmp_path, capsys, where):
+    # N10: MuJoCo opens an <include> or a mesh file itself: a FIFO there blocked validate
+    # forever. It is refused in one line before MuJoCo opens anything.
+    import shutil
+
+    from tests.conftest import ROOT
+
+    model = tmp_path / "arm.xml"
+    shutil.copy(ROOT / "models" / "one_link_arm.xml", model)
+    os.mkfifo(tmp_path / "part.xml" if where == "include" else tmp_path / "part.stl")
+    text = model.read_text()
+    extra = ('<include file="part.xml"/>' if where == "include" else
+             '<asset><mesh name="part" file="part.stl"/></asset>')
+    model.write_text(text.replace("</mujoco>", f"{extra}\n</mujoco>"))
+    f = tmp_path / "s.toml"
+    f.write_text('extends = "arm_as_printed"\n[plant]\nmodel = "arm.xml"\n')
+    assert cli.main(["validate", str(f)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "not a regular file" in err
+    assert ("part.xml" in err) if where == "include" else ("<mesh file='part.stl'>" in err)
+
+
 # ---------------------------------------------- bad input: one line and exit 2, or right ----
 def _one_line(capsys) -> str:
     err = capsys.readouterr().err

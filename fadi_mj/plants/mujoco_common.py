@@ -9,6 +9,7 @@ from __future__ import annotations
 import ctypes
 import glob
 import os
+from pathlib import Path
 from typing import Any
 
 import mujoco
@@ -23,8 +24,58 @@ class ModelError(ValueError):  # a ValueError: the CLI reports it as bad input (
     """The MJCF model did not load or compile, or lacks an element the plant needs."""
 
 
+#: Where MuJoCo looks for the file of each asset kind (the ``<compiler>`` attribute that
+#: names its folder, relative to the model's own folder; ``assetdir`` for all of them).
+_ASSET_DIRS = {"mesh": "meshdir", "skin": "meshdir", "texture": "texturedir",
+               "hfield": "assetdir"}
+
+
+def check_files(path: Any) -> None:
+    """Refuse an MJCF file, or a file it names (``<include>``, meshes, skins, textures,
+    height fields), that is not a regular file: MuJoCo opens them itself and blocks forever
+    on a FIFO (N10). Files that do not exist are left to MuJoCo's own message."""
+    import xml.etree.ElementTree as ET
+
+    from ..scenario.files import read_text
+    from ..scenario.schema import ScenarioError
+
+    root = Path(path).parent
+    seen: set[Path] = set()
+
+    def walk(f: Path) -> None:
+        if f in seen:
+            return
+        seen.add(f)
+        try:
+            text = read_text(f, "MJCF file")
+        except ScenarioError as exc:
+            raise ModelError(f"plant.model: {exc}") from None
+        try:
+            tree = ET.fromstring(text)
+        except ET.ParseError:
+            return  # MuJoCo's parser says what is wrong
+        comp = tree.find(".//compiler")
+        dirs = {k: (comp.get(k) or comp.get("assetdir") or "") if comp is not None else ""
+                for k in ("meshdir", "texturedir", "assetdir")}
+        for el in tree.iter():
+            name = el.get("file")
+            if not name:
+                continue
+            if el.tag == "include":
+                walk(root / name)
+                continue
+            target = root / dirs.get(_ASSET_DIRS.get(el.tag, "assetdir"), "") / name
+            if target.exists() and not target.is_file():
+                raise ModelError(f"plant.model: {path}: <{el.tag} file={name!r}>: {target} "
+                                 f"is not a regular file")
+
+    walk(Path(path))
+
+
 def load_spec(path: Any) -> mujoco.MjSpec:
-    """The MjSpec of an MJCF file; MuJoCo's parser message as a :class:`ModelError`."""
+    """The MjSpec of an MJCF file (its files checked first, :func:`check_files`); MuJoCo's
+    parser message as a :class:`ModelError`."""
+    check_files(path)
     try:
         return mujoco.MjSpec.from_file(str(path))
     except Exception as exc:  # MuJoCo raises ValueError with its parser's message
