@@ -282,9 +282,10 @@ class Sweep:
 
         mods = domains.modules()
         files = {str(v): self.scenario_file(v) for v in self.grid_values(SCENARIO_KEY)}
-        return [{"scenario": self.scenario_file(self.scenario), "scenario_files": files,
-                 "sets": list(self.sets), "trust_code": self.trust_code,
-                 "domain_modules": mods, **p} for p in self.points()]
+        base, sets = self.scenario_file(self.scenario), list(self.sets)
+        return [{"scenario": base, "scenario_files": files, "sets": sets,
+                 "trust_code": self.trust_code, "domain_modules": mods, **p}
+                for p in self.points()]
 
     def check(self) -> None:
         """Raise :class:`SweepError` for a sweep that cannot run (before any process starts).
