@@ -942,3 +942,24 @@ def test_overwrite_refuses_a_folder_where_a_result_file_goes(tmp_path, capsys, n
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and f"{name} is a folder, which --overwrite does not " in err
     assert (out / name / "mine").read_text() == "keep"
+
+
+@pytest.mark.parametrize("scenario,sets,code,words", [
+    ("numerical", ["horizon=1e308"], 2, "horizon/plant.dt: inf samples exceed the limit"),
+    ("numerical", ["plant.dt=5e-324"], 2, "horizon/plant.dt: inf samples exceed the limit"),
+    ("arm_as_printed", ["plant.constants.R0=1e300"], 2, "these values overflow or divide"),
+    ("arm_as_printed", ["plant.constants.L0=1e300"], 2, "these values overflow or divide"),
+    # H underflows in the motor's step (H dt/L_a = 0): the step's mean is its limit, 1;
+    # the run then goes on, and these constants make it diverge: a documented end
+    ("arm_as_printed", ["plant.constants.H=5e-324"], 3, "diverged: state x3"),
+])
+def test_values_beyond_floats_range_end_in_one_line(tmp_path, capsys, scenario, sets, code,
+                                                    words):
+    # N12: each of these ended in an OverflowError or ZeroDivisionError traceback (exit 1).
+    args = [a for kv in sets for a in ("--set", kv)]
+    if not any(kv.startswith("horizon=") for kv in sets):
+        args += ["--set", "horizon=0.001"]
+    assert cli.main(["run", scenario, *args, "--set", "output.kernel=python", "--no-record",
+                     "--no-progress", "--out", str(tmp_path / "o")]) == code
+    err = capsys.readouterr().err
+    assert words in err and "Traceback" not in err and err.count("\n") == 1

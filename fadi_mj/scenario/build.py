@@ -362,20 +362,24 @@ def build(raw: Mapping[str, Any], source: str = "", trusted: bool = False) -> Sc
             f"data that may come from anyone, so fadi-mj runs code named in one only with "
             f"--trust-code (Python API: trust_code=True)")
     samples = spec.horizon / spec.plant.dt
+    if not samples <= MAX_SAMPLES:  # inf too (horizon=1e308, plant.dt=5e-324)
+        raise ScenarioError(
+            f"horizon/plant.dt: {samples:.3g} samples exceed the limit of {MAX_SAMPLES:.3g} "
+            f"(~{samples * 8 * 40 / 1e9:.3g} GB of results); shorten horizon or enlarge dt")
     if round(samples) < 1:  # what the runner would take: round(horizon / dt) steps
         raise ScenarioError(
             f"horizon = {spec.horizon:g} s is shorter than one step (plant.dt = "
             f"{spec.plant.dt:g} s): the run would take 0 steps; lengthen horizon or shorten "
             f"plant.dt")
-    if samples > MAX_SAMPLES:
-        raise ScenarioError(
-            f"horizon/plant.dt: {samples:.3g} samples exceed the limit of {MAX_SAMPLES:.3g} "
-            f"(~{samples * 8 * 40 / 1e9:.3g} GB of results); shorten horizon or enlarge dt")
     if spec.plant.kind not in domain.plants:
         raise ScenarioError(f"plant.kind: {spec.plant.kind!r} is not available for system "
                             f"{spec.system.kind!r} (it runs on {', '.join(domain.plants)})")
     try:
         nominal, true = domain.models(spec, source)
+    except (OverflowError, ZeroDivisionError) as exc:  # constants beyond floats' range
+        raise ScenarioError(f"system.constants / plant.constants: these values overflow or "
+                            f"divide by zero in the {spec.system.kind} model ({exc}); give "
+                            f"values of the physical range") from None
     except ValueError as exc:
         raise ScenarioError(str(exc)) from None
     n, m = nominal.system.n, nominal.system.m

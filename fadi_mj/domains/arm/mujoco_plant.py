@@ -350,12 +350,15 @@ class MujocoArmPlant:
             idx[I_MOCAP] = m.body("mount").mocapid[0]
         d.qpos[idx[I_QA]] = float(x0[0])
         d.qvel[idx[I_VA]] = float(x0[1])
-        decay = math.exp(-p.H * dt / p.L_a)
+        a = p.H * dt / p.L_a
+        decay = math.exp(-a)
+        # the step's mean of exp(-H s/L_a) (1 - e^-a)/a; where 1 - e^-a cancels (a tiny H)
+        # by expm1, and its limit 1 where a underflows to 0 (H = 5e-324 divided by zero)
+        mean = (1.0 - decay) / a if a > 1e-8 else (-math.expm1(-a) / a if a > 0 else 1.0)
         consts = np.zeros(7)
         consts[[C_LA, C_KT, C_KM, C_H, C_INERTIA, C_DECAY, C_MEAN]] = (
             p.L_a, p.K_tau, p.K_m, p.H,
-            joint_inertia if joint_inertia is not None else p.joint_inertia(), decay,
-            (1.0 - decay) / (p.H * dt / p.L_a))
+            joint_inertia if joint_inertia is not None else p.joint_inertia(), decay, mean)
         step, kin = entry_points()
         self._data = MujocoArmData(
             mp=m._address, dp=d._address, fn_step=step, fn_kin=kin, qpos=d.qpos, qvel=d.qvel,
