@@ -963,3 +963,16 @@ def test_values_beyond_floats_range_end_in_one_line(tmp_path, capsys, scenario, 
                      "--no-progress", "--out", str(tmp_path / "o")]) == code
     err = capsys.readouterr().err
     assert words in err and "Traceback" not in err and err.count("\n") == 1
+
+
+def test_a_mujoco_parser_error_is_one_line(tmp_path, capsys):
+    # MuJoCo's parser writes the element and line under its message: three lines before.
+    model = tmp_path / "bad.xml"
+    model.write_text('<mujoco>\n<worldbody>\n<body name="a"><geom type="sphere" size="x"/>'
+                     '</body>\n</worldbody>\n</mujoco>\n')
+    f = tmp_path / "s.toml"
+    f.write_text(f'extends = "arm_as_printed"\n[plant]\nmodel = "{model}"\n')
+    assert cli.main(["validate", str(f)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1
+    assert "XML Error: bad format in attribute 'size'; Element 'geom', line 3" in err

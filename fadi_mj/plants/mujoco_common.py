@@ -24,6 +24,11 @@ class ModelError(ValueError):  # a ValueError: the CLI reports it as bad input (
     """The MJCF model did not load or compile, or lacks an element the plant needs."""
 
 
+def _mujoco_words(exc: BaseException) -> str:
+    """MuJoCo's message on one line (its parser writes the element and line below it)."""
+    return "; ".join(ln.strip() for ln in str(exc).splitlines() if ln.strip())
+
+
 #: Where MuJoCo looks for the file of each asset kind (the ``<compiler>`` attribute that
 #: names its folder, relative to the model's own folder; ``assetdir`` for all of them).
 _ASSET_DIRS = {"mesh": "meshdir", "skin": "meshdir", "texture": "texturedir",
@@ -79,7 +84,7 @@ def load_spec(path: Any) -> mujoco.MjSpec:
     try:
         return mujoco.MjSpec.from_file(str(path))
     except Exception as exc:  # MuJoCo raises ValueError with its parser's message
-        raise ModelError(f"plant.model: {path}: {exc}") from None
+        raise ModelError(f"plant.model: {path}: {_mujoco_words(exc)}") from None
 
 
 def find(spec: mujoco.MjSpec, kind: str, name: str, path: Any, needs: str) -> Any:
@@ -97,7 +102,7 @@ def compile_spec(spec: mujoco.MjSpec, path: Any, dt: float, integrator: str) -> 
     try:
         model = spec.compile()
     except Exception as exc:  # a compiler error (bad values)
-        raise ModelError(f"plant.model: {path}: {exc}") from None
+        raise ModelError(f"plant.model: {path}: {_mujoco_words(exc)}") from None
     model.opt.timestep = dt
     model.opt.integrator = INTEGRATORS[integrator]
     return model
