@@ -507,6 +507,38 @@ def cmd_run(args: argparse.Namespace) -> int:
 _LAST_SIGNAL = ["SIGINT"]
 
 
+class _held_until_written:
+    """A command's final writes (a sweep's table, a comparison's files): a SIGINT or SIGTERM
+    that lands here waits until they are complete (:class:`fadi_mj.simulation.\
+deferred_signals`) and is then kept in :attr:`received`, not raised, so that the command
+    says what it wrote and exits 130/143 (N14: it printed 'nothing written' beside the files
+    it had written)."""
+
+    def __enter__(self) -> _held_until_written:
+        from .simulation import deferred_signals
+
+        self.received: str | None = None
+        self._sigs = _signals_interrupt().__enter__()
+        self._defer = deferred_signals().__enter__()
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        try:
+            self._defer.__exit__(*exc)  # a held signal is delivered now, to _sigs' handler
+        except KeyboardInterrupt:
+            pass
+        finally:
+            self._sigs.__exit__(None, None, None)
+        self.received = self._sigs.received
+
+    @staticmethod
+    def said(received: str, what: str) -> int:
+        """Say that ``received`` came while ``what`` was written; the exit code."""
+        print(f"fadi-mj: {received} arrived while {what} were written; they were finished "
+              f"first", file=sys.stderr)
+        return EXIT_TERMINATED if received == "SIGTERM" else EXIT_INTERRUPTED
+
+
 class _signals_interrupt:
     """During a run: SIGINT and SIGTERM end it like Ctrl-C (partial results are written);
     the first signal restores the default handlers, so a second one aborts at once. A signal
@@ -694,7 +726,18 @@ def cmd_compare(args: argparse.Namespace) -> int:
     from .outputs import atomic_write
 
     text = json.dumps(result, indent=2) + "\n"
-    atomic_write(out / "comparison.json", lambda fh: fh.write(text), mode="w")
+    held = _held_until_written()
+    with held:
+        atomic_write(out / "comparison.json", lambda fh: fh.write(text), mode="w")
+        if args.no_record:
+            (out / "recording.rrd").unlink(missing_ok=True)  # an older comparison's
+        else:
+            from .recording import write_recording
+
+            write_recording(cmp.runs, out / "recording.rrd", base.toml(),
+                            diffs=differences(cmp), rate=base.output.record_rate, spawn=spawn,
+                            connect=url, warn=_warn, name=f"{base.name} compare "
+                            f"{time.strftime('%Y-%m-%d %H:%M:%S')}")
     keys = list(cmp.runs)
     w = max(len(k) for k in keys)
     system = base.nominal.system
@@ -715,16 +758,10 @@ def cmd_compare(args: argparse.Namespace) -> int:
               f"max |d u| = {du:.3g} {u_unit}" + ("" if "u" in d else " (over the inputs)"))
     if cmp.analysis.get("summary"):
         print(f"  {cmp.analysis['summary']}")
-    if args.no_record:
-        (out / "recording.rrd").unlink(missing_ok=True)  # an older comparison's
-    else:
-        from .recording import write_recording
-
-        write_recording(cmp.runs, out / "recording.rrd", base.toml(), diffs=differences(cmp),
-                        rate=base.output.record_rate, spawn=spawn, connect=url, warn=_warn,
-                        name=f"{base.name} compare {time.strftime('%Y-%m-%d %H:%M:%S')}")
     print(f"  written: {out}/comparison.json" + ("" if args.no_record else
                                                   f", {out}/recording.rrd"))
+    if held.received:
+        return held.said(held.received, "the comparison's files")
     return EXIT_OK
 
 
@@ -759,13 +796,10 @@ def _sweep_from_args(args: argparse.Namespace):
 
 def cmd_sweep(args: argparse.Namespace) -> int:
     from .sweeps import (
-        PLOTTABLE,
         SweepError,
         default_jobs,
-        plot,
         run_sweep,
         summary_lines,
-        write_table,
     )
 
     sweep = _sweep_from_args(args)
@@ -848,6 +882,48 @@ def cmd_sweep(args: argparse.Namespace) -> int:
             "efficiency": base.wall_time_s / res.wall_time_s / jobs,
             "rows_identical": _same_rows(base.rows, res.rows),
         })
+    held = _held_until_written()
+    with held:
+        files = _write_sweep(res, sweep, out, name, address, keep, timing, n_pts,
+                             record=not args.no_record)
+    for line in summary_lines(res, sweep):
+        print(f"  {line}")
+    counts = res.counts_text() or "none finished"
+    print(f"  {len(res.rows)}/{n_pts} points ({counts}) in {res.wall_time_s:.1f} s on "
+          f"{res.jobs} {'dask ' if dask else ''}workers")
+    if timing and dask:
+        print(f"  timing: local engine {jobs} workers {base.wall_time_s:.2f} s, dask "
+              f"{res.jobs} workers {res.wall_time_s:.2f} s: {timing['dask_over_local']:.3f}x "
+              f"({1e3 * timing['overhead_per_point_s']:+.1f} ms per point); rows identical: "
+              f"{'yes' if timing['rows_identical'] else 'NO'}")
+    elif timing:
+        print(f"  timing: 1 worker {timing['wall_1_worker_s']:.2f} s, {jobs} workers "
+              f"{res.wall_time_s:.2f} s: speed-up {timing['speedup']:.2f}x (efficiency "
+              f"{100 * timing['efficiency']:.0f} %); rows identical: "
+              f"{'yes' if timing['rows_identical'] else 'NO'}")
+    print("  written: " + ", ".join(str(f) for f in files))
+    for ev in res.lost[:10]:
+        print(f"fadi-mj: worker {ev['worker']} was lost ({ev['cause']}) while running point "
+              f"{ev['point']}: " + ("run again on another worker" if ev["rerun"] else
+                                     "a failed row"), file=sys.stderr)
+    if len(res.lost) > 10:
+        print(f"fadi-mj: ... and {len(res.lost) - 10} more lost workers (sweep.json, "
+              f"lost_workers)", file=sys.stderr)
+    if res.interrupted:
+        print(f"fadi-mj: interrupted ({_LAST_SIGNAL[0]}): {len(res.rows)} of {n_pts} points "
+              f"written", file=sys.stderr)
+        return EXIT_TERMINATED if _LAST_SIGNAL[0] == "SIGTERM" else EXIT_INTERRUPTED
+    if held.received:
+        return held.said(held.received, "the sweep's files")
+    return EXIT_OK
+
+
+def _write_sweep(res: Any, sweep: Any, out: Path, name: str, address: Any, keep: Any,
+                 timing: dict[str, Any], n_pts: int, record: bool) -> list[Path]:
+    """The sweep's files: the table, sweep.json, the plot and the recording (each written or,
+    an older sweep's, removed); the paths written."""
+    from .sweeps import PLOTTABLE, plot, write_table
+
     out.mkdir(parents=True, exist_ok=True)
     files = write_table(res, out)
     spec = {"name": name, "description": sweep.description, "scenario": sweep.scenario,
@@ -876,7 +952,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         files.append(png)
     else:
         (out / "sweep.png").unlink(missing_ok=True)  # an older sweep's
-    if not args.no_record and res.rows:
+    if record and res.rows:
         from .recording import write_sweep_recording
 
         write_sweep_recording(out / "sweep.rrd", res.rows, sweep.keys(), PLOTTABLE, spec)
@@ -885,34 +961,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         (out / "sweep.rrd").unlink(missing_ok=True)  # an older sweep's, not this one's
     if keep and (out / "points").is_dir():
         files.append(out / "points")
-    for line in summary_lines(res, sweep):
-        print(f"  {line}")
-    counts = res.counts_text() or "none finished"
-    print(f"  {len(res.rows)}/{n_pts} points ({counts}) in {res.wall_time_s:.1f} s on "
-          f"{res.jobs} {'dask ' if dask else ''}workers")
-    if timing and dask:
-        print(f"  timing: local engine {jobs} workers {base.wall_time_s:.2f} s, dask "
-              f"{res.jobs} workers {res.wall_time_s:.2f} s: {timing['dask_over_local']:.3f}x "
-              f"({1e3 * timing['overhead_per_point_s']:+.1f} ms per point); rows identical: "
-              f"{'yes' if timing['rows_identical'] else 'NO'}")
-    elif timing:
-        print(f"  timing: 1 worker {timing['wall_1_worker_s']:.2f} s, {jobs} workers "
-              f"{res.wall_time_s:.2f} s: speed-up {timing['speedup']:.2f}x (efficiency "
-              f"{100 * timing['efficiency']:.0f} %); rows identical: "
-              f"{'yes' if timing['rows_identical'] else 'NO'}")
-    print("  written: " + ", ".join(str(f) for f in files))
-    for ev in res.lost[:10]:
-        print(f"fadi-mj: worker {ev['worker']} was lost ({ev['cause']}) while running point "
-              f"{ev['point']}: " + ("run again on another worker" if ev["rerun"] else
-                                     "a failed row"), file=sys.stderr)
-    if len(res.lost) > 10:
-        print(f"fadi-mj: ... and {len(res.lost) - 10} more lost workers (sweep.json, "
-              f"lost_workers)", file=sys.stderr)
-    if res.interrupted:
-        print(f"fadi-mj: interrupted ({_LAST_SIGNAL[0]}): {len(res.rows)} of {n_pts} points "
-              f"written", file=sys.stderr)
-        return EXIT_TERMINATED if _LAST_SIGNAL[0] == "SIGTERM" else EXIT_INTERRUPTED
-    return EXIT_OK
+    return files
 
 
 def _same_rows(a: list[dict[str, Any]], b: list[dict[str, Any]]) -> bool:

@@ -976,3 +976,43 @@ def test_a_mujoco_parser_error_is_one_line(tmp_path, capsys):
     err = capsys.readouterr().err
     assert err.count("\n") == 1
     assert "XML Error: bad format in attribute 'size'; Element 'geom', line 3" in err
+
+
+@pytest.mark.parametrize("command", ["sweep", "compare"])
+def test_a_signal_during_the_final_writes_waits_for_them_and_says_so(tmp_path, monkeypatch,
+                                                                     capsys, command):
+    # N14: a signal while a sweep's table or a comparison's files were written printed
+    # "nothing written" beside the files written. It now waits for them, and says so.
+    from fadi_mj import outputs, sweeps
+
+    out = tmp_path / "o"
+    if command == "sweep":
+        orig = sweeps.write_table
+
+        def write_table(res, folder):
+            _signal_self(signal.SIGINT)
+            return orig(res, folder)
+
+        monkeypatch.setattr(sweeps, "write_table", write_table)
+        args = ["sweep", "numerical", "--grid", "initial.u=0.1,0.2", "--set", "horizon=0.001",
+                "--set", "output.kernel=python", "--jobs", "1"]
+        names = ["sweep.csv", "sweep.json"]
+    else:
+        orig = outputs.atomic_write
+
+        def atomic(path, write, mode="wb"):
+            if path.name == "comparison.json":
+                _signal_self(signal.SIGINT)
+            return orig(path, write, mode)
+
+        monkeypatch.setattr(outputs, "atomic_write", atomic)
+        args = ["compare", "numerical", "--set", "horizon=0.001", "--set",
+                "output.kernel=python"]
+        names = ["comparison.json"]
+    extra = ["--no-progress"] if command == "sweep" else []
+    assert cli.main([*args, *extra, "--no-record", "--out", str(out)]) == 130
+    err = capsys.readouterr().err
+    assert "SIGINT arrived while the " in err and "they were finished first" in err
+    assert "nothing written" not in err
+    for name in names:
+        assert (out / name).stat().st_size > 0
