@@ -69,6 +69,48 @@ def _noalias_option() -> bool:
 #: True where :func:`kernel` can mark arguments ``noalias``.
 NOALIAS = numba is not None and _noalias_option()
 
+
+def _module_cache_locator() -> bool:
+    """Teach numba's disk cache where a bound template's compiled code goes: beside the
+    generated module that binds it (its ``__pycache__``, or under ``NUMBA_CACHE_DIR`` as
+    that module's own functions would be), stamped by that module's file, not by the
+    template's (:func:`bind`: the code is the template's, the globals the module's). So
+    ``FADI_MJ_CACHE_DIR`` holds a loop's module and its compiled code together, as before
+    the templates were bound. False where this numba lacks the locator interface (the cache
+    then follows the template's file)."""
+    try:
+        from numba.core import caching, config
+
+        class GeneratedModuleLocator(caching._SourceFileBackedLocatorMixin,
+                                     caching._CacheLocator):
+            def __init__(self, py_func: Any, py_file: str) -> None:
+                self._py_file = py_func.__fadi_module_file__
+                self._lineno = py_func.__code__.co_firstlineno
+                if config.CACHE_DIR:
+                    self._cache_path = os.path.join(
+                        config.CACHE_DIR, self.get_suitable_cache_subpath(self._py_file))
+                else:
+                    self._cache_path = os.path.join(os.path.dirname(self._py_file),
+                                                    "__pycache__")
+
+            def get_cache_path(self) -> str:
+                return self._cache_path
+
+            @classmethod
+            def from_function(cls, py_func: Any, py_file: str) -> Any:
+                if not getattr(py_func, "__fadi_module_file__", None):
+                    return None
+                return super().from_function(py_func, py_func.__fadi_module_file__)
+
+        caching.CacheImpl._locator_classes.insert(0, GeneratedModuleLocator)
+        return True
+    except Exception:  # pragma: no cover - a numba without these internals
+        return False
+
+
+#: True where a bound template's compiled code is cached beside its generated module.
+MODULE_CACHE = numba is not None and _module_cache_locator()
+
 _PURE_OVERRIDE: dict[int, Callable[..., Any]] = {}
 _PURE_MEMO: dict[int, Callable[..., Any]] = {}
 
@@ -189,4 +231,6 @@ def bind(fn: Callable[..., Any], namespace: dict[str, Any], name: str | None = N
     new.__qualname__, new.__doc__ = qual, fn.__doc__
     new.__module__ = namespace.get("__name__", fn.__module__)
     new.__fadi_template_of__ = fn  # type: ignore[attr-defined]
+    # where numba caches its compiled code: beside the module (_module_cache_locator)
+    new.__fadi_module_file__ = namespace.get("__file__")  # type: ignore[attr-defined]
     return new
