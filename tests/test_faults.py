@@ -834,8 +834,7 @@ def test_a_sweep_files_scenario_is_relative_to_it_and_workers_get_absolute_paths
     tasks = sw.tasks()
     assert tasks[0]["values"]["scenario"] == "mine.toml"  # the table shows it as written
     assert tasks[0]["scenario_files"]["mine.toml"] == str(tmp_path / "study" / "mine.toml")
-    monkeypatch.chdir(tmp_path / "study" / "..")  # anywhere: the task holds the file
-    (tmp_path / "elsewhere").mkdir()
+    (tmp_path / "elsewhere").mkdir()  # anywhere else: the task holds the file
     monkeypatch.chdir(tmp_path / "elsewhere")
     assert run_point(tasks[0])["status"] == "ok"
 
@@ -946,7 +945,7 @@ def test_overwrite_refuses_a_folder_where_a_result_file_goes(tmp_path, capsys, n
 
 @pytest.mark.parametrize("scenario,sets,code,words", [
     ("numerical", ["horizon=1e308"], 2, "horizon/plant.dt: inf samples exceed the limit"),
-    ("numerical", ["plant.dt=5e-324"], 2, "horizon/plant.dt: inf samples exceed the limit"),
+    ("numerical", ["plant.dt=5e-324"], 2, "(more than a float can count); shorten horizon"),
     ("arm_as_printed", ["plant.constants.R0=1e300"], 2, "these values overflow or divide"),
     ("arm_as_printed", ["plant.constants.L0=1e300"], 2, "these values overflow or divide"),
     # H underflows in the motor's step (H dt/L_a = 0): the step's mean is its limit, 1;

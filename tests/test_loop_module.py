@@ -69,5 +69,8 @@ def test_a_slot_is_filled_by_the_module_not_where_it_is_declared():
 
     with pytest.raises(RuntimeError, match="the controller's model: f_k"):
         loops.sys_f(0, None, None, None)
-    assert "sys_f" not in vars(_loop("numerical").lm.module) or not isinstance(
-        _loop("numerical").lm.module.sys_f, jit.Slot)
+    from fadi_mj.domains.numerical.model import numerical_dfds, numerical_f
+
+    module = _loop("numerical").lm.module  # the module imports the domain's own kernels
+    assert module.sys_f is numerical_f and module.sys_dfds is numerical_dfds
+    assert isinstance(loops.sys_f, jit.Slot) and not isinstance(module.closed_loop, jit.Slot)

@@ -9,6 +9,7 @@ observers, the domain's constants), its message prefixed with the scenario key.
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -363,9 +364,11 @@ def build(raw: Mapping[str, Any], source: str = "", trusted: bool = False) -> Sc
             f"--trust-code (Python API: trust_code=True)")
     samples = spec.horizon / spec.plant.dt
     if not samples <= MAX_SAMPLES:  # inf too (horizon=1e308, plant.dt=5e-324)
+        size = (f" (~{samples * 8 * 40 / 1e9:.3g} GB of results)" if math.isfinite(samples)
+                else " (more than a float can count)")
         raise ScenarioError(
-            f"horizon/plant.dt: {samples:.3g} samples exceed the limit of {MAX_SAMPLES:.3g} "
-            f"(~{samples * 8 * 40 / 1e9:.3g} GB of results); shorten horizon or enlarge dt")
+            f"horizon/plant.dt: {samples:.3g} samples exceed the limit of {MAX_SAMPLES:.3g}"
+            f"{size}; shorten horizon or enlarge dt")
     if round(samples) < 1:  # what the runner would take: round(horizon / dt) steps
         raise ScenarioError(
             f"horizon = {spec.horizon:g} s is shorter than one step (plant.dt = "
