@@ -20,6 +20,7 @@ from __future__ import annotations
 import logging
 import os
 import signal
+import time
 import uuid
 from collections.abc import Sequence
 from typing import Any
@@ -96,6 +97,21 @@ def _erred_row(task: dict[str, Any], exc: BaseException) -> dict[str, Any]:
                           f"worker {where}); not run again")
 
 
+def _keep_finished(futures: Sequence[Any], seen: set[Any], rows: list[dict[str, Any]],
+                   timeout: float = 2.0) -> None:
+    """Append to ``rows`` the results of the ``futures`` finished but not yet yielded by
+    ``as_completed`` (an interrupt lands between the two): a point whose result reached
+    the client is kept, not cancelled. Fetching them takes ``timeout`` [s] at most."""
+    done = [f for f in futures if f.key not in seen and f.status == "finished"]
+    end = time.monotonic() + timeout
+    for fut in done:
+        try:
+            rows.append(fut.result(timeout=max(end - time.monotonic(), 0.01)))
+        except Exception:  # gone with its worker or past the timeout: it is cancelled
+            continue
+        seen.add(fut.key)
+
+
 def _connect(address: str | None, jobs: int) -> tuple[Any, Any, int]:
     """A client of the scheduler at ``address`` or of a new ``LocalCluster`` of ``jobs``
     processes; the cluster (None for an address) and the number of worker threads."""
@@ -162,6 +178,7 @@ def run_dask(tasks: Sequence[dict[str, Any]], jobs: int | None, scheduler: str |
     run.jobs = n
     interrupted = False
     futures: list[Any] = []
+    seen: set[Any] = set()
     try:
         futures = client.map(run_point, list(tasks), key=[
             f"fadi-mj-point-{t['point']}-{token}" for t in tasks], pure=False, retries=retries)
@@ -177,6 +194,7 @@ def run_dask(tasks: Sequence[dict[str, Any]], jobs: int | None, scheduler: str |
                 if where is not None:
                     lost.append({"worker": where, "point": task["point"],
                                  "cause": "died while running it", "rerun": False})
+            seen.add(fut.key)
             fut.release()
             rows.append(row)
             if progress is not None:
@@ -184,6 +202,9 @@ def run_dask(tasks: Sequence[dict[str, Any]], jobs: int | None, scheduler: str |
     except KeyboardInterrupt:
         interrupted = True
         try:
+            _keep_finished(futures, seen, rows)
+            client.cancel(futures)
+        except KeyboardInterrupt:  # a second Ctrl-C: cancel without waiting for more rows
             client.cancel(futures)
         except Exception:  # pragma: no cover - the cluster is going anyway
             pass

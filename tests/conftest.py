@@ -68,3 +68,18 @@ def _quick_loops_compiled_first(request):
     index, count = int(worker[2:]), int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1"))
     for name, sets in QUICK_LOOPS[index::count]:
         run_scenario(load(name, ["horizon=0.0003", *sets]), kernel="compiled")
+
+
+def wait_for_points(out, count, proc, timeout=300.0, settle=1.0):
+    """Wait until ``count`` points of the sweep writing ``out`` (``--keep-trajectories``)
+    have finished, failing if ``proc`` exits first or ``timeout`` [s] passes; then
+    ``settle`` [s] more, for their rows to reach the sweep's process (a point's files are
+    on disk before its row comes back from the worker that wrote them)."""
+    import time
+
+    end = time.monotonic() + timeout
+    while len(list(out.glob("points/*/summary.json"))) < count:
+        assert proc.poll() is None, proc.stderr.read()
+        assert time.monotonic() < end, f"fewer than {count} points finished in {timeout} s"
+        time.sleep(0.2)
+    time.sleep(settle)

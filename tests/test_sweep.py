@@ -24,6 +24,7 @@ from fadi_mj.sweeps import (
     run_sweep,
     sweep_dir,
 )
+from tests.conftest import wait_for_points
 
 SWEEP_DIR = sweep_dir()
 
@@ -222,18 +223,6 @@ def test_cli_writes_the_table_and_says_what_went_wrong(tmp_path, capsys):
         capsys.readouterr()
         assert main(argv) == 2
         assert msg in capsys.readouterr().err
-
-
-def wait_for_points(out, count, proc, timeout=300.0):
-    """Wait until ``count`` points of the sweep writing ``out`` (``--keep-trajectories``)
-    have finished, failing if ``proc`` exits first or ``timeout`` [s] passes."""
-    import time
-
-    end = time.monotonic() + timeout
-    while len(list(out.glob("points/*/summary.json"))) < count:
-        assert proc.poll() is None, proc.stderr.read()
-        assert time.monotonic() < end, f"fewer than {count} points finished in {timeout} s"
-        time.sleep(0.2)
 
 
 def test_an_interrupt_while_the_workers_stop_keeps_the_finished_rows(monkeypatch):

@@ -23,8 +23,7 @@ pytest.importorskip("distributed", reason='the dask extra is not installed: pip 
 
 from fadi_mj.cli import main  # noqa: E402
 from fadi_mj.sweeps import Sweep, parse_grid, parse_range, run_sweep  # noqa: E402
-from tests.conftest import ROOT  # noqa: E402
-from tests.test_sweep import wait_for_points  # noqa: E402
+from tests.conftest import ROOT, wait_for_points  # noqa: E402
 
 # ok, diverged (u beyond a bound of 100 within a step) and invalid (eps > eps1) points, 0.05 s
 # of example 1 each
