@@ -198,9 +198,10 @@ def _parser() -> argparse.ArgumentParser:
                "  fadi-mj sweep antiwindup --engine dask --scheduler tcp://host:8786\n\n"
                "KEY is any scenario key (fadi-mj keys), key[i] for one entry of a list "
                "(controller.k[0]),\nor 'scenario' for a grid over scenarios.\n\n"
-               "exit codes: 0 the sweep ran (whatever each point's status); 2 bad input; "
-               "130 interrupted\n(SIGINT), 143 terminated (SIGTERM): the rows finished so far "
-               "are written.")
+               "exit codes: 0 the sweep ran (whatever each point's status); 2 bad input (a "
+               "scheduler\nthat cannot be reached, or has no workers); 4 the Dask scheduler "
+               "was lost mid-sweep;\n130 interrupted (SIGINT), 143 terminated (SIGTERM): in "
+               "4, 130 and 143 the rows finished so\nfar are written.")
     sw.add_argument("target", help="scenario (built-in name or TOML) or sweep file (TOML with "
                                    "a [sweep] table, or the name of one in sweeps/)")
     sw.add_argument("--grid", action="append", default=[], metavar="KEY=VALUES",
@@ -225,7 +226,11 @@ def _parser() -> argparse.ArgumentParser:
                          "started for the sweep and closed after it")
     sw.add_argument("--scheduler", metavar="ADDRESS",
                     help="--engine dask: address of a running Dask scheduler, e.g. "
-                         "tcp://host:8786 (each worker needs fadi-mj installed)")
+                         "tcp://host:8786 (each worker needs fadi-mj installed); it must "
+                         "answer within 10 s")
+    sw.add_argument("--workers-timeout", type=float, metavar="SECONDS",
+                    help="--scheduler: seconds the scheduler has to get its first worker "
+                         "before the sweep gives up, exit 2 (default 60)")
     sw.add_argument("--keep-trajectories", action="store_true",
                     help="also write each point's trajectory.npz and summary.json to "
                          "DIR/points/<point>/ (written by the worker that ran it: on a "
@@ -855,7 +860,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         try:
             with _signals_interrupt():
                 res = run_sweep(sweep, jobs, prog, engine=args.engine, scheduler=address,
-                                keep_trajectories=keep)
+                                keep_trajectories=keep, workers_timeout=args.workers_timeout)
         finally:
             prog.close()
     except SweepError as exc:
@@ -915,6 +920,10 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         return EXIT_TERMINATED if _LAST_SIGNAL[0] == "SIGTERM" else EXIT_INTERRUPTED
     if held.received:
         return held.said(held.received, "the sweep's files")
+    if res.stopped:
+        print(f"fadi-mj: {res.stopped}: the {len(res.rows)} rows finished are written",
+              file=sys.stderr)
+        return EXIT_FAILED
     return EXIT_OK
 
 
@@ -936,7 +945,7 @@ def _write_sweep(res: Any, sweep: Any, out: Path, name: str, address: Any, keep:
             "engine": res.engine, "scheduler": address, "jobs": res.jobs,
             "tracking": res.tracking_counts(), "wall_time_s": res.wall_time_s,
             "cpu_time_s": sum(r.get("wall_time_s") or 0.0 for r in res.rows),
-            "interrupted": res.interrupted, "lost_workers": res.lost,
+            "interrupted": res.interrupted, "stopped": res.stopped, "lost_workers": res.lost,
             "keep_trajectories": bool(keep), "timing": timing}
     from .outputs import atomic_write
 

@@ -17,6 +17,7 @@ when a sweep runs on it, so :mod:`fadi_mj.sweeps` imports without it.
 
 from __future__ import annotations
 
+import asyncio
 import logging
 import os
 import signal
@@ -112,9 +113,26 @@ def _keep_finished(futures: Sequence[Any], seen: set[Any], rows: list[dict[str, 
         seen.add(fut.key)
 
 
-def _connect(address: str | None, jobs: int) -> tuple[Any, Any, int]:
+#: Seconds to reach a scheduler (a server that is not Dask never answers its handshake),
+#: and seconds for a scheduler without workers to get one before the sweep gives up.
+CONNECT_TIMEOUT_S, WORKERS_TIMEOUT_S = 10.0, 60.0
+
+
+def _connect(address: str | None, jobs: int, workers_timeout: float | None = None
+             ) -> tuple[Any, Any, int]:
     """A client of the scheduler at ``address`` or of a new ``LocalCluster`` of ``jobs``
-    processes; the cluster (None for an address) and the number of worker threads."""
+    processes; the cluster (None for an address) and the number of worker threads.
+
+    Raises
+    ------
+    SweepError
+        ``address`` cannot be reached within :data:`CONNECT_TIMEOUT_S` (no server there, or a
+        server that is not a Dask scheduler), or has no worker after ``workers_timeout`` [s]
+        (default :data:`WORKERS_TIMEOUT_S`).
+    """
+    connect_timeout = CONNECT_TIMEOUT_S
+    if workers_timeout is None:
+        workers_timeout = WORKERS_TIMEOUT_S
     from distributed import Client, LocalCluster
 
     if address is None:
@@ -127,16 +145,37 @@ def _connect(address: str | None, jobs: int) -> tuple[Any, Any, int]:
             cluster.close()
             raise
     try:
-        client = Client(address)
-    except (OSError, ValueError, TypeError) as exc:
-        raise SweepError(f"--scheduler {address}: cannot connect ({exc})") from None
+        client = Client(address, timeout=connect_timeout)
+    except Exception as exc:  # OSError, TimeoutError, or what a server that is not Dask sends
+        why = (f"no Dask scheduler answered within {connect_timeout:g} s"
+               if isinstance(exc, (TimeoutError, OSError)) else
+               f"the server there is not a Dask scheduler: reading its reply raised "
+               f"{type(exc).__name__}")
+        raise SweepError(f"--scheduler {address}: cannot connect ({why})") from None
+    try:
+        client.wait_for_workers(1, timeout=workers_timeout)
+    except (TimeoutError, OSError):
+        client.close()
+        raise SweepError(f"--scheduler {address}: the scheduler has no workers after "
+                         f"{workers_timeout:g} s (start some: dask worker {address})") from None
     n = sum(client.nthreads().values())
     return client, None, n
 
 
+class _ConnectionNoise(logging.Filter):
+    """Drops the client's tracebacks of a lost scheduler (its attempts to reconnect): the
+    sweep says on one line that the scheduler was lost (``EngineRun.stopped``)."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        exc = record.exc_info[1] if record.exc_info else None
+        return not (exc is not None and (isinstance(exc, (OSError, asyncio.CancelledError))
+                                         or type(exc).__name__ == "CommClosedError"))
+
+
 def run_dask(tasks: Sequence[dict[str, Any]], jobs: int | None, scheduler: str | None,
              progress: Progress | None = None, retries: int = 2,
-             into: EngineRun | None = None) -> EngineRun:
+             into: EngineRun | None = None, workers_timeout: float | None = None
+             ) -> EngineRun:
     """Run ``tasks`` as Dask tasks of :func:`~fadi_mj.sweeps.run_point`; the rows as they
     complete.
 
@@ -159,19 +198,43 @@ def run_dask(tasks: Sequence[dict[str, Any]], jobs: int | None, scheduler: str |
     into
         The :class:`~fadi_mj.sweeps.EngineRun` to fill as rows complete (so that an
         interrupt while the cluster closes loses none).
+    workers_timeout
+        Seconds a scheduler without workers has to get one (default
+        :data:`WORKERS_TIMEOUT_S`).
 
     Returns
     -------
     EngineRun
         The rows finished; on Ctrl-C (KeyboardInterrupt) the rest are cancelled and the
         rows finished so far returned (``interrupted``), also when the interrupt lands
-        while the client or the cluster closes.
+        while the client or the cluster closes. A scheduler lost mid-sweep ends it with the
+        rows finished and ``stopped`` saying so.
+
+    Raises
+    ------
+    SweepError
+        The scheduler cannot be reached or has no workers (:func:`_connect`).
     """
     require()
     from distributed import as_completed
 
+    noise = _ConnectionNoise()
+    log = logging.getLogger("distributed.client")
+    log.addFilter(noise)
+    try:
+        return _run(tasks, jobs, scheduler, progress, retries, into, workers_timeout,
+                    as_completed)
+    finally:
+        log.removeFilter(noise)
+
+
+def _run(tasks: Sequence[dict[str, Any]], jobs: int | None, scheduler: str | None,
+         progress: Progress | None, retries: int, into: EngineRun | None,
+         workers_timeout: float | None, as_completed: Any) -> EngineRun:
+    """:func:`run_dask`'s body, with the client's connection noise filtered."""
+
     address = scheduler_address(scheduler)
-    client, cluster, n = _connect(address, jobs or default_jobs())
+    client, cluster, n = _connect(address, jobs or default_jobs(), workers_timeout)
     token = uuid.uuid4().hex[:8]  # keys of their own on a shared cluster
     run = into if into is not None else EngineRun([], 0)
     rows, lost = run.rows, run.lost
@@ -184,6 +247,11 @@ def run_dask(tasks: Sequence[dict[str, Any]], jobs: int | None, scheduler: str |
             f"fadi-mj-point-{t['point']}-{token}" for t in tasks], pure=False, retries=retries)
         task_of = {f.key: t for f, t in zip(futures, tasks, strict=True)}
         for fut, result in as_completed(futures, with_results=True, raise_errors=False):
+            if fut.status not in ("finished", "error"):  # cancelled: the scheduler is gone
+                where = f"at {address}" if address else "of the embedded cluster"
+                run.stopped = (f"the Dask scheduler {where} was lost after {len(rows)} of "
+                               f"{len(tasks)} points")
+                break
             if fut.status == "finished":
                 row = result
             else:  # erred: the workers that ran it died, or the task raised

@@ -499,7 +499,8 @@ class SweepResult:
 
     ``jobs`` is the number of workers (the cluster's threads for ``engine = "dask"``);
     ``lost`` lists the workers lost while running a point (``worker``, ``point``, ``cause``,
-    ``rerun``: whether the point was run again).
+    ``rerun``: whether the point was run again). ``stopped`` says why the engine ended before
+    every point ran (the Dask scheduler was lost), None otherwise.
     """
 
     rows: list[dict[str, Any]]
@@ -510,6 +511,7 @@ class SweepResult:
     engine: str = "local"
     lost: list[dict[str, Any]] = field(default_factory=list)
     sweep: Sweep | None = None
+    stopped: str | None = None
 
     def units(self) -> dict[str, str]:
         """The unit of each swept key and metric column (:func:`units`; empty: none)."""
@@ -551,12 +553,14 @@ class EngineRun:
     """What an engine hands back to :func:`run_sweep`: the finished rows in any order, the
     number of workers, whether it was interrupted, and the lost workers. The engine fills it
     as it goes (``into=``), so that an interrupt that escapes the engine, while it stops its
-    workers or closes its cluster, still leaves every finished row with :func:`run_sweep`."""
+    workers or closes its cluster, still leaves every finished row with :func:`run_sweep`.
+    ``stopped``: why it ended before every point ran (not an interrupt), or None."""
 
     rows: list[dict[str, Any]]
     jobs: int
     interrupted: bool = False
     lost: list[dict[str, Any]] = field(default_factory=list)
+    stopped: str | None = None
 
 
 def _status_counts(rows: Sequence[dict[str, Any]]) -> dict[str, int]:
@@ -587,8 +591,8 @@ def default_jobs() -> int:
 
 def run_sweep(sweep: Sweep, jobs: int | None = None, progress: Progress | None = None, *,
               engine: str = "local", scheduler: str | None = None,
-              keep_trajectories: str | Path | None = None, retries: int = RETRIES
-              ) -> SweepResult:
+              keep_trajectories: str | Path | None = None, retries: int = RETRIES,
+              workers_timeout: float | None = None) -> SweepResult:
     """Run every point of ``sweep`` and return its rows.
 
     Parameters
@@ -614,13 +618,18 @@ def run_sweep(sweep: Sweep, jobs: int | None = None, progress: Progress | None =
     retries
         Times a point is run again when the worker running it is lost; then it is a
         ``failed`` row whose message names the lost worker.
+    workers_timeout
+        ``dask`` with a scheduler: seconds it has to get a worker before the sweep gives up
+        with a :class:`SweepError` (default
+        :data:`fadi_mj.sweep_dask.WORKERS_TIMEOUT_S`).
 
     Returns
     -------
     SweepResult
         The rows finished, ordered by point. Ctrl-C (KeyboardInterrupt) stops the sweep and
         returns the rows finished so far (``interrupted`` True); the points in flight are
-        dropped.
+        dropped. A Dask scheduler lost mid-sweep ends it the same way, with ``stopped``
+        saying so.
     """
     if engine not in ENGINES:
         raise SweepError(f"--engine {engine!r}: choose from {', '.join(ENGINES)}")
@@ -630,6 +639,8 @@ def run_sweep(sweep: Sweep, jobs: int | None = None, progress: Progress | None =
         raise SweepError(f"--jobs must be >= 1, got {jobs}")
     if retries < 0:
         raise SweepError(f"retries must be >= 0, got {retries}")
+    if workers_timeout is not None and not workers_timeout > 0:
+        raise SweepError(f"--workers-timeout must be > 0 s, got {workers_timeout}")
     t0 = time.perf_counter()
     run = EngineRun([], 0)  # filled by the engine as rows finish: an interrupt loses none
     try:
@@ -643,7 +654,8 @@ def run_sweep(sweep: Sweep, jobs: int | None = None, progress: Progress | None =
         if engine == "dask":
             from .sweep_dask import run_dask
 
-            run_dask(tasks, jobs, scheduler, progress, retries, into=run)
+            run_dask(tasks, jobs, scheduler, progress, retries, into=run,
+                     workers_timeout=workers_timeout)
         else:
             run_local(tasks, jobs or default_jobs(), progress, retries, into=run)
     except KeyboardInterrupt:  # wherever it lands (an engine stopping too): the rows it holds
@@ -651,7 +663,7 @@ def run_sweep(sweep: Sweep, jobs: int | None = None, progress: Progress | None =
     wall = time.perf_counter() - t0
     rows = sorted(run.rows, key=lambda r: r["point"])
     return SweepResult(rows, columns(rows, sweep.keys()), run.jobs, wall, run.interrupted,
-                       engine, run.lost, sweep)
+                       engine, run.lost, sweep, run.stopped)
 
 
 # ------------------------------------------------------------------ the local engine ---------

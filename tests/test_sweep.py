@@ -583,3 +583,15 @@ def test_a_sweep_without_matplotlib_says_so_in_one_line(tmp_path, monkeypatch, c
     assert err == ['fadi-mj: warning: sweep.png needs matplotlib, which is not installed: '
                    'pip install "fadi-mj[plots]"; no sweep.png']
     assert (out / "sweep.csv").is_file() and not (out / "sweep.png").exists()
+
+
+def test_the_sweeps_help_gives_the_dask_timeouts_it_uses():
+    # The help text writes the two defaults out (the CLI does not import the engine to
+    # start); this keeps it true.
+    from fadi_mj.cli import _parser
+    from fadi_mj.sweep_dask import CONNECT_TIMEOUT_S, WORKERS_TIMEOUT_S
+
+    sub = next(a for a in _parser()._actions if a.choices and "sweep" in a.choices)
+    text = " ".join(sub.choices["sweep"].format_help().split())
+    assert f"answer within {CONNECT_TIMEOUT_S:g} s" in text
+    assert f"exit 2 (default {WORKERS_TIMEOUT_S:g})" in text

@@ -49,7 +49,7 @@ class LocalhostCluster:
     """A scheduler and ``n`` workers (one process, one thread each, no nanny: a worker killed
     stays dead) on 127.0.0.1, started as programs; the workers import this checkout."""
 
-    def __init__(self, tmp: Path, n: int = 2) -> None:
+    def __init__(self, tmp: Path, n: int = 2) -> None:  # n = 0: a scheduler alone
         self.file = tmp / "scheduler.json"
         env = dict(os.environ, PYTHONPATH=os.pathsep.join(
             [str(ROOT), *filter(None, [os.environ.get("PYTHONPATH")])]))
@@ -70,8 +70,9 @@ class LocalhostCluster:
             for i in range(n)]
         from distributed import Client
 
-        with Client(self.address, timeout=60) as client:
-            client.wait_for_workers(n, timeout=120)
+        if n:
+            with Client(self.address, timeout=60) as client:
+                client.wait_for_workers(n, timeout=120)
 
     def _start(self, argv: list[str], env: dict[str, str], name: str) -> subprocess.Popen:
         with open(self.logs / f"{name}.log", "wb") as log:
@@ -250,15 +251,89 @@ def test_an_interrupt_while_the_cluster_closes_keeps_the_finished_rows(monkeypat
     assert {r["status"] for r in res.rows} == {"ok"}
 
 
-def test_a_scheduler_that_cannot_be_reached_is_bad_input(capsys):
-    import dask
+def test_a_scheduler_that_cannot_be_reached_is_bad_input(capsys, monkeypatch):
+    from fadi_mj import sweep_dask
 
-    with dask.config.set({"distributed.comm.timeouts.connect": "1s"}):
-        assert main(["sweep", "numerical", "--grid", "horizon=0.01,0.02", "--engine", "dask",
-                     "--scheduler", "tcp://127.0.0.1:9", "--no-progress"]) == 2
+    monkeypatch.setattr(sweep_dask, "CONNECT_TIMEOUT_S", 1.0)  # 10 s by default
+    assert main(["sweep", "numerical", "--grid", "horizon=0.01,0.02", "--engine", "dask",
+                 "--scheduler", "tcp://127.0.0.1:9", "--no-progress"]) == 2
     err = capsys.readouterr().err
-    assert err.startswith("fadi-mj: --scheduler tcp://127.0.0.1:9: cannot connect")
-    assert err.count("\n") == 1
+    assert err == ("fadi-mj: --scheduler tcp://127.0.0.1:9: cannot connect (no Dask scheduler "
+                   "answered within 1 s)\n")
+
+
+def test_a_server_that_is_not_dask_is_bad_input(capsys):
+    # N11: a server that answers with something else (here HTTP) once made the client try
+    # to allocate 3 EiB, a traceback; now one line, exit 2, as soon as the reply is read.
+    import socket
+    import threading
+
+    srv = socket.create_server(("127.0.0.1", 0))
+    port = srv.getsockname()[1]
+
+    def serve():
+        while True:
+            try:
+                conn, _ = srv.accept()
+            except OSError:  # closed: the test is over
+                return
+            with conn:
+                conn.sendall(b"HTTP/1.1 200 OK\r\n\r\n" + b"hello " * 100)
+
+    threading.Thread(target=serve, daemon=True).start()
+    try:
+        assert main(["sweep", "numerical", "--grid", "horizon=0.01,0.02", "--engine", "dask",
+                     "--scheduler", f"tcp://127.0.0.1:{port}", "--no-progress"]) == 2
+    finally:
+        srv.close()
+    err = capsys.readouterr().err
+    assert err.startswith(f"fadi-mj: --scheduler tcp://127.0.0.1:{port}: cannot connect (the "
+                          "server there is not a Dask scheduler") and err.count("\n") == 1
+
+
+def test_a_scheduler_without_workers_is_bad_input(tmp_path, capsys):
+    # N11: a scheduler with no workers used to hang the sweep for ever.
+    c = LocalhostCluster(tmp_path / "dask", n=0)
+    try:
+        assert main(["sweep", "numerical", "--grid", "horizon=0.01,0.02", "--engine", "dask",
+                     "--scheduler", c.address, "--workers-timeout", "1",
+                     "--no-progress"]) == 2
+    finally:
+        c.close()
+    err = capsys.readouterr().err
+    assert err == (f"fadi-mj: --scheduler {c.address}: the scheduler has no workers after 1 s "
+                   f"(start some: dask worker {c.address})\n")
+
+
+def test_a_scheduler_killed_mid_sweep_keeps_the_rows_and_says_so(tmp_path):
+    # N17: a scheduler killed mid-sweep gave exit 0, rows "failed" with the message
+    # "NoneType: None" for every point not run, and the client's 20-line traceback. Now the
+    # finished rows are written, the rest are not rows at all, one line says what happened
+    # and the exit code is 4.
+    c = LocalhostCluster(tmp_path / "dask", n=1)
+    out = tmp_path / "s"
+    try:
+        proc = subprocess.Popen([sys.executable, "-m", "fadi_mj.cli", "sweep", "numerical",
+                                 "--set", "horizon=0.5", "--range", "initial.u=-1:1",
+                                 "--samples", "400", "--engine", "dask", "--scheduler",
+                                 c.address, "--out", str(out), "--no-record",
+                                 "--keep-trajectories", "--no-progress"], cwd=ROOT,
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        wait_for_points(out, 2, proc)
+        c.procs[0].kill()  # the scheduler
+        _, stderr = proc.communicate(timeout=120)
+    finally:
+        c.close()
+    assert proc.returncode == 4, stderr
+    assert "Traceback" not in stderr and "NoneType" not in stderr
+    info = json.loads((out / "sweep.json").read_text())
+    with open(out / "sweep.csv") as fh:
+        rows = list(csv.DictReader(fh))
+    assert 0 < len(rows) < 400 and {r["status"] for r in rows} == {"ok"}
+    assert info["stopped"] == (f"the Dask scheduler at {c.address} was lost after "
+                               f"{len(rows)} of 400 points")
+    assert stderr.splitlines()[-1] == (f"fadi-mj: {info['stopped']}: the {len(rows)} rows "
+                                       "finished are written")
 
 
 def test_only_the_heartbeat_of_a_closing_cluster_is_dropped():
