@@ -627,13 +627,18 @@ def cmd_validate(args: argparse.Namespace) -> int:
     return EXIT_INPUT if bad else EXIT_OK
 
 
+def _with_unit(name: str, value: Any, unit: str | None) -> str:
+    """``"J = 0.171159 [kg m^2]"``: a constant for ``show``, ``[-]`` when dimensionless, no
+    brackets for one without a declared unit (a user's constant)."""
+    text = f"{value:.6g}" if isinstance(value, float) else f"{value}"
+    return f"{name} = {text}" + (f" [{unit}]" if unit else "")
+
+
 def cmd_show(args: argparse.Namespace) -> int:
     sc = _load(args.scenario, args.sets, args.trust_code)
     sys.stdout.write(sc.toml())
-    for side, values in (("the controller's model", sc.nominal.used),
-                         ("the true plant", sc.true.used)):
-        text = ", ".join(f"{k} = {v:.6g}" if isinstance(v, float) else f"{k} = {v}"
-                         for k, v in values.items())
+    for side, model in (("the controller's model", sc.nominal), ("the true plant", sc.true)):
+        text = ", ".join(_with_unit(k, v, model.units.get(k)) for k, v in model.used.items())
         sys.stdout.write(f"# constants used by {side}: {text}\n")
     return EXIT_OK
 

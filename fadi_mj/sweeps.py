@@ -970,7 +970,8 @@ def units(sweep: Sweep) -> dict[str, str]:
 
     A key's unit is its declaration's (``fadi-mj keys``); ``unit of x1`` and ``unit of u``
     become the scenario's output and input units, and ``system.constants.M0`` or
-    ``plant.constants.M0`` the unit its domain documents (``M0 [kg]``). Units are read from
+    ``plant.constants.M0`` the unit its domain declares (:attr:`Model.units
+    <fadi_mj.domains.base.Model.units>`: ``kg``). Units are read from
     the sweep's scenarios (each built once); where they disagree (a grid over scenarios of
     different systems) the output's unit reads ``unit of x1``.
     """
@@ -985,7 +986,7 @@ def units(sweep: Sweep) -> dict[str, str]:
             continue
         ys.add(sc.nominal.system.state_units[0])
         us.add(sc.nominal.system.input_unit)
-        docs.append(getattr(sc.domain, "constants_doc", ""))
+        docs.append({**sc.true.units, **sc.nominal.units})
     y = ys.pop() if len(ys) == 1 else "unit of x1"
     u = us.pop() if len(us) == 1 else "unit of u"
     declared_units = {p: f.metadata["unit"] for p, f, _ in all_keys()}
@@ -994,11 +995,8 @@ def units(sweep: Sweep) -> dict[str, str]:
         base = re.sub(r"\[\d+\]$", "", k)
         parts = base.split(".")
         if len(parts) == 3 and parts[1] == "constants":
-            for doc in docs:
-                m = re.search(rf"(?:^|[ ,]){re.escape(parts[2])} \[([^\]]+)\]", doc)
-                if m:
-                    return "" if m.group(1) in _NO_UNIT else m.group(1)
-            return ""
+            unit = next((d[parts[2]] for d in docs if parts[2] in d), "")
+            return "" if unit in _NO_UNIT else unit
         unit = declared_units.get(base, "")
         unit = unit.replace("unit of x1", y).replace("unit of u", u)
         return "" if unit in (*_NO_UNIT, "SI") else unit

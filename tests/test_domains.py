@@ -233,3 +233,30 @@ def test_docstrings_cite_only_what_the_repository_holds():
             if "ALGORITHM.md" in line:
                 assert "docs/ALGORITHM.md" in line, f"{path}:{i + 1}: {line.strip()}"
             assert "shared/" not in line, f"{path}:{i + 1}"
+
+
+def test_show_prints_each_constant_with_its_unit(capsys):
+    # issue 27: show printed the constants without units. Each domain declares them once, on
+    # its dataclass (domains.params.constant); derived coefficients with their own.
+    from fadi_mj.cli import main
+
+    assert main(["show", "arm_as_printed"]) == 0
+    out = capsys.readouterr().out
+    line = next(ln for ln in out.splitlines() if ln.startswith("# constants used by the true"))
+    assert "J = 0.171159 [kg m^2]" in line and "B0 = 0.01625 [N m s/rad]" in line
+    assert "D = 0.245646 [A s^2], N = 1.94783 [A], B = 0.0180556 [A s]" in line
+    assert main(["show", "numerical"]) == 0  # eq. (46) is dimensionless
+    assert "gamma1 = 2.5 [-], gamma2 = 1.6 [-], M = 10 [-]" in capsys.readouterr().out
+
+
+def test_every_constant_of_a_domain_declares_a_unit():
+    import dataclasses
+
+    from fadi_mj.domains.arm.model import ArmParameters
+    from fadi_mj.domains.numerical.model import NumericalParameters
+    from fadi_mj.domains.params import units_of
+    from fadi_mj.domains.two_link.model import TwoLinkParameters
+
+    for cls in (ArmParameters, NumericalParameters, TwoLinkParameters):
+        assert list(units_of(cls)) == [f.name for f in dataclasses.fields(cls)], cls
+    assert units_of(TwoLinkParameters)["l1"] == "m"  # once lost: "l1, l2, lc1, lc2 [m]"

@@ -540,6 +540,10 @@ def test_swept_keys_and_metrics_have_units():
                                        parse_grid("reference.dy=0,1")]))
     assert (u["controller.k[0]"], u["reference.dy"]) == ("1/s", "rad / s")
     assert units(Sweep("numerical", [parse_grid("initial.u=1,2")]))["rms_error"] == ""  # "1"
+    # every constant its domain declares: the first of a list once had none ("l1, l2 [m]")
+    u = units(Sweep("two_link_track", [parse_grid("plant.constants.l1=0.2,0.3"),
+                                       parse_grid("system.constants.N1=100,111")]))
+    assert (u["plant.constants.l1"], u["system.constants.N1"]) == ("m", "")
 
 
 @pytest.mark.extras

@@ -15,17 +15,17 @@ from typing import Any
 from fadi_mj.core.jit import kernel, template
 from fadi_mj.core.system import PureFeedbackSystem, SystemKernel, kernel_channel_function
 from fadi_mj.domains import Domain, Model, Stream, View, register
-from fadi_mj.domains.params import parameters_from
+from fadi_mj.domains.params import constant, parameters_from, units_of
 
 EXTRA = {"heat": ("heat flow b P [K/s]",)}
 
 
 @dataclass(frozen=True)
 class HeaterParameters:
-    a: float = 0.5  # cooling rate a [1/s]
-    b: float = 2.0  # heating gain b [K/(s W)]
-    T_amb: float = 20.0  # ambient temperature T_amb [K above a datum]
-    M: float = 30.0  # power limit M [W]
+    a: float = constant(0.5, "1/s", "cooling rate a")
+    b: float = constant(2.0, "K/(s W)", "heating gain b")
+    T_amb: float = constant(20.0, "K", "ambient temperature T_amb (above a datum)")
+    M: float = constant(30.0, "W", "power limit M")
 
 
 @kernel
@@ -51,7 +51,6 @@ def heater_system(p: HeaterParameters) -> PureFeedbackSystem:
 class HeaterDomain(Domain):
     name = "heater"
     description = "a first-order heater (a test's own domain)"
-    constants_doc = "a [1/s], b [K/(s W)], T_amb [K], M [W]"
 
     def models(self, spec: Any, source: str) -> tuple[Model, Model]:
         out = []
@@ -60,7 +59,7 @@ class HeaterDomain(Domain):
                                                     **spec.plant.constants})):
             p = parameters_from(HeaterParameters, consts, prefix, "the heater",
                                 build=heater_system)
-            out.append(Model(heater_system(p), p, {"a": p.a, "b": p.b, "M": p.M}))
+            out.append(Model(heater_system(p), p, {"a": p.a, "b": p.b, "M": p.M}, units_of(p)))
         return out[0], out[1]
 
     def analytic_extras(self, true: Model) -> Any:

@@ -30,11 +30,15 @@ class Model:
     used : dict
         Every constant the model uses, name -> value (SI): what ``fadi-mj show`` and the
         recording's properties list.
+    units : dict
+        name -> SI unit of the constants in ``used`` that have one (``"-"``: dimensionless);
+        a user's constants (expressions, Python systems) have none.
     """
 
     system: PureFeedbackSystem
     params: Any = None
     used: Mapping[str, Any] = field(default_factory=dict)
+    units: Mapping[str, str] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -111,8 +115,6 @@ class Domain:
     system_keys, plant_keys : type or None
         Frozen dataclasses of the keys it adds to ``[system]`` and ``[plant]``
         (:func:`fadi_mj.keys.key`).
-    constants_doc : str
-        Its constants with their symbols and units, for the key table.
     runs_code : bool
         True where building it runs Python named in the scenario (needs ``--trust-code``).
     """
@@ -122,7 +124,6 @@ class Domain:
     plants: tuple[str, ...] = ("analytic",)
     system_keys: type | None = None
     plant_keys: type | None = None
-    constants_doc = ""
     runs_code = False
 
     def matches(self, kind: str) -> bool:

@@ -37,3 +37,19 @@ def parameters_from(cls: type[T], consts: Mapping[str, Any], prefix: str, what: 
         except ValueError as exc:
             raise ValueError(f"{prefix}.{exc}") from None
     return p
+
+
+def constant(default: float, unit: str, doc: str) -> Any:
+    """A field of a domain's frozen dataclass of constants: its default, its SI unit (``"-"``
+    for none) and what it is, with the paper's symbol. The unit is what ``fadi-mj show``, the
+    sweep's table and the recording's properties print beside the value
+    (:func:`units_of`)."""
+    return dataclasses.field(default=default, metadata={"unit": unit, "doc": doc})
+
+
+def units_of(cls: Any) -> dict[str, str]:
+    """name -> SI unit of each constant of ``cls`` (or of an instance) declared with
+    :func:`constant`; a field without one is left out."""
+    return {f.name: f.metadata["unit"] for f in dataclasses.fields(cls)
+            if "unit" in f.metadata}
+

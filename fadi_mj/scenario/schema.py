@@ -53,10 +53,9 @@ class SystemSection(_Section):
                     "given in this table) or `module:function` (a Python function returning a "
                     "PureFeedbackSystem; runs only with --trust-code).")
     constants: Mapping[str, Any] = key(
-        "table", {}, "SI", "Overrides of the system's constants (numerical: gamma1, gamma2, M; "
-        "arm: J [kg m^2], m [kg], L0 [m], M0 [kg], R0 [m], B0 [N m s/rad], L_a [H], H [Ohm], "
-        "K_tau [N m/A], K_m [V s/rad], G [m/s^2], M [V]; expressions: the names its f_i read "
-        "and M); a Python system receives the whole table.")
+        "table", {}, "SI", "Overrides of the system's constants, by name (`fadi-mj show "
+        "SCENARIO` lists those it uses, each with its unit; expressions: the names its f_i "
+        "read, and M); a Python system receives the whole table.")
     options: Any = None
 
 

@@ -15,7 +15,7 @@ from typing import Any
 from ...keys import key
 from .. import register
 from ..base import Body, Domain, Model, Shape, Stream, View
-from ..params import parameters_from
+from ..params import parameters_from, units_of
 from .model import (
     ARM_CONSTANT_SETS,
     ARM_EXTRA_LABELS,
@@ -77,10 +77,15 @@ class ArmPlantKeys:
                              f"{list(jr)!r}")
 
 
-def _used(p: ArmParameters, coefficients: tuple[float, float, float]) -> dict[str, float]:
-    out = dataclasses.asdict(p)
-    out.update(zip(("D", "N", "B"), coefficients, strict=True))
-    return out
+#: Units of eq. (50)'s coefficients (:meth:`ArmParameters.coefficients`).
+COEFFICIENT_UNITS = {"D": "A s^2", "N": "A", "B": "A s"}
+
+
+def _model(p: ArmParameters, coefficients: tuple[float, float, float]) -> Model:
+    """The arm's model with ``p`` and eq. (50)'s coefficients, every constant with its unit."""
+    used = dataclasses.asdict(p)
+    used.update(zip(COEFFICIENT_UNITS, coefficients, strict=True))
+    return Model(arm_system(p, coefficients), p, used, {**units_of(p), **COEFFICIENT_UNITS})
 
 
 class ArmDomain(Domain):
@@ -91,8 +96,6 @@ class ArmDomain(Domain):
     plants = ("analytic", "mujoco")
     system_keys = ArmSystemKeys
     plant_keys = ArmPlantKeys
-    constants_doc = ("J [kg m^2], m [kg], L0 [m], M0 [kg], R0 [m], B0 [N m s/rad], L_a [H], "
-                     "H [Ohm], K_tau [N m/A], K_m [V s/rad], G [m/s^2], M [V]")
 
     def models(self, spec: Any, source: str) -> tuple[Model, Model]:
         try:
@@ -112,8 +115,7 @@ class ArmDomain(Domain):
 
             true, coeff_true = read_parameters(path, true, spec.plant.constants)
         D = nominal.coefficients()
-        return (Model(arm_system(nominal), nominal, _used(nominal, D)),
-                Model(arm_system(true, coeff_true), true, _used(true, coeff_true)))
+        return _model(nominal, D), _model(true, coeff_true)
 
     def make_plant(self, kind: str, sc: Any) -> Any:
         if kind != "mujoco":

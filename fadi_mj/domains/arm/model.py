@@ -8,6 +8,7 @@ from dataclasses import dataclass
 
 from ...core.jit import kernel, template
 from ...core.system import PureFeedbackSystem, SystemKernel, kernel_channel_function
+from ..params import constant
 
 #: Names of the constant sets: the physically consistent one and the paper's printed D, N.
 ARM_CONSTANT_SETS = ("dawson1994", "as_printed")
@@ -37,18 +38,18 @@ class ArmParameters:
     by :meth:`coefficients`.
     """
 
-    J: float = 1.625e-3  # rotor inertia J [kg m^2]
-    m: float = 1.0  # link mass m [kg]
-    L0: float = 0.305  # link length L_0 [m]
-    M0: float = 0.434  # payload mass M_0 [kg]
-    R0: float = 0.023  # payload sphere radius R_0 [m]
-    B0: float = 16.25e-3  # viscous joint friction B_0 [N m s/rad]
-    L_a: float = 25.0e-3  # armature inductance L [H]
-    H: float = 5.0  # armature resistance H [Ohm]
-    K_tau: float = 0.9  # torque constant K_tau [N m/A]
-    K_m: float = 0.9  # back-EMF constant K_m [V s/rad]
-    G: float = 9.8  # gravitational acceleration G [m/s^2]
-    M: float = 10.0  # terminal voltage limit M [V] (saturation level, eq. 2)
+    J: float = constant(1.625e-3, "kg m^2", "rotor inertia J")
+    m: float = constant(1.0, "kg", "link mass m")
+    L0: float = constant(0.305, "m", "link length L_0")
+    M0: float = constant(0.434, "kg", "payload mass M_0")
+    R0: float = constant(0.023, "m", "payload sphere radius R_0")
+    B0: float = constant(16.25e-3, "N m s/rad", "viscous joint friction B_0")
+    L_a: float = constant(25.0e-3, "H", "armature inductance L")
+    H: float = constant(5.0, "Ohm", "armature resistance H")
+    K_tau: float = constant(0.9, "N m/A", "torque constant K_tau")
+    K_m: float = constant(0.9, "V s/rad", "back-EMF constant K_m")
+    G: float = constant(9.8, "m/s^2", "gravitational acceleration G")
+    M: float = constant(10.0, "V", "terminal voltage limit M (saturation level, eq. 2)")
 
     def joint_inertia(self) -> float:
         """Inertia about the pivot, J + m L0^2/3 + M0 L0^2 + 2 M0 R0^2/5 [kg m^2]."""

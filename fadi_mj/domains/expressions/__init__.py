@@ -156,7 +156,6 @@ class ExpressionDomain(Domain):
     name = "expressions"
     description = "a system given by its f_i as expressions in the scenario file"
     system_keys = ExpressionSystemKeys
-    constants_doc = "the names its f_i read, and M (the saturation level)"
 
     def models(self, spec: Any, source: str) -> tuple[Model, Model]:
         trees, names = _trees(spec)

@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Any
 
 from .. import register
 from ..base import Domain, Model
-from ..params import parameters_from
+from ..params import parameters_from, units_of
 from .model import NumericalParameters, numerical_f, numerical_system
 
 __all__ = ["NumericalParameters", "numerical_f", "numerical_system"]
@@ -17,7 +18,6 @@ class NumericalDomain(Domain):
 
     name = "numerical"
     description = "the paper's example 1, eqs. (46)-(47)"
-    constants_doc = "gamma1, gamma2, M [-]"
 
     def models(self, spec: Any, source: str) -> tuple[Model, Model]:
         out = []
@@ -26,8 +26,7 @@ class NumericalDomain(Domain):
                                                     **spec.plant.constants})):
             p = parameters_from(NumericalParameters, consts, prefix, "the numerical system",
                                 build=numerical_system)
-            out.append(Model(numerical_system(p), p, {k: getattr(p, k) for k in
-                                                      ("gamma1", "gamma2", "M")}))
+            out.append(Model(numerical_system(p), p, dataclasses.asdict(p), units_of(p)))
         return out[0], out[1]
 
 

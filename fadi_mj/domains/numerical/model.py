@@ -7,15 +7,16 @@ from dataclasses import dataclass
 
 from ...core.jit import kernel
 from ...core.system import PureFeedbackSystem, SystemKernel, kernel_channel_function
+from ..params import constant
 
 
 @dataclass(frozen=True)
 class NumericalParameters:
     """Constants of eq. (46) (the system is dimensionless)."""
 
-    gamma1: float = 2.5  # gamma_1 [-]
-    gamma2: float = 1.6  # gamma_2 [-]
-    M: float = 10.0  # input saturation level M [-] (eq. 2)
+    gamma1: float = constant(2.5, "-", "gamma_1")
+    gamma2: float = constant(1.6, "-", "gamma_2")
+    M: float = constant(10.0, "-", "input saturation level M (eq. 2)")
 
 
 @kernel

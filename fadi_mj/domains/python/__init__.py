@@ -39,7 +39,6 @@ class PythonDomain(Domain):
 
     name = "python"
     description = "module:function returning a PureFeedbackSystem (runs only with --trust-code)"
-    constants_doc = "the whole table, passed to the function"
     runs_code = True
 
     def matches(self, kind: str) -> bool:

@@ -18,7 +18,7 @@ from typing import Any
 from ...keys import key
 from .. import register
 from ..base import Body, Domain, Model, Shape, Stream, View
-from ..params import parameters_from
+from ..params import parameters_from, units_of
 from .model import (
     NOMINALS,
     TWO_LINK_EXTRA_LABELS,
@@ -50,11 +50,17 @@ class TwoLinkPlantKeys:
                           choices=INTEGRATORS, applies="two_link, mujoco")
 
 
-def _used(p: TwoLinkParameters) -> dict[str, float]:
-    out = dataclasses.asdict(p)
-    out.update(zip(("a1", "a2", "a3"), p.inertia_constants(), strict=True))
-    out.update(zip(("G1", "G2"), p.gravity_constants(), strict=True))
-    return out
+#: Units of the lumped constants of M(q) and g(q) (:meth:`TwoLinkParameters.\
+#: inertia_constants`, :meth:`~TwoLinkParameters.gravity_constants`).
+LUMPED_UNITS = {"a1": "kg m^2", "a2": "kg m^2", "a3": "kg m^2", "G1": "N m", "G2": "N m"}
+
+
+def _model(system: Any, p: TwoLinkParameters) -> Model:
+    """The two-link arm's model ``system`` of ``p``, every constant with its unit."""
+    used = dataclasses.asdict(p)
+    used.update(zip(LUMPED_UNITS, (*p.inertia_constants(), *p.gravity_constants()),
+                    strict=True))
+    return Model(system, p, used, {**units_of(p), **LUMPED_UNITS})
 
 
 class TwoLinkDomain(Domain):
@@ -66,9 +72,6 @@ class TwoLinkDomain(Domain):
     plants = ("analytic", "mujoco")
     system_keys = TwoLinkSystemKeys
     plant_keys = TwoLinkPlantKeys
-    constants_doc = ("l1, l2, lc1, lc2 [m], m1, m2, mp [kg], I1, I2 [kg m^2], rp [m], "
-                     "B1, B2 [N m s/rad], N1, N2 [1], Jm1, Jm2 [kg m^2], k_t [N m/A], "
-                     "k_b [V s/rad], R_a [Ohm], L_a [H], M [V], G [m/s^2]")
 
     def models(self, spec: Any, source: str) -> tuple[Model, Model]:
         nominal = spec.system.nominal
@@ -81,8 +84,8 @@ class TwoLinkDomain(Domain):
         merged = {**spec.system.constants, **spec.plant.constants}
         true = parameters_from(TwoLinkParameters, merged, "plant.constants",
                                "the two-link arm", positive=True, build=two_link_system)
-        return (Model(two_link_system(nom, nominal), nom, _used(nom)),
-                Model(two_link_system(true, "coupled"), true, _used(true)))
+        return (_model(two_link_system(nom, nominal), nom),
+                _model(two_link_system(true, "coupled"), true))
 
     def make_plant(self, kind: str, sc: Any) -> Any:
         if kind != "mujoco":

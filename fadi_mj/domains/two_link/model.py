@@ -35,6 +35,7 @@ import numpy as np
 
 from ...core.jit import kernel, template
 from ...core.system import PureFeedbackSystem, SystemKernel, kernel_channel_function
+from ..params import constant
 
 STATE_LABELS = ("q1", "w1", "i1", "q2", "w2", "i2")
 STATE_UNITS = ("rad", "rad/s", "A", "rad", "rad/s", "A")
@@ -75,28 +76,34 @@ class TwoLinkParameters:
     Every joint torque is N k_t i; the back-EMF at the motor's terminals is k_b N w.
     """
 
-    l1: float = 0.25  # length of link 1 (shoulder to elbow) l_1 [m]
-    l2: float = 0.20  # length of link 2 (elbow to payload centre) l_2 [m]
-    lc1: float = 0.125  # centre of mass of link 1 from the shoulder l_c1 [m]
-    lc2: float = 0.10  # centre of mass of link 2 from the elbow l_c2 [m]
-    m1: float = 0.5  # mass of link 1 m_1 [kg]
-    m2: float = 0.3  # mass of link 2 m_2 [kg]
-    I1: float = 0.5 * 0.25**2 / 12.0  # link 1 about its centre, m_1 l_1^2/12, I_1 [kg m^2]
-    I2: float = 0.3 * 0.20**2 / 12.0  # link 2 about its centre, m_2 l_2^2/12, I_2 [kg m^2]
-    mp: float = 0.1  # payload mass m_p [kg]
-    rp: float = 0.02  # payload sphere radius r_p [m] (inertia 2 m_p r_p^2 / 5)
-    B1: float = 0.01  # viscous damping of joint 1 B_1 [N m s/rad] (assumed, gear and bearings)
-    B2: float = 0.01  # viscous damping of joint 2 B_2 [N m s/rad] (assumed, gear and bearings)
-    N1: float = 111.0  # gear ratio of joint 1 N_1 [-] (maxon GP 32 C, 111:1)
-    N2: float = 51.0  # gear ratio of joint 2 N_2 [-] (maxon GP 32 C, 51:1)
-    Jm1: float = 10.3e-7  # rotor inertia of motor 1 J_m1 [kg m^2] (10.3 g cm^2)
-    Jm2: float = 10.3e-7  # rotor inertia of motor 2 J_m2 [kg m^2] (10.3 g cm^2)
-    k_t: float = 23.4e-3  # torque constant k_t [N m/A] (at the motor shaft)
-    k_b: float = 60.0 / (2.0 * math.pi * 407.0)  # back-EMF constant 1/k_n, k_b [V s/rad]
-    R_a: float = 2.32  # armature (terminal) resistance R [Ohm]
-    L_a: float = 0.24e-3  # armature (terminal) inductance L [H]
-    M: float = 12.0  # terminal voltage limit M [V] (the supply; eq. 2's saturation level)
-    G: float = 9.81  # gravitational acceleration g [m/s^2]
+    l1: float = constant(0.25, "m", "length of link 1 (shoulder to elbow) l_1")
+    l2: float = constant(0.20, "m", "length of link 2 (elbow to payload centre) l_2")
+    lc1: float = constant(0.125, "m", "centre of mass of link 1 from the shoulder l_c1")
+    lc2: float = constant(0.10, "m", "centre of mass of link 2 from the elbow l_c2")
+    m1: float = constant(0.5, "kg", "mass of link 1 m_1")
+    m2: float = constant(0.3, "kg", "mass of link 2 m_2")
+    I1: float = constant(0.5 * 0.25**2 / 12.0, "kg m^2",
+                         "link 1 about its centre, m_1 l_1^2/12, I_1")
+    I2: float = constant(0.3 * 0.20**2 / 12.0, "kg m^2",
+                         "link 2 about its centre, m_2 l_2^2/12, I_2")
+    mp: float = constant(0.1, "kg", "payload mass m_p")
+    rp: float = constant(0.02, "m", "payload sphere radius r_p (inertia 2 m_p r_p^2 / 5)")
+    B1: float = constant(0.01, "N m s/rad",
+                         "viscous damping of joint 1 B_1 (assumed, gear and bearings)")
+    B2: float = constant(0.01, "N m s/rad",
+                         "viscous damping of joint 2 B_2 (assumed, gear and bearings)")
+    N1: float = constant(111.0, "-", "gear ratio of joint 1 N_1 (maxon GP 32 C, 111:1)")
+    N2: float = constant(51.0, "-", "gear ratio of joint 2 N_2 (maxon GP 32 C, 51:1)")
+    Jm1: float = constant(10.3e-7, "kg m^2", "rotor inertia of motor 1 J_m1 (10.3 g cm^2)")
+    Jm2: float = constant(10.3e-7, "kg m^2", "rotor inertia of motor 2 J_m2 (10.3 g cm^2)")
+    k_t: float = constant(23.4e-3, "N m/A", "torque constant k_t (at the motor shaft)")
+    k_b: float = constant(60.0 / (2.0 * math.pi * 407.0), "V s/rad",
+                          "back-EMF constant 1/k_n, k_b")
+    R_a: float = constant(2.32, "Ohm", "armature (terminal) resistance R")
+    L_a: float = constant(0.24e-3, "H", "armature (terminal) inductance L")
+    M: float = constant(12.0, "V",
+                        "terminal voltage limit M (the supply; eq. 2's saturation level)")
+    G: float = constant(9.81, "m/s^2", "gravitational acceleration g")
 
     # ------------------------------------------------------------- lumped constants
     def payload_inertia(self) -> float:
