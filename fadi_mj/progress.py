@@ -1,7 +1,8 @@
 """The one progress bar of the package: runs, sweeps, ``report`` and ``bench`` (CLI and API).
 
-On a terminal it is one line redrawn with a carriage return; anywhere else (Jupyter, a log
-file, a pipe) it writes plain lines and no control characters.
+On a terminal it is tqdm's bar; in a Jupyter notebook tqdm's widget (``tqdm.auto``; without
+ipywidgets tqdm's own text bar); anywhere else (a log file, a pipe) plain lines with no
+control characters, one per tenth of the way.
 """
 
 from __future__ import annotations
@@ -11,10 +12,18 @@ import time
 from typing import Any, TextIO
 
 
+def _in_notebook() -> bool:
+    """True inside a Jupyter kernel (where ``tqdm.auto`` draws a widget)."""
+    shell = sys.modules.get("IPython")
+    get = getattr(shell, "get_ipython", None)
+    ip = get() if callable(get) else None
+    return ip is not None and "IPKernelApp" in getattr(ip, "config", {})
+
+
 class Progress:
-    """A progress bar on stderr: on a terminal one line redrawn in place (carriage return);
-    elsewhere (a notebook's output area, a log file, a pipe) plain lines without cursor
-    control, one per tenth of the way and one at the end.
+    """A progress bar on stderr: tqdm's on a terminal or in a notebook; elsewhere (a log
+    file, a pipe) plain lines without cursor control, one per tenth of the way and one at
+    the end.
 
     Parameters
     ----------
@@ -27,10 +36,15 @@ class Progress:
     delay : float
         Seconds before the first draw, so that short tasks print nothing.
     force : bool
-        Draw even when the stream is not a terminal (the Python API, in a notebook too), as
-        plain lines; the CLI draws only on a terminal.
+        Draw even when the stream is not a terminal (the Python API: a widget in a
+        notebook, plain lines elsewhere); the CLI draws only on a terminal.
     stream : file, optional
         Default ``sys.stderr``.
+
+    Notes
+    -----
+    tqdm estimates the time left from the rate so far and shows ``?`` until it has one
+    (a count still at 0: the first case of ``bench`` compiles its loops).
     """
 
     def __init__(self, enabled: bool, label: str = "", unit: str = "", delay: float = 2.0,
@@ -41,11 +55,26 @@ class Progress:
             self.tty = bool(isatty())
         except (ValueError, OSError):  # a closed stream
             self.tty = False
+        self.notebook = force and not self.tty and _in_notebook()
         self.enabled = enabled and (force or self.tty)
         self.label, self.unit, self.delay = label, unit, delay
         self.t0 = time.perf_counter()
         self.shown = False
-        self._tenth = -1  # the last tenth of the way written as a line (not a terminal)
+        self._tenth = -1  # the last tenth of the way written as a line (plain lines)
+        self._bar: Any = None  # the tqdm bar, made at the first draw
+
+    def _tqdm(self, total: int) -> Any:
+        if self._bar is None:
+            if self.notebook:
+                from tqdm.auto import tqdm
+            else:
+                from tqdm import tqdm
+            self._bar = tqdm(total=total, desc=self.label.rstrip() or None, file=self.stream,
+                             unit=f" {self.unit}" if self.unit else "", leave=False,
+                             dynamic_ncols=True, mininterval=0.1, initial=0,
+                             bar_format=None if self.unit else
+                             "{l_bar}{bar}| [{elapsed}<{remaining}{postfix}]")
+        return self._bar
 
     def __call__(self, k: int, total: int, note: str = "") -> None:
         if not self.enabled:
@@ -53,23 +82,24 @@ class Progress:
         el = time.perf_counter() - self.t0
         if el < self.delay and not self.shown:
             return
-        frac = min(k / max(total, 1), 1.0)
-        eta = el / frac - el if frac > 0 else 0.0
-        count = f" {k}/{total} {self.unit}" if self.unit else f" {100 * frac:5.1f}%"
-        if not self.tty:
-            tenth = int(10 * frac)
-            if tenth == self._tenth and k < total:
-                return
-            self._tenth = tenth
-            self.shown = True
-            self.stream.write(f"{self.label}{count.strip()}{note}  {el:.1f} s elapsed, "
-                              f"eta {eta:.1f} s\n")
-            self.stream.flush()
-            return
         self.shown = True
-        bar = "#" * int(30 * frac)
-        self.stream.write(f"\r{self.label}[{bar:<30}]{count}{note}  {el:6.1f} s  "
-                          f"eta {eta:6.1f} s ")
+        if self.tty or self.notebook:
+            bar = self._tqdm(total)
+            if bar.total != total:
+                bar.total = total
+            bar.set_postfix_str(note.strip(" ,()"), refresh=False)
+            bar.update(k - bar.n)
+            bar.refresh()
+            return
+        frac = min(k / max(total, 1), 1.0)
+        tenth = int(10 * frac)
+        if tenth == self._tenth and k < total:
+            return
+        self._tenth = tenth
+        eta = f"{el / frac - el:.1f} s" if frac > 0 else "?"
+        count = f"{k}/{total} {self.unit}" if self.unit else f"{100 * frac:5.1f}%"
+        self.stream.write(f"{self.label}{count.strip()}{note}  {el:.1f} s elapsed, "
+                          f"eta {eta}\n")
         self.stream.flush()
 
     def step(self, label: str, k: int, total: int) -> None:
@@ -77,14 +107,16 @@ class Progress:
         terminal every named step is a line."""
         self.label = f"{label} "
         self._tenth = -1
+        if self._bar is not None:
+            self._bar.set_description_str(label, refresh=False)
         self(k, total)
 
     def close(self) -> None:
         """Erase the bar (the next output starts on a clean line); off a terminal the lines
         stay."""
-        if self.shown and self.tty:
-            self.stream.write("\r" + " " * 90 + "\r")
-            self.stream.flush()
+        if self._bar is not None:
+            self._bar.close()
+            self._bar = None
         self.shown = False
 
 

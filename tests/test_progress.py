@@ -1,5 +1,6 @@
-"""The package's one progress bar (fadi_mj/progress.py): redrawn on a terminal, plain lines
-without control characters elsewhere (Jupyter, logs), and the commands that use it."""
+"""The package's one progress bar (fadi_mj/progress.py): tqdm's on a terminal (a widget in
+Jupyter), plain lines without control characters elsewhere (logs, pipes), and the commands
+that use it."""
 
 from __future__ import annotations
 
@@ -25,10 +26,12 @@ def test_on_a_terminal_the_bar_is_redrawn_in_place_and_erased():
     bar = Progress(True, "run ", unit="steps", delay=0.0, stream=s)
     for k in range(0, 101, 25):
         bar(k, 100)
-    assert s.getvalue().count("\r") == 5 and "\n" not in s.getvalue()
-    assert "[###############               ] 50/100 steps" in s.getvalue()
+    drawn = s.getvalue()
+    assert "\n" not in drawn and drawn.count("\r") >= 5  # tqdm redraws with \r
+    assert "run:  50%|#####     | 50/100 [" in drawn
+    assert "0/100 [00:00<?" in drawn  # no rate yet: the time left is "?", not 0 s
     bar.close()
-    assert s.getvalue().endswith("\r" + " " * 90 + "\r")
+    assert s.getvalue()[len(drawn):].strip(" \r") == ""  # erased: blanks between \r
 
 
 def test_off_a_terminal_it_writes_a_line_per_tenth_and_no_control_characters():
@@ -54,8 +57,9 @@ def test_the_sweep_bar_counts_rows_not_ok_and_lost_tracking():
             {"status": "diverged", "tracking": "-"}]
     for i, r in enumerate(rows):
         bar(i + 1, 3, r)
-    assert s.getvalue().rsplit("\r", 1)[1].startswith(
-        "[##############################] 3/3 points, 1 not ok, 1 lost tracking")
+    last = s.getvalue().rsplit("\r", 1)[1]
+    assert last.startswith("100%|##########| 3/3 [")
+    assert last.endswith(", 1 not ok, 1 lost tracking]")
 
 
 def test_bench_shows_each_case_on_stderr_unless_told_not_to(monkeypatch, capsys):
@@ -73,7 +77,7 @@ def test_bench_shows_each_case_on_stderr_unless_told_not_to(monkeypatch, capsys)
     monkeypatch.setattr(sys, "stderr", Stream(tty=True))
     assert main(["bench", "--json", "--steps", "100", "--repeats", "1"]) == 0
     err = sys.stderr.getvalue()
-    assert "1/2 cases (repeat 1/1: bare mj_step)" in err and "2/2 cases (done)" in err
+    assert "| 1/2 [" in err and "repeat 1/1: bare mj_step]" in err and "done]" in err
     assert json.loads(capsys.readouterr().out) == {"steps": 100}
     monkeypatch.setattr(sys, "stderr", Stream(tty=True))
     assert main(["bench", "--json", "--steps", "100", "--repeats", "1", "--no-progress"]) == 0
