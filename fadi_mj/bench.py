@@ -140,30 +140,38 @@ def _rows(res: Any, a: int, b: int) -> Any:
 
 
 def _writing_times(res: Any, meta: dict[str, Any], folder: Path, chunk: int = 65_536
-                   ) -> tuple[float, float]:
+                   ) -> tuple[float, float, float, float]:
     """(the run's ``trajectory.npz`` written as a run writes it: :class:`fadi_mj.outputs.\
 NpzSink` fed ``chunk`` rows at a time, then closed; one ``numpy.savez`` of the same arrays
-    into the same folder) [s]."""
+    into the same folder; the same sink deflated, ``output.trajectory_compression =
+    "deflate"``) [s], and the deflated archive's size over the stored one's."""
     import numpy as np
 
     from .outputs import NpzSink
 
     n = res.t.shape[0]
     parts = [_rows(res, a, min(a + chunk, n)) for a in range(0, n, chunk)]
-    sink = NpzSink(folder / "trajectory.npz")
-    t0 = time.perf_counter()
-    sink.open(meta)
-    for i, part in enumerate(parts):
-        sink.write(part, i * chunk)
-    sink.close(meta)
-    mine = time.perf_counter() - t0
+
+    def sink_time(compress: bool) -> tuple[float, int]:
+        sink = NpzSink(folder / "trajectory.npz", compress=compress)
+        t0 = time.perf_counter()
+        sink.open(meta)
+        for i, part in enumerate(parts):
+            sink.write(part, i * chunk)
+        sink.close(meta)
+        wall = time.perf_counter() - t0
+        size = (folder / "trajectory.npz").stat().st_size
+        (folder / "trajectory.npz").unlink()
+        return wall, size
+
+    mine, stored = sink_time(False)
     arrays = res.arrays()
     t0 = time.perf_counter()
     np.savez(folder / "plain.npz", **arrays)
     plain = time.perf_counter() - t0
-    for f in ("trajectory.npz", "plain.npz"):
-        (folder / f).unlink()
-    return mine, plain
+    (folder / "plain.npz").unlink()
+    deflated, packed = sink_time(True)
+    return mine, plain, deflated, packed / stored
 
 
 #: A disturbance of a shape no loop has (its number of terms drawn per bench run): the
@@ -252,7 +260,7 @@ def run_bench(steps: int = 20_000, repeats: int = 3, python_steps: int = 2_000,
         _process_time(rec_dir / "warm", rec_dir)
         _floor_time(rec_dir / "f")
         whole_res, whole_meta = _whole_result(whole)
-        writes: list[tuple[float, float]] = []
+        writes: list[tuple[float, float, float, float]] = []
 
         def write_once() -> float:
             writes.append(_writing_times(whole_res, whole_meta, rec_dir))
@@ -274,8 +282,9 @@ def run_bench(steps: int = 20_000, repeats: int = 3, python_steps: int = 2_000,
     process = statistics.median(samples["process"])
     start = statistics.median(samples["start"])
     floor = statistics.median(samples["floor"])
-    writing = statistics.median(w for w, _ in writes)
-    npsave = statistics.median(p for _, p in writes)
+    writing = statistics.median(w[0] for w in writes)
+    npsave = statistics.median(w[1] for w in writes)
+    deflate = statistics.median(w[2] for w in writes)
     return {
         "bare_mj_step_us": med["bare"],
         "native_mj_step_us": med["native"],
@@ -302,6 +311,9 @@ def run_bench(steps: int = 20_000, repeats: int = 3, python_steps: int = 2_000,
         "writing_s": writing,
         "npsave_s": npsave,
         "writing_over_npsave": writing / npsave,
+        "deflate_writing_s": deflate,
+        "deflate_over_stored_time": deflate / writing,
+        "deflate_over_stored_size": writes[-1][3],
         "new_expression_start_s": new_start,
         "python_mujoco_closed_loop_step_us": med["mujoco_py"],
         "python_analytic_step_us": med["analytic_py"],
@@ -371,7 +383,9 @@ def format_table(r: dict[str, Any]) -> str:
                  f"these libraries can have)")
     lines.append(f"  trajectory.npz of the whole {r['record_horizon_s']:g} s run: "
                  f"{r['writing_s']:.3f} s, one numpy.savez of the same arrays "
-                 f"{r['npsave_s']:.3f} s")
+                 f"{r['npsave_s']:.3f} s; deflated (output.trajectory_compression) "
+                 f"{r['deflate_writing_s']:.3f} s ({r['deflate_over_stored_time']:.2f}x the "
+                 f"time) for {r['deflate_over_stored_size']:.2f}x the size")
     lines.append(f"  a disturbance of a new shape (its loop compiled): first step "
                  f"{r['new_expression_start_s']:.2f} s after process start")
     lines.append(f"  closed_loop_over_native_mj_step: "

@@ -100,6 +100,12 @@ def _npy_header(rows: int, cols: int, rows_max: int) -> bytes:
     return mine[:8] + struct.pack("<H", len(full) - 10) + mine[10:-1] + b" " * pad + b"\n"
 
 
+#: zlib level of a deflated ``trajectory.npz`` (``output.trajectory_compression``): 1, the
+#: fastest; higher levels cost far more time for a few per cent of size on these arrays
+#: (bench/README.md).
+DEFLATE_LEVEL = 1
+
+
 class NpzSink:
     """Streams every array of a run to ``path`` (a ``.npz``) with memory bounded by one chunk.
 
@@ -116,14 +122,18 @@ class NpzSink:
     ``path`` and renamed into place.
 
     With ``every`` = k > 1 it keeps the rows k j only (``output.trajectory_rate``; the
-    metadata says ``trajectory_every``).
+    metadata says ``trajectory_every``). With ``compress`` (``output.trajectory_compression
+    = "deflate"``) :meth:`close` copies the members into a deflated archive (zlib level
+    :data:`DEFLATE_LEVEL`, as ``numpy.savez_compressed`` writes; ``numpy.load`` reads
+    either), one pass over the rows written.
     """
 
-    def __init__(self, path: Path, every: int = 1) -> None:
+    def __init__(self, path: Path, every: int = 1, compress: bool = False) -> None:
         if every < 1:
             raise ValueError(f"every: must be >= 1 (keep every k-th row), got {every}")
         self.path = Path(path)
         self.every = int(every)
+        self.compress = bool(compress)
         self._fd = -1
         self._tmp = ""
         #: per array: [offset of its local header, columns, CRC-32 so far, offset of its
@@ -200,7 +210,7 @@ class NpzSink:
             ("labels", json.dumps(labels)), ("units", json.dumps(units)),
             ("meta", json.dumps(jsonable(kept), default=str)))]
         try:
-            if self.rows == self.rows_max:
+            if self.rows == self.rows_max and not self.compress:
                 self._finish(texts)
                 os.close(self._fd)
                 self._fd = -1
@@ -236,12 +246,14 @@ class NpzSink:
                             len(fname), 20) + fname + struct.pack("<HHQQ", 1, 16, size, size))
 
     def _compact(self, texts: list[tuple[str, bytes]]) -> None:
-        """A run shorter than laid out: the rows written, copied into an archive of their
-        own size (with zipfile), under the final name."""
+        """A run shorter than laid out, or a deflated archive: the rows written, copied into
+        an archive of their own size (with zipfile), under the final name."""
         src = self._fd
+        how = (dict(compression=zipfile.ZIP_DEFLATED, compresslevel=DEFLATE_LEVEL)
+               if self.compress else dict(compression=zipfile.ZIP_STORED))
 
         def write(zfh: Any) -> None:
-            with zipfile.ZipFile(zfh, "w", zipfile.ZIP_STORED, allowZip64=True) as zf:
+            with zipfile.ZipFile(zfh, "w", allowZip64=True, **how) as zf:
                 for name, (_, c, _, data, _) in self._members.items():
                     with zf.open(f"{name}.npy", "w", force_zip64=True) as out:
                         out.write(_npy_header(self.rows, c, self.rows))

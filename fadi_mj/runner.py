@@ -316,7 +316,8 @@ def run_to_files(sc: Scenario, out: Path, plant_kind: str | None = None, record:
     out = Path(out)
     # The trajectory closes before the summary, so the summary (then the recording, which
     # carries it) is written only once the arrays it describes are complete.
-    npz = NpzSink(out / "trajectory.npz", every=decimation(sc.dt, sc.output.trajectory_rate))
+    npz = NpzSink(out / "trajectory.npz", every=decimation(sc.dt, sc.output.trajectory_rate),
+                  compress=sc.output.trajectory_compression == "deflate")
     summary = SummarySink(out / "summary.json")
     sinks: list[Any] = [npz, summary]
     mem = MemorySink() if keep else None

@@ -24,6 +24,8 @@ def test_bench_prints_the_documented_json(cli):
     assert r["closed_loop_over_native_mj_step"] == pytest.approx(
         r["mujoco_closed_loop_step_us"] / r["native_mj_step_us"])
     assert r["writing_over_npsave"] == pytest.approx(r["writing_s"] / r["npsave_s"])
+    assert r["deflate_over_stored_time"] == pytest.approx(r["deflate_writing_s"] / r["writing_s"])
+    assert 0 < r["deflate_over_stored_size"] < 1  # deflate never grows these arrays
     assert r["run_overhead_over_floor"] == pytest.approx(
         r["run_overhead_ratio"] - r["run_floor_ratio"])
     assert r["closed_loop_over_mj_step"] == pytest.approx(

@@ -88,3 +88,28 @@ def test_trajectory_rate_keeps_every_kth_row_and_the_metrics_keep_every_step(tmp
         assert sa[key] == sb[key], key
     assert cli.main([*args, "--set", "output.trajectory_rate=-1", "--out",
                      str(tmp_path / "bad")]) == 2
+
+
+def test_a_deflated_trajectory_holds_the_same_rows_in_less_space(tmp_path):
+    # output.trajectory_compression = "deflate": every member deflated, the arrays equal to
+    # the stored archive's bit for bit, and the file smaller (measured on this 0.05 s run:
+    # 0.72 of the stored size: t, the reference, the constant columns deflate well, the
+    # states and estimates little; deterministic for a given zlib).
+    import zipfile
+
+    from fadi_mj import cli, load_result
+
+    stored, packed = tmp_path / "stored", tmp_path / "packed"
+    args = ["run", "numerical", "--set", "horizon=0.05", "--no-progress", "--no-record"]
+    assert cli.main([*args, "--out", str(stored)]) == 0
+    assert cli.main([*args, "--set", "output.trajectory_compression=deflate", "--out",
+                     str(packed)]) == 0
+    a, b = load_result(stored), load_result(packed)
+    for k, v in a.arrays().items():
+        assert np.array_equal(b.arrays()[k], v, equal_nan=True), k
+    with zipfile.ZipFile(packed / "trajectory.npz") as zf:
+        assert {i.compress_type for i in zf.infolist()} == {zipfile.ZIP_DEFLATED}
+    ratio = (packed / "trajectory.npz").stat().st_size / (stored / "trajectory.npz").stat().st_size
+    assert ratio < 0.8
+    assert cli.main([*args, "--set", "output.trajectory_compression=zstd", "--out",
+                     str(tmp_path / "bad")]) == 2

@@ -182,6 +182,12 @@ class OutputSection:
                                  "Sample rate of trajectory.npz: every k-th step from t = 0, "
                                  "k = round(1/(rate dt)) (0: every step). The summary's "
                                  "metrics and the API's in-memory result use every step.")
+    trajectory_compression: str = key(
+        "str", "none", "-",
+        "`none`: trajectory.npz stored, written once as the run goes; `deflate`: copied "
+        "into a deflated archive (zlib level 1) when the run ends, about half the size for "
+        "several times the writing time (bench/README.md). numpy.load reads either.",
+        choices=("none", "deflate"))
     kernel: str = key("str", "auto", "-",
                       "`auto`: the compiled loop (numba) where it can run, else the same "
                       "functions uncompiled; `python`: always uncompiled; `compiled`: "
