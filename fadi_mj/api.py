@@ -24,6 +24,7 @@ from typing import Any
 
 import numpy as np
 
+from .keys import CONTROLLERS
 from .results import ARRAY_FIELDS, SimulationResult
 from .scenario import Scenario, ScenarioError
 from .scenario import load as _load_scenario
@@ -211,7 +212,7 @@ def run(scenario: Scenario | str | os.PathLike[str], overrides: Overrides = None
 
 
 def compare(scenario: Scenario | str | os.PathLike[str], overrides: Overrides = None, *,
-            plants: Sequence[str] | None = None, controllers: Sequence[str] = ("fadi", "abb"),
+            plants: Sequence[str] | None = None, controllers: Sequence[str] = CONTROLLERS,
             trust_code: bool = False) -> Any:
     """Run a scenario on several plants under several controllers (``fadi-mj compare``).
 

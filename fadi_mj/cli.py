@@ -18,6 +18,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from .keys import CONTROLLERS
 from .progress import Progress, SweepProgress
 
 EXIT_OK, EXIT_INTERNAL, EXIT_INPUT, EXIT_DIVERGED, EXIT_FAILED = 0, 1, 2, 3, 4
@@ -86,7 +87,7 @@ def _parser() -> argparse.ArgumentParser:
                                    "DIR/summary.json and prints a summary table.")
     r.add_argument("scenario", nargs="?", default=DEFAULT_SCENARIO,
                    help=f"built-in name or TOML file (default: {DEFAULT_SCENARIO})")
-    r.add_argument("--controller", choices=("fadi", "abb"), help="override controller.kind")
+    r.add_argument("--controller", choices=CONTROLLERS, help="override controller.kind")
     r.add_argument("--plant", choices=("analytic", "mujoco"), help="override plant.kind")
     r.add_argument("--inversion", choices=("measured", "virtual"),
                    help="override controller.reading (what fills fh_i's last slot in Q_i)")

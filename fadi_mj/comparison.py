@@ -101,7 +101,7 @@ def pair_difference(a: SimulationResult, b: SimulationResult) -> dict[str, dict[
 
 
 def compare(scenario: Scenario, plants: Sequence[str] | None = None,
-            controllers: Sequence[str] = ("fadi", "abb"),
+            controllers: Sequence[str] = CONTROLLERS,
             run: Callable[[Scenario, str], SimulationResult] | None = None,
             said: Callable[[str], None] | None = None) -> Comparison:
     """Run ``scenario`` under every controller on every plant.

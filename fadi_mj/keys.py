@@ -14,6 +14,12 @@ from typing import Any
 #: Marks a key without a default.
 REQUIRED: Any = dataclasses.MISSING
 
+#: Defaults more than one layer reads, written here once: the controller kinds
+#: (``controller.kind``, ``--controller``, ``compare``) and the magnitude beyond which a
+#: state, u or an observer state counts as diverged (``output.divergence_bound``).
+CONTROLLERS = ("fadi", "abb")
+DEFAULT_DIVERGENCE_BOUND = 1e6
+
 #: The value types a key may have, as the checker knows them: ``float``, ``int``, ``bool``,
 #: ``str``, ``expr`` (an expression of t and the states), ``expr_t`` (of t only), ``table``
 #: (a free table of numbers and strings), ``list[float]``, ``list[str]``, ``list[expr]``,

@@ -19,6 +19,7 @@ from typing import Any
 
 import numpy as np
 
+from .keys import DEFAULT_DIVERGENCE_BOUND
 from .results import (
     ARRAY_FIELDS,
     MetricsAccumulator,
@@ -313,8 +314,8 @@ class SummarySink:
     def open(self, meta: dict[str, Any]) -> None:
         if self.path is not None:
             self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._acc = MetricsAccumulator(meta["n"], meta["M"],
-                                       bound=float(meta.get("divergence_bound", 1e6)),
+        bound = float(meta.get("divergence_bound", DEFAULT_DIVERGENCE_BOUND))
+        self._acc = MetricsAccumulator(meta["n"], meta["M"], bound=bound,
                                        outputs=meta.get("chain_starts", [0]))
 
     def write(self, chunk: SimulationResult, start: int) -> None:

@@ -9,6 +9,8 @@ from typing import Any
 
 import numpy as np
 
+from .keys import DEFAULT_DIVERGENCE_BOUND
+
 #: Arrays saved to ``trajectory.npz``; each is (n_steps, k).
 ARRAY_FIELDS = ("t", "x", "x_meas", "y_ref", "dy_ref", "u", "u_applied", "d", "z", "d_hat",
                 "alpha", "omega", "e")
@@ -421,7 +423,7 @@ class MetricsAccumulator:
     """
 
     def __init__(self, n: int, M: float | Sequence[float], rms_from: float = 2.0,
-                 observer_from: float = 1.0, bound: float = 1e6,
+                 observer_from: float = 1.0, bound: float = DEFAULT_DIVERGENCE_BOUND,
                  outputs: Sequence[int] = (0,)) -> None:
         self.n, self.rms_from, self.observer_from, self.bound = (
             n, rms_from, observer_from, bound)
@@ -532,7 +534,8 @@ class MetricsAccumulator:
 
 
 def summary_metrics(res: SimulationResult, rms_from: float = 2.0,
-                    observer_from: float = 1.0, bound: float = 1e6) -> dict[str, Any]:
+                    observer_from: float = 1.0, bound: float = DEFAULT_DIVERGENCE_BOUND
+                    ) -> dict[str, Any]:
     """Summary metrics of a whole run, the fields of ``summary.json``.
 
     See :class:`MetricsAccumulator` for the parameters; this is the same computation on one

@@ -16,6 +16,7 @@ import numpy as np
 from .core.adi import ADIController
 from .core.ftdo import FTDOBank
 from .core.reference import Reference
+from .keys import DEFAULT_DIVERGENCE_BOUND
 from .loops import (
     BLOCKS,
     DV_ALPHA,
@@ -34,8 +35,6 @@ from .loops import (
 from .plants.base import Plant
 from .results import ARRAY_FIELDS, SimulationResult
 
-#: Default magnitude beyond which a state, the input or an observer state counts as diverged.
-DEFAULT_DIVERGENCE_BOUND = 1e6
 #: Rows of the buffer the loop fills before handing them to its sinks.
 CHUNK_ROWS = 65_536
 

@@ -24,14 +24,13 @@ from typing import Any
 
 from ..core.adi import ANTIWINDUPS, APPLIED, CONTROLLER_DISCRETIZATIONS, COUPLINGS, READINGS
 from ..core.ftdo import DISCRETIZATIONS
-from ..keys import REQUIRED, declared, default_of, key
+from ..keys import CONTROLLERS, DEFAULT_DIVERGENCE_BOUND, REQUIRED, declared, default_of, key
 
 
 class ScenarioError(ValueError):
     """A scenario that cannot be run; the message names the key and what is wrong."""
 
 
-CONTROLLERS = ("fadi", "abb")
 KERNELS = ("auto", "python", "compiled")
 
 
@@ -192,7 +191,7 @@ class OutputSection:
                       "`auto`: the compiled loop (numba) where it can run, else the same "
                       "functions uncompiled; `python`: always uncompiled; `compiled`: "
                       "compiled or an error.", choices=KERNELS)
-    divergence_bound: float = key("float", 1e6, "SI",
+    divergence_bound: float = key("float", DEFAULT_DIVERGENCE_BOUND, "SI",
                                   "A state, u or observer state beyond this magnitude stops "
                                   "the run as diverged.")
     tracking_tolerance: float = key(
