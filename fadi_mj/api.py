@@ -18,6 +18,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import warnings
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -137,7 +138,7 @@ def run(scenario: Scenario | str | os.PathLike[str], overrides: Overrides = None
     out : path, optional
         Also write ``trajectory.npz``, ``summary.json`` (and ``recording.rrd``) there, as
         ``fadi-mj run --out`` does; an existing non-empty folder is refused unless
-        ``overwrite``.
+        ``overwrite``, and the folder is locked while the run writes it, as ``--out`` is.
     record : bool, optional
         Write ``recording.rrd`` (default: when ``out`` is given).
     progress : bool or callable, optional
@@ -166,6 +167,8 @@ def run(scenario: Scenario | str | os.PathLike[str], overrides: Overrides = None
         Ctrl-C; ``result`` holds every sample computed.
     FileExistsError
         ``out`` exists, is not empty, and ``overwrite`` is False.
+    BlockingIOError
+        Another fadi-mj run holds ``out`` (its lock, as ``--out``'s).
     """
     extra: dict[str, Any] = {}
     for key, value in (("plant.kind", plant), ("controller.kind", controller),
@@ -189,14 +192,14 @@ def run(scenario: Scenario | str | os.PathLike[str], overrides: Overrides = None
             except ValueError as exc:  # the plant could not be built
                 raise ScenarioError(str(exc)) from None
         else:
-            from .runner import output_folder, run_to_files
+            from .runner import locked_folder, run_to_files
 
-            folder = output_folder(Path(out), overwrite)
-            try:
-                info = run_to_files(sc, folder, record=True if record is None else record,
-                                    progress=cb, keep=True, kernel=kernel)
-            except ValueError as exc:
-                raise ScenarioError(str(exc)) from None
+            with locked_folder(Path(out), overwrite) as folder:
+                try:
+                    info = run_to_files(sc, folder, record=True if record is None else record,
+                                        progress=cb, keep=True, kernel=kernel)
+                except ValueError as exc:
+                    raise ScenarioError(str(exc)) from None
             res = info["result"]
     finally:
         close()
@@ -239,7 +242,7 @@ def sweep(target: Any, *, grid: Mapping[str, Any] | None = None,
           seed: int | None = None, sets: Overrides = None, metrics: Sequence[str] | None = None,
           jobs: int | None = None, out: str | os.PathLike[str] | None = None,
           overwrite: bool = False, progress: bool | Callable[..., None] | None = None,
-          **engine: Any) -> Any:
+          record: bool = True, **engine: Any) -> Any:
     """Run one scenario at many points in parallel processes (``fadi-mj sweep``).
 
     Parameters
@@ -260,8 +263,14 @@ def sweep(target: Any, *, grid: Mapping[str, Any] | None = None,
     jobs : int, optional
         Worker processes (default: every core).
     out : path, optional
-        Also write ``sweep.csv``, ``sweep.json`` (and ``sweep.parquet``, ``sweep.png``,
-        ``sweep.rrd`` where their packages are installed) there.
+        Also write there what ``fadi-mj sweep --out`` writes: ``sweep.csv``, ``sweep.json``,
+        ``sweep.rrd`` (with ``record``), and ``sweep.parquet`` and ``sweep.png`` where
+        pandas and matplotlib are installed (a warning says which is missing). The folder is
+        locked while the sweep runs, as ``--out`` is.
+    overwrite : bool
+        Write into a non-empty ``out``.
+    record : bool
+        With ``out``: also ``sweep.rrd``.
     progress : bool or callable, optional
         True: a progress bar; a callable gets (done, total, row).
     **engine
@@ -277,6 +286,8 @@ def sweep(target: Any, *, grid: Mapping[str, Any] | None = None,
     ------
     ScenarioError
         A bad target, key or value (the sweep's own checks: ``SweepError``, a ScenarioError).
+    FileExistsError, BlockingIOError
+        As :func:`run` for ``out``.
     """
     from . import sweeps as S
 
@@ -303,11 +314,6 @@ def sweep(target: Any, *, grid: Mapping[str, Any] | None = None,
     if metrics:
         sw.metrics = list(metrics)
     sw.check()
-    folder = None
-    if out is not None:
-        from .runner import output_folder
-
-        folder = output_folder(Path(out), overwrite)
     cb, close = None, (lambda: None)
     if progress is True:
         from .progress import SweepProgress
@@ -316,13 +322,22 @@ def sweep(target: Any, *, grid: Mapping[str, Any] | None = None,
         cb, close = bar, bar.close
     elif callable(progress):
         cb = progress
-    try:
-        res = S.run_sweep(sw, jobs, cb, **engine)
-    finally:
-        close()
-    if folder is not None:
-        folder.mkdir(parents=True, exist_ok=True)
-        S.write_table(res, folder)
+    if out is None:
+        try:
+            return S.run_sweep(sw, jobs, cb, **engine)
+        finally:
+            close()
+    from .runner import locked_folder
+
+    with locked_folder(Path(out), overwrite) as folder:
+        try:
+            res = S.run_sweep(sw, jobs, cb, **engine)
+        finally:
+            close()
+        S.write_sweep_files(res, sw, folder, sw.name or Path(sw.scenario).stem,
+                            engine.get("scheduler"), engine.get("keep_trajectories"),
+                            record=record, warn=lambda line: warnings.warn(line,
+                                                                           stacklevel=3))
     return res
 
 

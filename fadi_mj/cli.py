@@ -811,6 +811,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         default_jobs,
         run_sweep,
         summary_lines,
+        write_sweep_files,
     )
 
     sweep = _sweep_from_args(args)
@@ -895,8 +896,8 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         })
     held = _held_until_written()
     with held:
-        files = _write_sweep(res, sweep, out, name, address, keep, timing, n_pts,
-                             record=not args.no_record)
+        files = write_sweep_files(res, sweep, out, name, address, keep, timing, n_pts,
+                                  record=not args.no_record, warn=_warn)
     for line in summary_lines(res, sweep):
         print(f"  {line}")
     counts = res.counts_text() or "none finished"
@@ -931,52 +932,6 @@ def cmd_sweep(args: argparse.Namespace) -> int:
               file=sys.stderr)
         return EXIT_FAILED
     return EXIT_OK
-
-
-def _write_sweep(res: Any, sweep: Any, out: Path, name: str, address: Any, keep: Any,
-                 timing: dict[str, Any], n_pts: int, record: bool) -> list[Path]:
-    """The sweep's files: the table, sweep.json, the plot and the recording (each written or,
-    an older sweep's, removed); the paths written."""
-    from .sweeps import PLOTTABLE, plot, write_table
-
-    out.mkdir(parents=True, exist_ok=True)
-    files = write_table(res, out)
-    spec = {"name": name, "description": sweep.description, "scenario": sweep.scenario,
-            "grid": {a.key: list(a.values) for a in sweep.grid},
-            "range": {a.key: [a.low, a.high, "log" if a.log else "uniform"]
-                      for a in sweep.ranges},
-            "samples": sweep.samples, "seed": sweep.seed, "set": sweep.sets,
-            "metrics": sweep.metrics}
-    info = {"sweep": spec, "points": n_pts, "done": len(res.rows), "status": res.counts(),
-            "engine": res.engine, "scheduler": address, "jobs": res.jobs,
-            "tracking": res.tracking_counts(), "wall_time_s": res.wall_time_s,
-            "cpu_time_s": sum(r.get("wall_time_s") or 0.0 for r in res.rows),
-            "interrupted": res.interrupted, "stopped": res.stopped, "lost_workers": res.lost,
-            "keep_trajectories": bool(keep), "timing": timing}
-    from .outputs import atomic_write
-
-    text = json.dumps(info, indent=2) + "\n"
-    atomic_write(out / "sweep.json", lambda fh: fh.write(text), mode="w")
-    files.append(out / "sweep.json")
-    try:
-        png = plot(res, sweep, out / "sweep.png")
-    except ImportError as exc:  # matplotlib is optional: say so, the rest is written
-        _warn(f"{exc}; no sweep.png")
-        png = None
-    if png:
-        files.append(png)
-    else:
-        (out / "sweep.png").unlink(missing_ok=True)  # an older sweep's
-    if record and res.rows:
-        from .recording import write_sweep_recording
-
-        write_sweep_recording(out / "sweep.rrd", res.rows, sweep.keys(), PLOTTABLE, spec)
-        files.append(out / "sweep.rrd")
-    else:
-        (out / "sweep.rrd").unlink(missing_ok=True)  # an older sweep's, not this one's
-    if keep and (out / "points").is_dir():
-        files.append(out / "points")
-    return files
 
 
 def _same_rows(a: list[dict[str, Any]], b: list[dict[str, Any]]) -> bool:

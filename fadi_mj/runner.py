@@ -2,13 +2,14 @@
 
 from __future__ import annotations
 
+import contextlib
 import errno
 import itertools
 import os
 import re
 import shutil
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -228,6 +229,32 @@ def output_folder(out: Path, overwrite: bool = False, flag: str = "") -> Path:
                                   f"{'--overwrite' if flag else 'overwrite=True'} does not "
                                   f"replace: remove it or choose another folder")
     return out
+
+
+@contextlib.contextmanager
+def locked_folder(out: Path, overwrite: bool = False) -> Iterator[Path]:
+    """``out`` taken for one run of the Python API (``fadi_mj.run(out=)``,
+    ``fadi_mj.sweep(out=)``), as ``--out`` is for the CLI: locked (:class:`FolderLock`),
+    checked (:func:`output_folder`), a killed run's temporaries removed; released when the
+    ``with`` block ends.
+
+    Raises
+    ------
+    BlockingIOError
+        Another fadi-mj run (a process or this one) holds the folder.
+    FileExistsError, NotADirectoryError
+        As :func:`output_folder`.
+    """
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise NotADirectoryError(f"{out}: exists and is not a folder")
+    lock = FolderLock(out).acquire()
+    try:
+        output_folder(out, overwrite)
+        lock.clean()
+        yield out
+    finally:
+        lock.release()
 
 
 def _prepare(sc: Scenario, plant_kind: str | None) -> tuple[Plant, Any, dict[str, Any]]:

@@ -21,6 +21,7 @@ from __future__ import annotations
 import csv
 import io
 import itertools
+import json
 import math
 import multiprocessing
 import os
@@ -1122,3 +1123,78 @@ def plot(res: SweepResult, sweep: Sweep, path: Path) -> Path | None:
 def _log_spaced(values: Sequence[Any]) -> bool:
     v = [float(x) for x in values]
     return min(v) > 0 and max(v) / min(v) > 50
+
+
+def write_sweep_files(res: SweepResult, sweep: Sweep, out: Path, name: str,
+                      address: str | None = None, keep: Any = None,
+                      timing: dict[str, Any] | None = None, n_pts: int | None = None,
+                      record: bool = True, warn: Callable[[str], None] | None = None
+                      ) -> list[Path]:
+    """The sweep's files in ``out`` (``fadi-mj sweep`` and ``fadi_mj.sweep(out=)``): the
+    table (:func:`write_table`), ``sweep.json``, ``sweep.png`` and, with ``record``,
+    ``sweep.rrd``; each written or, an older sweep's, removed.
+
+    Parameters
+    ----------
+    res, sweep
+        The rows and what was swept.
+    name
+        The sweep's name in ``sweep.json``.
+    address
+        The Dask scheduler's address (None: none).
+    keep
+        The folder of the points' trajectories (``--keep-trajectories``), or None.
+    timing
+        ``--timing``'s figures (empty: none).
+    n_pts
+        Points of the sweep (default ``len(sweep.points())``).
+    warn
+        Called with one line where matplotlib is missing (no ``sweep.png``).
+
+    Returns
+    -------
+    list of Path
+        The files written.
+    """
+    n_pts = len(sweep.points()) if n_pts is None else n_pts
+    timing = timing or {}
+
+    out.mkdir(parents=True, exist_ok=True)
+    files = write_table(res, out)
+    spec = {"name": name, "description": sweep.description, "scenario": sweep.scenario,
+            "grid": {a.key: list(a.values) for a in sweep.grid},
+            "range": {a.key: [a.low, a.high, "log" if a.log else "uniform"]
+                      for a in sweep.ranges},
+            "samples": sweep.samples, "seed": sweep.seed, "set": sweep.sets,
+            "metrics": sweep.metrics}
+    info = {"sweep": spec, "points": n_pts, "done": len(res.rows), "status": res.counts(),
+            "engine": res.engine, "scheduler": address, "jobs": res.jobs,
+            "tracking": res.tracking_counts(), "wall_time_s": res.wall_time_s,
+            "cpu_time_s": sum(r.get("wall_time_s") or 0.0 for r in res.rows),
+            "interrupted": res.interrupted, "stopped": res.stopped, "lost_workers": res.lost,
+            "keep_trajectories": bool(keep), "timing": timing}
+    from .outputs import atomic_write
+
+    text = json.dumps(info, indent=2) + "\n"
+    atomic_write(out / "sweep.json", lambda fh: fh.write(text), mode="w")
+    files.append(out / "sweep.json")
+    try:
+        png = plot(res, sweep, out / "sweep.png")
+    except ImportError as exc:  # matplotlib is optional: say so, the rest is written
+        if warn is not None:
+            warn(f"{exc}; no sweep.png")
+        png = None
+    if png:
+        files.append(png)
+    else:
+        (out / "sweep.png").unlink(missing_ok=True)  # an older sweep's
+    if record and res.rows:
+        from .recording import write_sweep_recording
+
+        write_sweep_recording(out / "sweep.rrd", res.rows, sweep.keys(), PLOTTABLE, spec)
+        files.append(out / "sweep.rrd")
+    else:
+        (out / "sweep.rrd").unlink(missing_ok=True)  # an older sweep's, not this one's
+    if keep and (out / "points").is_dir():
+        files.append(out / "points")
+    return files

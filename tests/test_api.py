@@ -267,3 +267,32 @@ def test_api_input_errors_are_scenario_errors_and_damaged_results_say_so(tmp_pat
     (out / "trajectory.npz").write_bytes(data[: len(data) // 2])
     with pytest.raises(ValueError, match=r"trajectory.npz: damaged or truncated \("):
         fadi_mj.load_result(out)
+
+
+def test_the_api_writes_what_the_cli_writes_and_locks_its_folders(tmp_path):
+    # N16: sweep(out=) wrote 2 of the CLI's 5 files, and neither run(out=) nor sweep(out=)
+    # took the folder's lock, so two of them (or one and a CLI run) could write one folder.
+    import warnings
+
+    from fadi_mj.runner import FolderLock
+
+    out = tmp_path / "s"
+    with warnings.catch_warnings(record=True):  # without matplotlib: "no sweep.png"
+        warnings.simplefilter("always")
+        fadi_mj.sweep("numerical", grid={"initial.u": [0.0, 1.0]}, sets={"horizon": 0.05},
+                      jobs=1, out=out)
+    names = {p.name for p in out.iterdir()}
+    assert {"sweep.csv", "sweep.json", "sweep.rrd"} <= names and ".fadi-mj.lock" not in names
+    info = json.loads((out / "sweep.json").read_text())
+    assert (info["points"], info["done"], info["status"]) == (2, 2, {"ok": 2})
+    held = FolderLock(tmp_path / "r").acquire()
+    try:
+        with pytest.raises(BlockingIOError, match="in use by another fadi-mj run"):
+            fadi_mj.run("numerical", {"horizon": 0.01}, out=tmp_path / "r")
+        with pytest.raises(BlockingIOError, match="in use by another fadi-mj run"):
+            fadi_mj.sweep("numerical", grid={"initial.u": [0.0]}, jobs=1, out=tmp_path / "r")
+    finally:
+        held.release()
+    fadi_mj.run("numerical", {"horizon": 0.01}, out=tmp_path / "r", record=False)
+    assert sorted(p.name for p in (tmp_path / "r").iterdir()) == ["summary.json",
+                                                                  "trajectory.npz"]
