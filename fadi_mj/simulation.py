@@ -638,9 +638,10 @@ def simulate(
     Notes
     -----
     Discretization (docs/ALGORITHM.md): at t_k the controller reads x_meas(t_k), its observers
-    and fast states are advanced by one Euler step, and the plant is advanced from t_k to
-    t_k + dt with the input held. Ctrl-C (KeyboardInterrupt) ends the run with status
-    "interrupted" and the samples so far.
+    and fast states are advanced by one step of their discretizations
+    (``observer.discretization``, default implicit; ``controller.discretization``, default
+    Euler), and the plant is advanced from t_k to t_k + dt with the input held. Ctrl-C
+    (KeyboardInterrupt) ends the run with status "interrupted" and the samples so far.
     """
     mem = MemorySink()
     run_loop(plant, controller, reference, horizon, dt, [mem, *sinks], meta, progress,

@@ -48,9 +48,10 @@ class _Section:
 @dataclass(frozen=True, kw_only=True)
 class SystemSection(_Section):
     kind: str = key("str", REQUIRED, "-",
-                    "The system: `numerical` (eq. 46), `arm` (eq. 51), `expressions` (its f_i "
-                    "given in this table) or `module:function` (a Python function returning a "
-                    "PureFeedbackSystem; runs only with --trust-code).")
+                    "The system: `numerical` (eq. 46), `arm` (eq. 51), `two_link` (the two-link "
+                    "arm of docs/MIMO.md), `expressions` (its f_i given in this table) or "
+                    "`module:function` (a Python function returning a PureFeedbackSystem; "
+                    "runs only with --trust-code).")
     constants: Mapping[str, Any] = key(
         "table", {}, "SI", "Overrides of the system's constants, by name (`fadi-mj show "
         "SCENARIO` lists those it uses, each with its unit; expressions: the names its f_i "
@@ -61,7 +62,8 @@ class SystemSection(_Section):
 @dataclass(frozen=True, kw_only=True)
 class PlantSection(_Section):
     kind: str = key("str", "analytic", "-",
-                    "`analytic` (RK4 on the f_i) or `mujoco` (the arm on MuJoCo).")
+                    "`analytic` (RK4 on the f_i) or `mujoco` (the arm or the two-link arm on "
+                    "MuJoCo).")
     dt: float = key("float", REQUIRED, "s", "Step of the plant, observers and controller.")
     constants: Mapping[str, Any] = key(
         "table", {}, "SI", "Overrides of the plant's true constants only (model mismatch); "
