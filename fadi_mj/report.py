@@ -83,6 +83,14 @@ def _metrics(res: SimulationResult) -> dict[str, Any]:
     s["max_abs_x"] = [float(v) for v in np.max(np.abs(res.x), axis=0)]
     s["x1_range_after_2s"] = ([float(np.min(res.x[w, 0])), float(np.max(res.x[w, 0]))]
                               if np.any(w) else None)
+    s["x1_min_after_2s_t"] = float(t[w][np.argmin(res.x[w, 0])]) if np.any(w) else None
+    late = t >= 5.0  # past the climb of ABB's virtual reading
+    s["x1_range_after_5s"] = ([float(np.min(res.x[late, 0])), float(np.max(res.x[late, 0]))]
+                              if np.any(late) else None)
+    s["dt"] = float(res.meta["dt"])
+    after = t > 0.1
+    s["max_abs_u_after_0p1s"] = (float(np.max(np.abs(res.u[after, 0]))) if np.any(after)
+                                 else None)
     s["disturbance_rms"] = [float(v) for v in np.sqrt(np.mean(res.d[w] ** 2, axis=0))]
     d_hat = res.d_hat
     conv = []
@@ -99,12 +107,13 @@ def _metrics(res: SimulationResult) -> dict[str, Any]:
 
 
 def _transient(res: SimulationResult) -> dict[str, Any]:
-    """Peak raw |u|, the time of its last sample at or beyond M, its peak after 0.1 s."""
+    """Peak raw |u|, the time of its last sample at or beyond M, its peak over (0.1 s, the
+    end of this short run] (``horizon``)."""
     t, u = res.t[:, 0], np.abs(res.u[:, 0])
     M = float(res.meta["M"])
     sat = np.nonzero(u >= M)[0]
     late = t > 0.1
-    return {"dt": float(res.meta["dt"]), "max_abs_u": float(u.max()),
+    return {"dt": float(res.meta["dt"]), "horizon": float(t[-1]), "max_abs_u": float(u.max()),
             "t_at_max": float(t[int(np.argmax(u))]),
             "last_saturated_t": float(t[sat[-1]]) if sat.size else None,
             "max_abs_u_after_0p1s": float(u[late].max()) if np.any(late) else None}
@@ -211,15 +220,17 @@ def claims(n: dict[str, Any]) -> list[tuple[str, str, str]]:
         f"does not hold: abs(e) is still {_f(e1['1'], 2)} at 1 s; it converges, below 0.05 from "
         f"{_f(f1['settle_time_0p05'], 3)} s" if (e1["1"] or 0) > 0.05 else
         f"holds: abs(e) = {_f(e1['1'])} at 1 s"))
-    lo, hi = av1["x1_range_after_2s"]
+    lo, hi = av1["x1_range_after_5s"]
     out.append((
         "Ex. 1 (Fig. 1): ABB causes a large tracking error and the output vibrates permanently",
         f"measured reading: error over [2, 10] s {_f(a1['error_mean_after_2s'])} on average, "
-        f"std {_f(a1['error_std_after_2s'])}; virtual reading: x1 swings between {_f(lo)} and "
-        f"{_f(hi)}, RMS {_f(av1['rms_error'])}",
+        f"std {_f(a1['error_std_after_2s'])}; virtual reading: after 5 s x1 swings between "
+        f"{_f(lo)} and {_f(hi)} (it is still climbing before: x1 = "
+        f"{_f(av1['x1_range_after_2s'][0])} at t = {_f(av1['x1_min_after_2s_t'])} s), RMS "
+        f"{_f(av1['rms_error'])}",
         f"holds with either reading (RMS {_f(a1['rms_error'], 3)} and {_f(av1['rms_error'], 3)}); "
         f"the paper's visibly vibrating output fits the virtual reading (x1 between "
-        f"{_f(lo, 2)} and {_f(hi, 2)}) better than the measured one (std "
+        f"{_f(lo, 2)} and {_f(hi, 2)} after 5 s) better than the measured one (std "
         f"{_f(a1['error_std_after_2s'], 2)})"))
     st = f1["observer_settle_time"]
     out.append((
@@ -244,8 +255,11 @@ def claims(n: dict[str, Any]) -> list[tuple[str, str, str]]:
         f"applied: max abs(sat u) = {_f(f1['max_abs_u_applied'])}; the raw u (the controller's "
         f"state) is a start-up transient: at dt = {_f(tf['dt'])} s it peaks at "
         f"{_f(tf['max_abs_u'])} at t = {_f(tf['t_at_max'])} s, is beyond M last at t = "
-        f"{_f(tf['last_saturated_t'])} s and within {_f(tf['max_abs_u_after_0p1s'])} after "
-        f"0.1 s; saturated {100 * f1['saturated_fraction']:.2f} % of the run",
+        f"{_f(tf['last_saturated_t'])} s and within {_f(tf['max_abs_u_after_0p1s'])} over "
+        f"(0.1, {_f(tf['horizon'])}] s of that run; over the shipped {_f(f1['t_end'])} s run "
+        f"(dt = {_f(f1['dt'])} s) abs(u) after 0.1 s peaks at "
+        f"{_f(f1['max_abs_u_after_0p1s'])}; "
+        f"saturated {100 * f1['saturated_fraction']:.2f} % of the run",
         f"holds for the applied input (within {_f(f1['max_abs_u_applied'])}); the raw u leaves "
         f"the region only in the first {1e3 * (tf['last_saturated_t'] or 0):.3g} ms, not the "
         f"wind-up of arm_dawson"))

@@ -80,14 +80,21 @@ def test_the_updated_input_leaves_no_limit_cycle():
     # At 2e-4 s with the sampled input u swings through the saturation (M = 10; |u| up to
     # ~17) around its converged -0.27 at 5 s; with the updated one it moves by less than 1e-2
     # a step.
-    swings = {}
+    # Early in the run, where x_2 is still far from -3 (b c larger than the linearization's),
+    # the updated input cycles too at this step (measured: |du| up to 43 over [0.2, 1] s, the
+    # last swing beyond 1 at t = 1.05 s; docs/ALGORITHM.md): its 2.5e-4 s limit holds late
+    # in the run only.
+    swings, early = {}, {}
     for applied in ("sampled", "updated"):
         r = run_scenario(load("numerical", {"plant.dt": 2e-4, "horizon": 5.05, **IMPLICIT,
                                             "controller.applied": applied}))
-        u = r.u[r.t[:, 0] >= 4.95, 0]
-        swings[applied] = float(np.max(np.abs(np.diff(u))))
+        t = r.t[1:, 0]
+        du = np.abs(np.diff(r.u[:, 0]))
+        swings[applied] = float(np.max(du[t >= 4.95]))
+        early[applied] = float(np.max(du[(t >= 0.2) & (t < 1.0)]))
     assert swings["sampled"] > 10.0
     assert swings["updated"] < 1e-2
+    assert early["updated"] > 10.0
 
 
 @pytest.mark.parametrize("name", ["numerical", "arm_as_printed"])
