@@ -102,7 +102,7 @@ def _npy_header(rows: int, cols: int, rows_max: int) -> bytes:
 
 
 #: zlib level of a deflated ``trajectory.npz`` (``output.trajectory_compression``): 1, the
-#: fastest; higher levels cost far more time for a few per cent of size on these arrays
+#: fastest; level 6 takes 1.4x its time for the same size on these arrays
 #: (bench/README.md).
 DEFLATE_LEVEL = 1
 

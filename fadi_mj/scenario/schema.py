@@ -186,8 +186,10 @@ class OutputSection:
     trajectory_compression: str = key(
         "str", "none", "-",
         "`none`: trajectory.npz stored, written once as the run goes; `deflate`: copied "
-        "into a deflated archive (zlib level 1) when the run ends, about half the size for "
-        "several times the writing time (bench/README.md). numpy.load reads either.",
+        "into a deflated archive (zlib level 1) when the run ends: measured on the default "
+        "20 s run, 0.76x the size for 37x the writing time (1.9 s), so not the default; "
+        "output.trajectory_rate shrinks a file far more (bench/README.md). numpy.load reads "
+        "either.",
         choices=("none", "deflate"))
     kernel: str = key("str", "auto", "-",
                       "`auto`: the compiled loop (numba) where it can run, else the same "
