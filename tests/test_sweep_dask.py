@@ -231,8 +231,8 @@ def test_an_interrupt_while_the_cluster_closes_keeps_the_finished_rows(monkeypat
 
     real_connect = sweep_dask._connect
 
-    def connect(address, jobs):
-        client, cluster, n = real_connect(address, jobs)
+    def connect(address, jobs, *rest):
+        client, cluster, n = real_connect(address, jobs, *rest)
         real_close = cluster.close
 
         def close():
