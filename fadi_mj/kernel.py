@@ -95,7 +95,7 @@ class PlantCode:
 
     templates: tuple[Callable[..., Any], ...]
     system: PureFeedbackSystem | None = None
-    #: A ``plant_step`` that takes f at the step's start from the loop's observers (``W.fo``),
+    #: A ``plant_step`` that takes f at the step's start from the loop's observers (``W.f_obs``),
     #: bound instead of the templates' own where that is the plant's f (:func:`build`).
     observed_step: Callable[..., Any] | None = None
     #: True where the plant's data are numpy arrays reached only through the loop's arguments
@@ -552,7 +552,7 @@ def steps(observers: str, controller: str, coupling: str = "none"
 
 def _observed_is_plant_f(system: PureFeedbackSystem | None, plant: PlantCode, observers: str,
                          functions: Functions) -> bool:
-    """True where the observers' f at the sample (``W.fo``: the controller's f at the measured
+    """True where the observers' f at the sample (``W.f_obs``: the controller's f at the measured
     state, the applied input in the top slots) is, bit for bit, the plant's f at its state
     with the input it holds: there are observers, the measurement is noise-free, and the plant
     integrates the controller's own system kernel, with the same chains (so the same slots)
@@ -747,7 +747,8 @@ def work_arrays(n: int, m: int, nz: int, levels: int = 1) -> Work:
 
     z = np.zeros
     J, CW = coupling_scratch(m, levels)
-    return Work(x=z(n), xm=z(n), nv=z(n), dv=z(n), r=z(2 * m), yr=z(m), dyr=z(m), S=z(n),
-                xh=z(n), s=z(n), so=z(n), fc=z(n), fsat=z(m), fo=z(n), e=z(n),
-                dalpha=z(max(n - m, 0)), du=z(m), domega=z(m), v=z(m), dz=z(n + 1),
-                old=z(n + 1), xp=z(n), dp=z(n), J=J, CW=CW)
+    return Work(x=z(n), x_meas=z(n), meas_noise=z(n), d=z(n), ref=z(2 * m), y_ref=z(m),
+                dy_ref=z(m), S=z(n), x_hat=z(n), slots=z(n), obs_slots=z(n), f_ctrl=z(n),
+                f_sat=z(m), f_obs=z(n), e=z(n), d_alpha=z(max(n - m, 0)), d_u=z(m),
+                d_omega=z(m), u_applied=z(m), dz=z(n + 1), z_old=z(n + 1), jac=J,
+                jac_work=CW)

@@ -61,6 +61,9 @@ INFO_SIZE = 8
 #: Blocks of a row of results, in order; ``columns`` gives their first columns.
 BLOCKS = ("t", "x", "x_meas", "y_ref", "dy_ref", "u", "u_applied", "d", "z", "alpha",
           "omega", "e", "extras")
+#: Their indices in ``O`` (a row's block b starts at column ``O[b]``).
+(B_T, B_X, B_XMEAS, B_YREF, B_DYREF, B_U, B_UAPPLIED, B_D, B_Z, B_ALPHA, B_OMEGA, B_E,
+ B_EXTRAS) = range(len(BLOCKS))
 
 #: Constants of a run: step [s], index of the last step, divergence bound, whether noise is
 #: drawn, whether z starts from the first measurement (docs/ALGORITHM.md defaults), and
@@ -72,32 +75,48 @@ ControllerState = namedtuple("ControllerState", ["z", "alpha", "u", "omega", "ob
 #: Constants of the compiled functions: the controller's and the plant's system parameters,
 #: and the constants of the disturbance, reference and noise expressions.
 Constants = namedtuple("Constants", ["pc", "pp", "cd", "cr", "cn"])
-#: Scratch of the loop (sizes in :func:`fadi_mj.kernel.work_arrays`).
-Work = namedtuple("Work", ["x", "xm", "nv", "dv", "r", "yr", "dyr", "S", "xh", "s", "so", "fc",
-                           "fsat", "fo", "e", "dalpha", "du", "domega", "v", "dz", "old",
-                           "xp", "dp", "J", "CW"])
+#: Scratch of the loop, made by :func:`fadi_mj.kernel.work_arrays` (n channels, m inputs):
+#:
+#: - ``x`` (n): the plant's state at the sample; ``x_meas`` (n): x + the measurement noise
+#:   ``meas_noise`` (n); ``d`` (n): the disturbances d_i(t, x);
+#: - ``ref`` (2m): y_r and dy_r/dt of each chain, interleaved, split into ``y_ref`` and
+#:   ``dy_ref`` (m each);
+#: - ``S``, ``x_hat`` (n): the offsets and reconstructed states of eq. (11); ``slots`` (n): the
+#:   slot values at which the controller evaluates f, ``f_ctrl`` (n) those f values;
+#:   ``obs_slots`` (n), ``f_obs`` (n): the same for the observers (the applied input at the
+#:   tops), ``f_sat`` (m): f_n at sat(u) of each chain's top;
+#: - ``e`` (n): the tracking errors of eqs. (14)-(32); ``d_alpha`` (n - m), ``d_u`` (m),
+#:   ``d_omega`` (m): the fast states' derivatives; ``u_applied`` (m): the input the plant
+#:   holds over the step (sat(u), or u for ABB);
+#: - ``dz``, ``z_old`` (n + 1): the explicit observers' increments and previous states;
+#: - ``jac`` (levels, m, m), ``jac_work`` (3 + 3m, 2m): the ``jacobian`` coupling's slot
+#:   Jacobians and its scratch (:func:`fadi_mj.core.adi.coupling_scratch`).
+Work = namedtuple("Work", ["x", "x_meas", "meas_noise", "d", "ref", "y_ref", "dy_ref", "S",
+                           "x_hat", "slots", "obs_slots", "f_ctrl", "f_sat", "f_obs", "e",
+                           "d_alpha", "d_u", "d_omega", "u_applied", "dz", "z_old", "jac",
+                           "jac_work"])
 
 
 @kernel
 def record_row(out, j, O, t, x, xm, yr, dyr, u, v, dv, z, alpha, omega, e, n, m, nz, na):
     """Row ``j`` of the results: the values at the start of the step, u held over it (n
     channels, m inputs, nz observer states, na virtual controls)."""
-    out[j, O[0]] = t
+    out[j, O[B_T]] = t
     for i in range(n):
-        out[j, O[1] + i] = x[i]
-        out[j, O[2] + i] = xm[i]
-        out[j, O[7] + i] = dv[i]
-        out[j, O[11] + i] = e[i]
+        out[j, O[B_X] + i] = x[i]
+        out[j, O[B_XMEAS] + i] = xm[i]
+        out[j, O[B_D] + i] = dv[i]
+        out[j, O[B_E] + i] = e[i]
     for c in range(m):
-        out[j, O[3] + c] = yr[c]
-        out[j, O[4] + c] = dyr[c]
-        out[j, O[5] + c] = u[c]
-        out[j, O[6] + c] = v[c]
-        out[j, O[10] + c] = omega[c]
+        out[j, O[B_YREF] + c] = yr[c]
+        out[j, O[B_DYREF] + c] = dyr[c]
+        out[j, O[B_U] + c] = u[c]
+        out[j, O[B_UAPPLIED] + c] = v[c]
+        out[j, O[B_OMEGA] + c] = omega[c]
     for q in range(nz):
-        out[j, O[8] + q] = z[q]
+        out[j, O[B_Z] + q] = z[q]
     for a in range(na):
-        out[j, O[9] + a] = alpha[a]
+        out[j, O[B_ALPHA] + a] = alpha[a]
 
 
 @kernel
@@ -199,57 +218,57 @@ def closed_loop(k0, k1, R, P0, CS, PL, EX, RS, W, out, O, info):
     m = len(P.cstart)
     n = P.cstart[m - 1] + P.clen[m - 1]
     nz = P.zoff[n]  # the observers' states (none without observers: zoff is all 0)
-    x, xm, dv = W.x, W.xm, W.dv
+    x, xm, dv = W.x, W.x_meas, W.d
     j = 0
     for k in range(k0, k1):
         t = k * R.dt
         plant_read(PL, x)
         if R.has_noise:
-            noise(t, x, W.nv, EX.cn, RS)
+            noise(t, x, W.meas_noise, EX.cn, RS)
             for i in range(n):
-                xm[i] = x[i] + W.nv[i]
+                xm[i] = x[i] + W.meas_noise[i]
         else:
             for i in range(n):
                 xm[i] = x[i]
-        reference(t, W.r, EX.cr)
+        reference(t, W.ref, EX.cr)
         for c in range(m):
-            W.yr[c] = W.r[2 * c]
-            W.dyr[c] = W.r[2 * c + 1]
+            W.y_ref[c] = W.ref[2 * c]
+            W.dy_ref[c] = W.ref[2 * c + 1]
         control_sample(P, CS, W, EX, xm, R.dt, k == 0 and R.init_z, R.updated)
         dist(t, x, dv, EX.cd, RS)
-        record_row(out, j, O, t, x, xm, W.yr, W.dyr, CS.u, W.v, dv, CS.z, CS.alpha, CS.omega,
-                   W.e, n, m, nz, n - m)
-        plant_extras(PL, out, j, O[12], t, x, W.v, dv)
+        record_row(out, j, O, t, x, xm, W.y_ref, W.dy_ref, CS.u, W.u_applied, dv, CS.z,
+                   CS.alpha, CS.omega, W.e, n, m, nz, n - m)
+        plant_extras(PL, out, j, O[B_EXTRAS], t, x, W.u_applied, dv)
         j += 1
-        info[3] = j
-        if diverged(R.bound, x, CS.u, CS.z, CS.alpha, dv, W.yr, W.dyr, info, n, m, nz, n - m):
+        info[INFO_ROWS] = j
+        if diverged(R.bound, x, CS.u, CS.z, CS.alpha, dv, W.y_ref, W.dy_ref, info, n, m, nz, n - m):
             return j, ST_DIVERGED
         if k == R.N:
             return j, ST_END
         controller_step(P, R.dt, xm, W, CS, EX)
         if R.updated:  # the plant holds sat(u) of the step just taken; the row says so
-            applied_input(P, CS.u, W.v)
+            applied_input(P, CS.u, W.u_applied)
             for c in range(m):
-                out[j - 1, O[6] + c] = W.v[c]
-            plant_extras(PL, out, j - 1, O[12], t, x, W.v, dv)
+                out[j - 1, O[B_UAPPLIED] + c] = W.u_applied[c]
+            plant_extras(PL, out, j - 1, O[B_EXTRAS], t, x, W.u_applied, dv)
             for c in range(m):  # checked before the plant holds it (ABB's u is unsaturated)
                 if not (-R.bound < CS.u[c] < R.bound):
                     info[0], info[1], info[2] = DV_U, c, CS.u[c]
                     return j, ST_DIVERGED
         control_observe(P, P0, CS, W, EX, xm, R.dt, R.updated)
-        plant_step(PL, t, R.dt, W.v, x, dv, EX, RS, W)
+        plant_step(PL, t, R.dt, W.u_applied, x, dv, EX, RS, W)
     return j, ST_OK
 
 
 @template()
 def control_sample(P, CS, W, EX, xm, dt, start, updated):
-    """The controller at the sample ``xm`` (the reference in ``W.yr``, ``W.dyr``): z set from
+    """The controller at the sample ``xm`` (the reference in ``W.y_ref``, ``W.dy_ref``): z set from
     ``xm`` with ``start`` (the first sample, ``init_z``), the implicit observers' step on the
     new sample (over the step of ``dt`` [s] just ended), the controller's slots and f there
-    (``W.fc``), the applied input (``W.v``), the observers' f with it (``W.fo``, and f(sat u)
-    at the tops, ``W.fsat``), kept for the implicit observers unless the input is the
-    ``updated`` one (:func:`control_observe` keeps that), and the fast derivatives
-    (``controller_eval``). What the closed loop runs at each sample and the Python-level
+    (``W.f_ctrl``), the applied input (``W.u_applied``), the observers' f with it
+    (``W.f_obs``, and f(sat u) at the tops, ``W.f_sat``), kept for the implicit observers
+    unless the input is the ``updated`` one (:func:`control_observe` keeps that), and the fast
+    derivatives (``controller_eval``). What the closed loop runs at each sample and the Python-level
     :meth:`fadi_mj.core.adi.ADIController.evaluate` runs (:mod:`fadi_mj.stepper`)."""
     m = len(P.cstart)
     n = P.cstart[m - 1] + P.clen[m - 1]
@@ -257,18 +276,18 @@ def control_sample(P, CS, W, EX, xm, dt, start, updated):
         ftdo_init(CS.z, P.zoff, xm)
         ftdo_init(CS.obs.zs, P.zoff, xm)
     observer_before(P, CS.obs, xm, W, EX, dt, CS.z, not start and CS.obs.have[0] >= 1)
-    controller_slots(P, CS.z, CS.alpha, CS.u, xm, W.S, W.xh, W.s)
+    controller_slots(P, CS.z, CS.alpha, CS.u, xm, W.S, W.x_hat, W.slots)
     for i in range(n):
-        W.fc[i] = sys_f(i, xm, W.s, EX.pc)
-    applied_input(P, CS.u, W.v)
+        W.f_ctrl[i] = sys_f(i, xm, W.slots, EX.pc)
+    applied_input(P, CS.u, W.u_applied)
     if P.has_obs:  # the observers' f: x_{k+1} measured, the applied input at the top
-        observer_slots(P, xm, W.v, W.so)
+        observer_slots(P, xm, W.u_applied, W.obs_slots)
         for i in range(n):
-            W.fo[i] = sys_f(i, xm, W.so, EX.pc)
+            W.f_obs[i] = sys_f(i, xm, W.obs_slots, EX.pc)
         for c in range(m):  # a chain's top f reads its own input only: f(sat u) is there
-            W.fsat[c] = W.fo[P.cstart[c] + P.clen[c] - 1]
+            W.f_sat[c] = W.f_obs[P.cstart[c] + P.clen[c] - 1]
         if not updated:
-            observer_sample(CS.obs, W.fo, W.v)
+            observer_sample(CS.obs, W.f_obs, W.u_applied)
     controller_eval(P, CS, W, xm, EX)
     return 0
 
@@ -276,17 +295,17 @@ def control_sample(P, CS, W, EX, xm, dt, start, updated):
 @template()
 def control_observe(P, P0, CS, W, EX, xm, dt, updated):
     """The observers after the fast states' step (``controller_step``): with the ``updated``
-    input (``W.v``, set after that step) their f and the sample kept for the implicit
+    input (``W.u_applied``, set after that step) their f and the sample kept for the implicit
     observers, then the explicit observers' step of ``dt`` [s] (``observer_after``; P0: its
     zoff an array, so that their exponents stay run-time values: constant, LLVM computes
     x ** 0.5 as sqrt, which glibc's pow misses by one ulp for about one input in 1,100)."""
     if P.has_obs:
         if updated:  # the observers' f with the input the plant holds
             n = len(P.zoff) - 1
-            observer_slots(P, xm, W.v, W.so)
+            observer_slots(P, xm, W.u_applied, W.obs_slots)
             for i in range(n):
-                W.fo[i] = sys_f(i, xm, W.so, EX.pc)
-            observer_sample(CS.obs, W.fo, W.v)
+                W.f_obs[i] = sys_f(i, xm, W.obs_slots, EX.pc)
+            observer_sample(CS.obs, W.f_obs, W.u_applied)
         observer_after(P0, CS.z, xm, W, dt)
     return 0
 
@@ -301,12 +320,12 @@ def python_evaluate(P0, CS, W, EX, xm, dt, start, updated):
 @template()
 def python_advance(P0, CS, W, EX, xm, dt, updated):
     """The fast states' step (``controller_step``), with ``updated`` the input it gives
-    (``W.v``), and :func:`control_observe`: what the closed loop runs after a sample's row,
+    (``W.u_applied``), and :func:`control_observe`: what the closed loop runs after a sample's row,
     for the controller stepped from Python (:mod:`fadi_mj.stepper`)."""
     P = fixed_params(P0)
     controller_step(P, dt, xm, W, CS, EX)
     if updated:
-        applied_input(P, CS.u, W.v)
+        applied_input(P, CS.u, W.u_applied)
     return control_observe(P, P0, CS, W, EX, xm, dt, updated)
 
 
@@ -388,9 +407,9 @@ ired_update`, bound as ``ired_fixed``: one call per observer, their offsets and 
     the observers' f at the sample once (with the structure constant,
     :func:`fadi_mj.kernel.structure`)."""
     n = len(P.zoff) - 1
-    observer_slots(P, xm, OM.vprev, W.so)
+    observer_slots(P, xm, OM.vprev, W.obs_slots)
     for i in range(n):
-        OM.fnew[i] = sys_f(i, xm, W.so, EX.pc)
+        OM.fnew[i] = sys_f(i, xm, W.obs_slots, EX.pc)
     if update:
         observer_increment(OM.fnew, OM.fprev, dt, OM.F)
         ired_fixed(OM.zs, z, P.zoff, OM.kg, OM.an, OM.kq, OM.cof, xm, OM.F, dt, OM.g)
@@ -423,7 +442,7 @@ def no_observer_sample(OM, fo, v):
 def observer_explicit(P, z, xm, W, dt):
     """The explicit observers' step (``euler``, ``taylor``: :func:`fadi_mj.core.ftdo.\
 ftdo_update`) with f at the sample and the applied input."""
-    ftdo_update(z, P.zoff, P.lam, xm, W.fo, dt, P.disc, W.dz, W.old)
+    ftdo_update(z, P.zoff, P.lam, xm, W.f_obs, dt, P.disc, W.dz, W.z_old)
 
 
 @template("observer_after")
@@ -435,30 +454,30 @@ def no_observer_after(P, z, xm, W, dt):
 @template("controller_step")
 def controller_euler(P, dt, xm, W, CS, EX):
     """Explicit Euler of the fast states (:func:`fadi_mj.core.adi.controller_advance`)."""
-    controller_advance(P, dt, CS.alpha, W.dalpha, CS.u, W.du, CS.omega, W.domega)
+    controller_advance(P, dt, CS.alpha, W.d_alpha, CS.u, W.d_u, CS.omega, W.d_omega)
 
 
 @template("controller_step")
 def controller_backward(P, dt, xm, W, CS, EX):
     """Implicit Euler of the fast states (:func:`fadi_mj.core.adi.controller_implicit`)."""
-    controller_implicit(P, dt, xm, W.S, W.xh, W.fc, W.yr, W.dyr, CS.alpha, CS.u, CS.omega,
-                        W.s, EX.pc)
+    controller_implicit(P, dt, xm, W.S, W.x_hat, W.f_ctrl, W.y_ref, W.dy_ref, CS.alpha, CS.u,
+                        CS.omega, W.slots, EX.pc)
 
 
 @template("controller_step")
 def controller_backward_coupled(P, dt, xm, W, CS, EX):
     """Implicit Euler of the fast states of the ``jacobian`` coupling
     (:func:`fadi_mj.core.adi.coupled_implicit`)."""
-    coupled_implicit(P, dt, xm, W.S, W.xh, W.fc, W.yr, W.dyr, CS.alpha, CS.u, CS.omega, W.s,
-                     EX.pc, W.J, W.CW)
+    coupled_implicit(P, dt, xm, W.S, W.x_hat, W.f_ctrl, W.y_ref, W.dy_ref, CS.alpha, CS.u,
+                     CS.omega, W.slots, EX.pc, W.jac, W.jac_work)
 
 
 @template("controller_eval")
 def evaluate_uncoupled(P, CS, W, xm, EX):
     """e, Q and the fast derivatives, each channel with its own sigma_k
     (:func:`fadi_mj.core.adi.controller_evaluate`; ``controller.coupling = "none"``)."""
-    controller_evaluate(P, CS.alpha, CS.u, CS.omega, W.xh, W.S, W.fc, W.fsat, W.yr, W.dyr,
-                        W.e, W.dalpha, W.du, W.domega)
+    controller_evaluate(P, CS.alpha, CS.u, CS.omega, W.x_hat, W.S, W.f_ctrl, W.f_sat, W.y_ref,
+                        W.dy_ref, W.e, W.d_alpha, W.d_u, W.d_omega)
 
 
 @template("controller_eval")
@@ -472,9 +491,9 @@ def evaluate_coupled(P, CS, W, xm, EX):
         for c in range(m):
             k = P.cstart[c] + lv
             for c2 in range(m):
-                W.J[lv, c, c2] = sys_dfdsj(k, P.cstart[c2] + lv, xm, W.s, EX.pc)
-    coupled_evaluate(P, CS.alpha, CS.u, CS.omega, W.xh, W.S, W.fc, W.fsat, W.yr, W.dyr,
-                     W.e, W.dalpha, W.du, W.domega, W.J, W.CW)
+                W.jac[lv, c, c2] = sys_dfdsj(k, P.cstart[c2] + lv, xm, W.slots, EX.pc)
+    coupled_evaluate(P, CS.alpha, CS.u, CS.omega, W.x_hat, W.S, W.f_ctrl, W.f_sat, W.y_ref,
+                     W.dy_ref, W.e, W.d_alpha, W.d_u, W.d_omega, W.jac, W.jac_work)
 
 
 @template("plant_extras")

@@ -67,18 +67,18 @@ class ControllerStepper:
         """The loop's :func:`~fadi_mj.loops.control_sample` at the measurement ``xm`` with the
         reference ``yr`` and its derivative ``dyr`` (one per output)."""
         W = self.W
-        W.xm[:] = np.asarray(xm, dtype=np.float64)
-        W.yr[:] = np.atleast_1d(np.asarray(yr, dtype=np.float64))
-        W.dyr[:] = np.atleast_1d(np.asarray(dyr, dtype=np.float64))
+        W.x_meas[:] = np.asarray(xm, dtype=np.float64)
+        W.y_ref[:] = np.atleast_1d(np.asarray(yr, dtype=np.float64))
+        W.dy_ref[:] = np.atleast_1d(np.asarray(dyr, dtype=np.float64))
         start = self.samples == 0 and self.init_z
-        self._evaluate(self.P0, self.CS, W, self.EX, W.xm, self.dt, start, self.updated)
+        self._evaluate(self.P0, self.CS, W, self.EX, W.x_meas, self.dt, start, self.updated)
         self.samples += 1
 
     def advance(self, dt: float) -> None:
         """The loop's step of the fast states and the observers over ``dt`` [s] from the last
         :meth:`evaluate`'s sample."""
         self.dt = float(dt)
-        self._advance(self.P0, self.CS, self.W, self.EX, self.W.xm, self.dt, self.updated)
+        self._advance(self.P0, self.CS, self.W, self.EX, self.W.x_meas, self.dt, self.updated)
 
     @property
     def compiled(self) -> bool:

@@ -186,7 +186,7 @@ def test_python_path_equals_the_golden(cid, name, sets):
     ("arm_as_printed", [], "analytic", True),
     ("arm_expressions", [], "analytic", True),
     ("numerical_noise", [], None, False),            # xm is not x: f at xm is not the plant's
-    ("numerical", ["controller.kind=abb"], None, False),  # no observers, no W.fo
+    ("numerical", ["controller.kind=abb"], None, False),  # no observers, no W.f_obs
     ("arm_payload_mismatch", [], "analytic", False),  # the plant's constants differ
 ])
 def test_rk4_takes_its_first_f_from_the_observers_only_where_it_is_the_same(
@@ -204,14 +204,14 @@ def test_rk4_takes_its_first_f_from_the_observers_only_where_it_is_the_same(
     loop = Loop(p, ctrl, sc.ref, run_meta(p, ctrl, sc.horizon, sc.dt, meta), 1e6, 16, "python")
     step = loop.lm.module.plant_step
     src = inspect.getsource(getattr(step, "py_func", step))
-    assert ("W.fo[i] + dv[i]" in src) == observed
+    assert ("W.f_obs[i] + dv[i]" in src) == observed
     assert ("plant_f(i, X, PL.s, EX.pp)" in src) == (not observed)
 
 
 def test_the_first_stage_reuse_needs_the_same_kernel_chains_and_constants():
     # The rule itself (kernel._observed_is_plant_f), for systems the scenarios do not ship:
     # the same kernel with other chains puts other values in the slots, other constants
-    # give another f; no observers or any noise and W.fo is not the plant's f.
+    # give another f; no observers or any noise and W.f_obs is not the plant's f.
     import dataclasses
 
     from fadi_mj import kernel as K

@@ -68,12 +68,12 @@ def analytic_step(PL, t, dt, v, x, dv, EX, RS, W):
 @template("plant_step")
 def analytic_step_observed(PL, t, dt, v, x, dv, EX, RS, W):
     """:func:`analytic_step` with RK4's first f taken from the loop: the observers' f at the
-    sample with the input held (``W.fo``), which is the plant's f at its state when the
+    sample with the input held (``W.f_obs``), which is the plant's f at its state when the
     controller's model is the plant's system (the same kernel, chains and constants) and the
     measurement has no noise (:func:`fadi_mj.kernel.build` binds it only then): the same
     numbers, bit for bit, with one evaluation of f fewer per step."""
     for i in range(plant_cstart[-1] + plant_clen[-1]):
-        PL.k1[i] = W.fo[i] + dv[i]
+        PL.k1[i] = W.f_obs[i] + dv[i]
     analytic_stages(PL, t, dt, v, EX, RS)
 
 
