@@ -46,8 +46,8 @@ class ControllerStepper:
         self.lm = controller_module(system, obs, ctrl.discretization, ctrl.coupling)
         n, m = system.n, system.m
         W = work_arrays(n, m, ctrl.z_state.shape[0], system.chain_lengths[0])
-        self.W = W._replace(e=ctrl.e, dalpha=ctrl.dalpha_state, du=ctrl.du, domega=ctrl.domega,
-                            J=ctrl.J, CW=ctrl.CW)
+        self.W = W._replace(e=ctrl.e, d_alpha=ctrl.dalpha_state, d_u=ctrl.du,
+                            d_omega=ctrl.domega, jac=ctrl.J, jac_work=ctrl.CW)
         kern = system.kernel
         z1 = np.zeros(1)
         self.EX = Constants(np.array(kern.params if kern is not None else (0.0,), np.float64),
