@@ -26,9 +26,9 @@ import time
 import numba
 import numpy as np
 
-from fadi_mj.bench import _kernel_time
 from fadi_mj.runner import run_scenario
 from fadi_mj.scenario import load
+from fadi_mj.studies.bench import _kernel_time
 
 
 @numba.njit(inline="always")

@@ -219,7 +219,7 @@ def compare(scenario: Scenario | str | os.PathLike[str], overrides: Overrides = 
             trust_code: bool = False) -> Any:
     """Run a scenario on several plants under several controllers (``fadi-mj compare``).
 
-    Returns a :class:`fadi_mj.comparison.Comparison`: ``runs`` (``"run/<plant>/<controller>"``
+    Returns a :class:`fadi_mj.studies.compare.Comparison`: ``runs`` (``"run/<plant>/<controller>"``
     -> result), ``summaries``, ``pairs`` (max and RMS differences between runs), ``analysis``;
     ``to_pandas()``. Diverged runs are kept (their ``meta["status"]`` says so), not raised.
 
@@ -228,7 +228,7 @@ def compare(scenario: Scenario | str | os.PathLike[str], overrides: Overrides = 
     ScenarioError
         Bad input, an unknown plant or controller among them.
     """
-    from .comparison import compare as _compare
+    from .studies.compare import compare as _compare
 
     sc = _scenario(scenario, overrides, trust_code)
     try:
@@ -249,7 +249,7 @@ def sweep(target: Any, *, grid: Mapping[str, Any] | None = None,
     ----------
     target : str, path or Sweep
         A sweep file or built-in sweep name (``antiwindup``), a scenario name or file, or a
-        :class:`fadi_mj.sweeps.Sweep`.
+        :class:`fadi_mj.studies.sweep.Sweep`.
     grid : mapping, optional
         ``{"controller.eps": [0.01, 0.03], "plant.constants.M0": "0.2:0.8:7"}``: values as a
         list or the CLI's ``lo:hi:n[:log]`` text; axes are crossed.
@@ -274,12 +274,12 @@ def sweep(target: Any, *, grid: Mapping[str, Any] | None = None,
     progress : bool or callable, optional
         True: a progress bar; a callable gets (done, total, row).
     **engine
-        Passed to :func:`fadi_mj.sweeps.run_sweep` (``engine="dask"``, ``scheduler=...``
+        Passed to :func:`fadi_mj.studies.sweep.run_sweep` (``engine="dask"``, ``scheduler=...``
         where the engine is installed).
 
     Returns
     -------
-    fadi_mj.sweeps.SweepResult
+    fadi_mj.studies.sweep.SweepResult
         ``rows`` (one dict per point: the swept keys, ``status``, the metrics), ``to_pandas()``.
 
     Raises
@@ -289,7 +289,7 @@ def sweep(target: Any, *, grid: Mapping[str, Any] | None = None,
     FileExistsError, BlockingIOError
         As :func:`run` for ``out``.
     """
-    from . import sweeps as S
+    from .studies import sweep as S
 
     sw = target if isinstance(target, S.Sweep) else None
     if sw is None:
@@ -343,7 +343,7 @@ def sweep(target: Any, *, grid: Mapping[str, Any] | None = None,
 
 def _axis_text(values: Any) -> str:
     """A grid axis's values as the CLI's text (a list: TOML values joined by commas)."""
-    from .sweeps import toml_value
+    from .studies.sweep import toml_value
 
     if isinstance(values, str):
         return values

@@ -590,7 +590,7 @@ def cmd_list(args: argparse.Namespace) -> int:
         except ScenarioError as exc:
             desc = f"(invalid: {exc})"
         items.append((name, desc))
-    from .sweeps import SweepError, load_sweep, sweep_dir
+    from .studies.sweep import SweepError, load_sweep, sweep_dir
 
     sweeps = []
     for path in sorted(sweep_dir().glob("*.toml")):
@@ -647,7 +647,7 @@ def cmd_show(args: argparse.Namespace) -> int:
 def cmd_bench(args: argparse.Namespace) -> int:
     if args.steps < 100 or args.repeats < 1:
         raise InputError("--steps must be >= 100 and --repeats >= 1")
-    from .bench import format_table, run_bench
+    from .studies.bench import format_table, run_bench
 
     bar = Progress(not args.no_progress, "bench ", unit="cases", delay=0.0)
     try:
@@ -668,7 +668,7 @@ def cmd_report(args: argparse.Namespace) -> int:
                              "or use --no-figures") from None
     if args.dpi < 10 or args.dpi > 2000:
         raise InputError(f"--dpi: expected 10..2000, got {args.dpi}")
-    from .report import claims, write_report
+    from .studies.report import claims, write_report
 
     bar = Progress(not args.no_progress, unit="runs", delay=0.0)
     try:
@@ -716,7 +716,7 @@ def cmd_keys(args: argparse.Namespace) -> int:
 
 
 def cmd_compare(args: argparse.Namespace) -> int:
-    from .comparison import compare, differences
+    from .studies.compare import compare, differences
 
     base = _load(args.scenario, args.sets, args.trust_code)
     spawn, url = _live(args)
@@ -777,7 +777,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
 
 def _sweep_from_args(args: argparse.Namespace):
-    from .sweeps import Sweep, SweepError, load_sweep, parse_grid, parse_range
+    from .studies.sweep import Sweep, SweepError, load_sweep, parse_grid, parse_range
 
     try:
         sweep = load_sweep(args.target)
@@ -806,7 +806,7 @@ def _sweep_from_args(args: argparse.Namespace):
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
-    from .sweeps import (
+    from .studies.sweep import (
         SweepError,
         default_jobs,
         run_sweep,
@@ -821,7 +821,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     dask = args.engine == "dask"
     address = None
     if dask:
-        from .sweep_dask import require, scheduler_address
+        from .studies.sweep.dask import require, scheduler_address
 
         try:
             require()
@@ -873,7 +873,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     except SweepError as exc:
         raise InputError(str(exc)) from None
     except KeyboardInterrupt:  # between the header and the engine: no point has run
-        from .sweeps import SweepResult, columns
+        from .studies.sweep import SweepResult, columns
 
         res = SweepResult([], columns([], sweep.keys()), jobs, 0.0, True, args.engine, [])
         timing = {}

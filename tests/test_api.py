@@ -232,7 +232,7 @@ def test_a_sweep_as_a_dataframe_has_its_units():
 def test_a_sweep_without_pandas_says_what_to_install(monkeypatch):
     import importlib
 
-    from fadi_mj.sweeps import SweepResult
+    from fadi_mj.studies.sweep import SweepResult
 
     real = importlib.import_module
     monkeypatch.setattr(importlib, "import_module",
@@ -256,7 +256,7 @@ def test_a_result_shows_a_short_summary_not_its_arrays():
 def test_api_input_errors_are_scenario_errors_and_damaged_results_say_so(tmp_path):
     # N13: a numpy-array override raised a raw ValueError from numpy; SweepError was not the
     # ScenarioError the docs promise; load_result on a truncated file raised BadZipFile.
-    from fadi_mj.sweeps import SweepError
+    from fadi_mj.studies.sweep import SweepError
 
     assert fadi_mj.load("numerical", {"initial.x": np.array([1.0, 2.0])}).initial.x == (1.0,
                                                                                         2.0)

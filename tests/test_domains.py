@@ -52,7 +52,7 @@ def test_a_domain_from_the_tests_runs_everywhere(heater, tmp_path, capsys):
                      "--no-record"]) == 0
     cmp = json.loads((tmp_path / "cmp" / "comparison.json").read_text())
     assert set(cmp["runs"]) == {"run/analytic/fadi", "run/analytic/abb"}
-    from fadi_mj.sweeps import Sweep, parse_grid, run_sweep
+    from fadi_mj.studies.sweep import Sweep, parse_grid, run_sweep
 
     res = run_sweep(Sweep(str(heater), [parse_grid("controller.k[0]=1,4")], sets=[
         "horizon=1"]), jobs=2)

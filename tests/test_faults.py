@@ -523,11 +523,12 @@ def test_the_header_says_the_workers_a_sweep_really_uses(tmp_path, capsys):
 
 
 def test_a_sweep_is_checked_once(monkeypatch):
-    from fadi_mj import sweeps
+    from fadi_mj.studies import sweep as sweeps
+    from fadi_mj.studies.sweep import spec
 
     calls = []
-    real = sweeps.check
-    monkeypatch.setattr(sweeps, "check", lambda raw: calls.append(1) or real(raw))
+    real = spec.check
+    monkeypatch.setattr(spec, "check", lambda raw: calls.append(1) or real(raw))
     sw = sweeps.Sweep("numerical", [sweeps.parse_grid("controller.eps=0.01,0.02,0.03")])
     sw.check()
     first = len(calls)
@@ -819,7 +820,7 @@ def test_a_sweep_files_scenario_is_relative_to_it_and_workers_get_absolute_paths
     # N5 (c, d): a sweep file's scenario resolved against the current directory, and a
     # worker (a Dask worker in a folder of its own) opened a relative path in its own.
     from fadi_mj.scenario import load_raw, to_toml
-    from fadi_mj.sweeps import load_sweep, run_point
+    from fadi_mj.studies.sweep import load_sweep, run_point
 
     (tmp_path / "study").mkdir()
     raw = load_raw("numerical")
@@ -982,7 +983,8 @@ def test_a_signal_during_the_final_writes_waits_for_them_and_says_so(tmp_path, m
                                                                      capsys, command):
     # N14: a signal while a sweep's table or a comparison's files were written printed
     # "nothing written" beside the files written. It now waits for them, and says so.
-    from fadi_mj import outputs, sweeps
+    from fadi_mj import outputs
+    from fadi_mj.studies.sweep import table as sweeps  # where write_sweep_files finds it
 
     out = tmp_path / "o"
     if command == "sweep":

@@ -6,7 +6,7 @@ import tomllib
 
 from fadi_mj import data
 from fadi_mj.scenario import builtin_names
-from fadi_mj.sweeps import sweep_dir
+from fadi_mj.studies.sweep import sweep_dir
 from tests.conftest import ROOT
 
 

@@ -65,7 +65,7 @@ def test_the_sweep_bar_counts_rows_not_ok_and_lost_tracking():
 def test_bench_shows_each_case_on_stderr_unless_told_not_to(monkeypatch, capsys):
     import sys
 
-    from fadi_mj import bench
+    from fadi_mj.studies import bench
 
     def fake(steps, repeats, python_steps, progress):
         for k, label in enumerate(("loading the compiled loops", "repeat 1/1: bare mj_step")):

@@ -16,8 +16,9 @@ import pytest
 from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
-from fadi_mj import cli, sweeps
+from fadi_mj import cli
 from fadi_mj.scenario import keys
+from fadi_mj.studies import sweep as sweeps
 
 #: Fixed last: the Python path, 20 steps (see the module's docstring).
 FAST = ["--set", "output.kernel=python", "--set", "plant.dt=1e-5", "--set", "horizon=2e-4"]

@@ -7,9 +7,9 @@ import re
 
 import pytest
 
-from fadi_mj.report import FIGURES, claims, close_enough, measure, read_numbers
-from fadi_mj.report_mimo import FIGURES as MIMO_FIGURES
-from fadi_mj.report_mimo import claims as mimo_claims
+from fadi_mj.studies.report import FIGURES, claims, close_enough, measure, read_numbers
+from fadi_mj.studies.report_mimo import FIGURES as MIMO_FIGURES
+from fadi_mj.studies.report_mimo import claims as mimo_claims
 from tests.conftest import ROOT
 
 REPORT = ROOT / "docs" / "REPRODUCTION.md"
@@ -50,7 +50,7 @@ def test_report_numbers_equal_what_run_writes(cli, tmp_path, committed):
 def test_every_figure_is_there():
     text = REPORT.read_text()
     linked = re.findall(r"!\[[^]]*\]\((figures/fig\d\d\.png)\)", text)
-    # the paper's 16, and 17-18 of the multi-input section (fadi_mj/report_mimo.py)
+    # the paper's 16, and 17-18 of the multi-input section (fadi_mj/studies/report_mimo.py)
     assert len(FIGURES) == 16 and len(MIMO_FIGURES) == 2
     assert len(linked) == len(FIGURES) + len(MIMO_FIGURES)
     for rel in linked:

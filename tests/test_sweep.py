@@ -13,7 +13,7 @@ from fadi_mj.cli import main
 from fadi_mj.results import summary_metrics
 from fadi_mj.runner import run_scenario
 from fadi_mj.scenario import ScenarioError, apply_overrides, load, load_raw
-from fadi_mj.sweeps import (
+from fadi_mj.studies.sweep import (
     Sweep,
     SweepError,
     draw,
@@ -228,9 +228,9 @@ def test_cli_writes_the_table_and_says_what_went_wrong(tmp_path, capsys):
 def test_an_interrupt_while_the_workers_stop_keeps_the_finished_rows(monkeypatch):
     # N1: Ctrl-C landing in the engine's clean-up (joining the workers after the last row)
     # used to escape into run_sweep's "nothing has run" branch: every row was dropped.
-    from fadi_mj import sweeps
+    from fadi_mj.studies.sweep import local
 
-    real_stop, calls = sweeps._stop, []
+    real_stop, calls = local._stop, []
 
     def interrupted_stop(workers, now):
         calls.append(now)
@@ -238,7 +238,7 @@ def test_an_interrupt_while_the_workers_stop_keeps_the_finished_rows(monkeypatch
             raise KeyboardInterrupt
         real_stop(workers, now)
 
-    monkeypatch.setattr(sweeps, "_stop", interrupted_stop)
+    monkeypatch.setattr(local, "_stop", interrupted_stop)
     sw = Sweep("numerical", [parse_grid("initial.u=0.1,0.2")], [],
                sets=["horizon=0.001", "output.kernel=python"])
     res = run_sweep(sw, jobs=2)
@@ -441,7 +441,7 @@ def test_the_sweep_module_and_the_cli_import_without_dask():
 
     from tests.conftest import ROOT as ROOT_DIR
 
-    code = ("import sys, fadi_mj.sweeps, fadi_mj.cli; "
+    code = ("import sys, fadi_mj.studies.sweep, fadi_mj.cli; "
             "print(sorted(m for m in sys.modules if m.split('.')[0] in ('dask', 'distributed')))")
     p = subprocess.run([sys.executable, "-c", code], cwd=ROOT_DIR, capture_output=True,
                        text=True, timeout=120)
@@ -528,7 +528,7 @@ def test_all_ok_but_tracking_lost_is_said_in_the_table_json_and_csv(tmp_path, ca
 
 # ------------------------------------------------------------------ the figure ---------------
 def test_swept_keys_and_metrics_have_units():
-    from fadi_mj.sweeps import units
+    from fadi_mj.studies.sweep import units
 
     u = units(load_sweep("payload_monte_carlo"))
     # the arm's constants as its domain documents them, errors in the output's unit (rad),
@@ -551,7 +551,7 @@ def test_the_figure_axes_carry_units(tmp_path, monkeypatch):
     pytest.importorskip("matplotlib")
     import matplotlib.pyplot as plt
 
-    from fadi_mj.sweeps import SweepResult, columns, plot
+    from fadi_mj.studies.sweep import SweepResult, columns, plot
 
     sw = Sweep("arm_as_printed", [parse_grid("plant.constants.M0=0.3,0.4,0.5")],
                sets=["horizon=0.01"], metrics=["rms_error", "max_abs_u"])
@@ -593,7 +593,7 @@ def test_the_sweeps_help_gives_the_dask_timeouts_it_uses():
     # The help text writes the two defaults out (the CLI does not import the engine to
     # start); this keeps it true.
     from fadi_mj.cli import _parser
-    from fadi_mj.sweep_dask import CONNECT_TIMEOUT_S, WORKERS_TIMEOUT_S
+    from fadi_mj.studies.sweep.dask import CONNECT_TIMEOUT_S, WORKERS_TIMEOUT_S
 
     sub = next(a for a in _parser()._actions if a.choices and "sweep" in a.choices)
     text = " ".join(sub.choices["sweep"].format_help().split())

@@ -22,7 +22,7 @@ pytest.importorskip("distributed", reason='the dask extra is not installed: pip 
                                           '"fadi-mj[dask]"')
 
 from fadi_mj.cli import main  # noqa: E402
-from fadi_mj.sweeps import Sweep, parse_grid, parse_range, run_sweep  # noqa: E402
+from fadi_mj.studies.sweep import Sweep, parse_grid, parse_range, run_sweep  # noqa: E402
 from tests.conftest import ROOT, wait_for_points  # noqa: E402
 
 # ok, diverged (u beyond a bound of 100 within a step) and invalid (eps > eps1) points, 0.05 s
@@ -227,7 +227,7 @@ def test_ctrl_c_keeps_the_finished_rows_on_dask(tmp_path):
 
 def test_an_interrupt_while_the_cluster_closes_keeps_the_finished_rows(monkeypatch):
     # N1 on Dask: Ctrl-C landing in cluster.close() used to drop every finished row.
-    from fadi_mj import sweep_dask
+    from fadi_mj.studies.sweep import dask as sweep_dask
 
     real_connect = sweep_dask._connect
 
@@ -252,7 +252,7 @@ def test_an_interrupt_while_the_cluster_closes_keeps_the_finished_rows(monkeypat
 
 
 def test_a_scheduler_that_cannot_be_reached_is_bad_input(capsys, monkeypatch):
-    from fadi_mj import sweep_dask
+    from fadi_mj.studies.sweep import dask as sweep_dask
 
     monkeypatch.setattr(sweep_dask, "CONNECT_TIMEOUT_S", 1.0)  # 10 s by default
     assert main(["sweep", "numerical", "--grid", "horizon=0.01,0.02", "--engine", "dask",
@@ -342,7 +342,7 @@ def test_only_the_heartbeat_of_a_closing_cluster_is_dropped():
     # any other record of theirs still goes through.
     import logging
 
-    from fadi_mj.sweep_dask import _ShutdownHeartbeat
+    from fadi_mj.studies.sweep.dask import _ShutdownHeartbeat
 
     def record(msg):
         return logging.LogRecord("distributed.worker", logging.ERROR, __file__, 1, msg, (),

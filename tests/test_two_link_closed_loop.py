@@ -115,7 +115,7 @@ def test_decentralized_fadi_tracks_as_coupled_with_joint_2s_observer_bound_raise
     # tracks to 1.234e-2 rad, 0.8 % better than the coupled model's 1.244e-2; joint 1's
     # estimate worsens from 0.095 % to 1.3 %, its tracking not (5.31e-3 against 5.30e-3).
     # The bounds: half the 65 %, four times the 0.53 %, 5 % of the coupled model's RMS.
-    from fadi_mj.report_mimo import BOUND_L, coupling_estimate
+    from fadi_mj.studies.report_mimo import BOUND_L, coupling_estimate
 
     rel = {}
     for key, over in (("shipped", _DECENTRALIZED),
@@ -140,7 +140,7 @@ def test_the_joint_2_observer_misses_the_coupling_open_loop_too():
     # follows the lumped term. So the miss is the observer's, not a feedback of its estimate
     # into the signal. Measured over [1, 3] s: 69 % and 0.056 % of the lumped RMS (a 10 s run:
     # 61.6 % and 0.057 %); the bounds sit below half of the one and at 20 times the other.
-    from fadi_mj.report_mimo import replay_rate_observer
+    from fadi_mj.studies.report_mimo import replay_rate_observer
 
     sc = fadi_mj.load(TRACK, {"horizon": 3.0, **_DECENTRALIZED})
     res = fadi_mj.run(sc)
@@ -239,7 +239,7 @@ def test_recording_has_a_stream_per_joint_and_both_links(tmp_path):
 
 @pytest.mark.slow  # a two-link loop: a compile of 1-3 minutes on 2 cores
 def test_compare_differences_are_per_input_and_output():
-    from fadi_mj.comparison import pair_difference
+    from fadi_mj.studies.compare import pair_difference
 
     a = fadi_mj.run(TRACK, {"horizon": 0.2, "plant.kind": "analytic"})
     b = fadi_mj.run(TRACK, {"horizon": 0.2, "plant.kind": "mujoco"})

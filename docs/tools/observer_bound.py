@@ -6,16 +6,17 @@
    its observer's estimate error, and the share of the time the lumped term's d'' exceeds
    the observer's top gain c_2 L, measured over 0.3 s (the sustained part) and over 20 ms.
 2. The replay: the recorded signal of the decentralized runs (joint 2's L = 30 and 100) fed
-   open loop into a standalone observer of each L (fadi_mj.report_mimo.replay_rate_observer).
+   open loop into a standalone observer of each L
+   (fadi_mj.studies.report_mimo.replay_rate_observer).
 
 Not part of the package or its tests (tests/test_two_link_closed_loop.py pins a short replay).
 """
 
 import numpy as np
 
-from fadi_mj.report_mimo import BOUND_L, _overrides, coupling_estimate, replay_rate_observer
 from fadi_mj.runner import run_scenario
 from fadi_mj.scenario import load
+from fadi_mj.studies.report_mimo import BOUND_L, _overrides, coupling_estimate, replay_rate_observer
 
 ROWS = [("two_link_track", "coupled FADI", None), ("two_link_track", "decentralized FADI", None),
         ("two_link_track", "decentralized FADI", BOUND_L),

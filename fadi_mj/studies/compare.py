@@ -1,5 +1,5 @@
 """One scenario on several plants and controllers: MuJoCo against the analytic model, FADI
-against ABB (``fadi-mj compare`` and :func:`fadi_mj.comparison`)."""
+against ABB (``fadi-mj compare`` and :func:`fadi_mj.studies.compare`)."""
 
 from __future__ import annotations
 
@@ -9,8 +9,8 @@ from typing import Any
 
 import numpy as np
 
-from .results import SimulationResult, summary_metrics
-from .scenario import CONTROLLERS, Scenario
+from ..results import SimulationResult, summary_metrics
+from ..scenario import CONTROLLERS, Scenario
 
 
 @dataclass(repr=False)
@@ -67,7 +67,7 @@ class Comparison:
 
     def to_pandas(self) -> Any:
         """The summaries as a ``pandas.DataFrame``, one row per run (needs pandas)."""
-        from .results import _optional
+        from ..results import _optional
 
         pd = _optional("pandas", "to_pandas()", '"fadi-mj[dataframes]"')
         rows = []
@@ -124,7 +124,7 @@ def compare(scenario: Scenario, plants: Sequence[str] | None = None,
     ValueError
         An unknown plant or controller, naming it.
     """
-    from .runner import run_scenario
+    from ..runner import run_scenario
 
     run = run or run_scenario
     own = scenario.domain.plants

@@ -21,9 +21,9 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from .runner import _prepare
-from .scenario import load
-from .simulation import Loop, MemorySink, run_loop, run_meta
+from ..runner import _prepare
+from ..scenario import load
+from ..simulation import Loop, MemorySink, run_loop, run_meta
 
 
 def _kernel_time(sc: Any, plant_kind: str | None, mode: str = "auto") -> float:
@@ -46,13 +46,13 @@ def _kernel_time(sc: Any, plant_kind: str | None, mode: str = "auto") -> float:
 def _run_time(sc: Any, plant_kind: str | None, record_dir: Path | None = None) -> float:
     """Wall time per step [s] of a whole in-process run: loop and sinks (memory, summary,
     and the recording where ``record_dir`` is given)."""
-    from .outputs import SummarySink
+    from ..outputs import SummarySink
 
     plant, ctrl, meta = _prepare(sc, plant_kind)
     summary = SummarySink()
     sinks: list[Any] = [MemorySink(), summary]
     if record_dir is not None:
-        from .recording import RecordingSink
+        from ..recording import RecordingSink
 
         sinks.append(RecordingSink(record_dir / "bench.rrd", sc.toml(), summary,
                                    rate=sc.output.record_rate))
@@ -133,7 +133,7 @@ def _floor_time(folder: Path) -> float:
 
 def _rows(res: Any, a: int, b: int) -> Any:
     """Rows ``a .. b - 1`` of a result, as a chunk the sinks take."""
-    from .results import ARRAY_FIELDS, SimulationResult
+    from ..results import ARRAY_FIELDS, SimulationResult
 
     return SimulationResult(**{k: getattr(res, k)[a:b] for k in ARRAY_FIELDS if k != "d_hat"},
                             extras={k: v[a:b] for k, v in res.extras.items()}, meta=res.meta)
@@ -147,7 +147,7 @@ NpzSink` fed ``chunk`` rows at a time, then closed; one ``numpy.savez`` of the s
     "deflate"``) [s], and the deflated archive's size over the stored one's."""
     import numpy as np
 
-    from .outputs import NpzSink
+    from ..outputs import NpzSink
 
     n = res.t.shape[0]
     parts = [_rows(res, a, min(a + chunk, n)) for a in range(0, n, chunk)]
@@ -206,10 +206,10 @@ def run_bench(steps: int = 20_000, repeats: int = 3, python_steps: int = 2_000,
     recording, and starting a process, cost fixed times that a short run would inflate into
     per-step figures they do not have.
     """
-    from .domains.arm.mujoco_plant import bare_step_time
-    from .domains.two_link.mujoco_plant import compile_model as two_link_model
-    from .plants.mujoco_common import bare_step_time as timed
-    from .plants.mujoco_common import native_step_time
+    from ..domains.arm.mujoco_plant import bare_step_time
+    from ..domains.two_link.mujoco_plant import compile_model as two_link_model
+    from ..plants.mujoco_common import bare_step_time as timed
+    from ..plants.mujoco_common import native_step_time
 
     say = progress or (lambda label, k, n: None)
     arm = load("arm_as_printed", [f"horizon={steps * 1e-4:g}"])
@@ -219,7 +219,7 @@ def run_bench(steps: int = 20_000, repeats: int = 3, python_steps: int = 2_000,
     whole = load("arm_as_printed", [f"horizon={record_horizon:g}"])
     two = load("two_link_track", [f"horizon={steps * 1e-4:g}"])
     num_whole, arm_whole = load("numerical"), load("arm_as_printed")
-    from .domains.arm.mujoco_plant import compile_model as arm_compile
+    from ..domains.arm.mujoco_plant import compile_model as arm_compile
 
     arm_model = arm_compile(arm.true.params, dt=1e-4)
     cases: list[tuple[str, str, Callable[[], float]]] = [

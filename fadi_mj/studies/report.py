@@ -17,10 +17,10 @@ from typing import Any
 
 import numpy as np
 
-from .domains.arm.analysis import voltage_summary
-from .results import SimulationResult, summary_metrics
-from .runner import run_scenario
-from .scenario import load
+from ..domains.arm.analysis import voltage_summary
+from ..results import SimulationResult, summary_metrics
+from ..runner import run_scenario
+from ..scenario import load
 
 #: The runs of the report: key -> (scenario, overrides).
 RUNS: dict[str, tuple[str, list[str]]] = {
@@ -171,8 +171,8 @@ def measure(keep_traces: bool = False,
 
 def _d3_study() -> dict[str, float]:
     """Why d_3 is estimated poorly: the top gain against the rate bound, and the step."""
-    from . import expr
-    from .core.ftdo import levant_gains
+    from .. import expr
+    from ..core.ftdo import levant_gains
 
     sc = load("arm_as_printed")
     lam = levant_gains(sc.observer.c[2], sc.observer.L[2])

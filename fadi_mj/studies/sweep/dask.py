@@ -1,18 +1,18 @@
-"""The ``dask`` engine of :func:`fadi_mj.sweeps.run_sweep`: one task per point on a
+"""The ``dask`` engine of :func:`fadi_mj.studies.sweep.run_sweep`: one task per point on a
 ``dask.distributed`` cluster.
 
 The cluster is the scheduler at an address (``--scheduler tcp://host:8786`` or the environment
 variable ``DASK_SCHEDULER_ADDRESS``) or, with none, a ``LocalCluster`` of worker processes
 (one thread each) started for the sweep and closed after it. Each point is
-:func:`fadi_mj.sweeps.run_point` of its task (a small dict: the scenario and the overrides), so
-a worker needs fadi-mj installed and nothing else: the scenario files are read on the worker
-(a built-in name, or a path it can read). A worker that dies while running points costs only
-those points: the scheduler runs them again on another worker, up to
+:func:`fadi_mj.studies.sweep.run_point` of its task (a small dict: the scenario and the
+overrides), so a worker needs fadi-mj installed and nothing else: the scenario files are read
+on the worker (a built-in name, or a path it can read). A worker that dies while running
+points costs only those points: the scheduler runs them again on another worker, up to
 ``distributed.scheduler.allowed-failures`` times (3 by default), and a point that still cannot
 finish is a ``failed`` row naming the last worker lost.
 
 Dask is an optional extra (``pip install "fadi-mj[dask]"``); this module imports it only
-when a sweep runs on it, so :mod:`fadi_mj.sweeps` imports without it.
+when a sweep runs on it, so :mod:`fadi_mj.studies.sweep` imports without it.
 """
 
 from __future__ import annotations
@@ -26,7 +26,10 @@ import uuid
 from collections.abc import Sequence
 from typing import Any
 
-from .sweeps import EngineRun, Progress, SweepError, default_jobs, lost_row, run_point
+from .local import default_jobs
+from .point import lost_row, run_point
+from .result import EngineRun, Progress
+from .spec import SweepError
 
 #: The one line printed where the extra is missing.
 MISSING = ('--engine dask needs dask.distributed, which is not installed: '
@@ -37,7 +40,7 @@ ADDRESS_VARIABLE = "DASK_SCHEDULER_ADDRESS"
 
 
 def require() -> None:
-    """Raise :class:`~fadi_mj.sweeps.SweepError` (:data:`MISSING`) if ``distributed`` cannot
+    """Raise :class:`~fadi_mj.studies.sweep.SweepError` (:data:`MISSING`) if ``distributed`` cannot
     be imported."""
     try:
         import distributed  # noqa: F401
@@ -176,13 +179,13 @@ def run_dask(tasks: Sequence[dict[str, Any]], jobs: int | None, scheduler: str |
              progress: Progress | None = None, retries: int = 2,
              into: EngineRun | None = None, workers_timeout: float | None = None
              ) -> EngineRun:
-    """Run ``tasks`` as Dask tasks of :func:`~fadi_mj.sweeps.run_point`; the rows as they
+    """Run ``tasks`` as Dask tasks of :func:`~fadi_mj.studies.sweep.run_point`; the rows as they
     complete.
 
     Parameters
     ----------
     tasks
-        :meth:`Sweep.tasks <fadi_mj.sweeps.Sweep.tasks>`.
+        :meth:`Sweep.tasks <fadi_mj.studies.sweep.Sweep.tasks>`.
     jobs
         Worker processes of the embedded cluster (default: every core); unused with a
         scheduler.
@@ -196,7 +199,7 @@ def run_dask(tasks: Sequence[dict[str, Any]], jobs: int | None, scheduler: str |
         a row instead of raising, so this covers the worker's side, e.g. a failed import).
         The points of a worker that dies are run again by the scheduler whatever this is.
     into
-        The :class:`~fadi_mj.sweeps.EngineRun` to fill as rows complete (so that an
+        The :class:`~fadi_mj.studies.sweep.EngineRun` to fill as rows complete (so that an
         interrupt while the cluster closes loses none).
     workers_timeout
         Seconds a scheduler without workers has to get one (default

@@ -11,9 +11,9 @@ from typing import Any
 
 import numpy as np
 
-from .results import SimulationResult
-from .runner import run_scenario
-from .scenario import load
+from ..results import SimulationResult
+from ..runner import run_scenario
+from ..scenario import load
 
 #: Simulated time of every case [s]; the errors are RMS over [RMS_FROM, HORIZON].
 HORIZON = 10.0
@@ -114,7 +114,7 @@ def replay_rate_observer(res: SimulationResult, sc: Any, k: int, L: float
     implicit, channel k's c) with bound ``L``. Returns its estimate of d_k at every sample
     and the lumped term f_true,k + d_k - f_nom,k it estimates. With the run's own L it
     reproduces the run's z^k_1 bit for bit (noise-free runs: the measured state is x)."""
-    from .core.ftdo import FTDOBank
+    from ..core.ftdo import FTDOBank
 
     nom, true = sc.nominal.system, sc.true.system
     x, v, d, dt = res.x, res.u_applied, res.d, float(res.meta["dt"])
