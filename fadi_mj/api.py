@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from .keys import CONTROLLERS
+from .keys import CONTROLLERS, shortcuts
 from .results import ARRAY_FIELDS, SimulationResult
 from .scenario import Scenario, ScenarioError
 from .scenario import load as _load_scenario
@@ -170,11 +170,7 @@ def run(scenario: Scenario | str | os.PathLike[str], overrides: Overrides = None
     BlockingIOError
         Another fadi-mj run holds ``out`` (its lock, as ``--out``'s).
     """
-    extra: dict[str, Any] = {}
-    for key, value in (("plant.kind", plant), ("controller.kind", controller),
-                       ("controller.reading", reading)):
-        if value is not None:
-            extra[key] = value
+    extra = shortcuts(controller, plant, reading)
     sc = _scenario(scenario, overrides, trust_code)
     if extra:
         sc = sc.with_overrides(extra)

@@ -12,14 +12,14 @@ import argparse
 import errno
 import json
 import os
-import signal
 import sys
 import time
 from pathlib import Path
 from typing import Any
 
-from .keys import CONTROLLERS
+from .keys import CONTROLLERS, shortcuts
 from .progress import Progress, SweepProgress
+from .signals import STOP, exit_status, held_until_written, interrupting
 
 EXIT_OK, EXIT_INTERNAL, EXIT_INPUT, EXIT_DIVERGED, EXIT_FAILED = 0, 1, 2, 3, 4
 EXIT_INTERRUPTED, EXIT_TERMINATED = 130, 143  # 128 + SIGINT, 128 + SIGTERM
@@ -444,13 +444,8 @@ def _check_save(save: Path, args: argparse.Namespace, source: str) -> None:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    sets = list(args.sets)
-    if args.controller:
-        sets.append(f"controller.kind={args.controller}")
-    if args.plant:
-        sets.append(f"plant.kind={args.plant}")
-    if args.inversion:
-        sets.append(f"controller.reading={args.inversion}")
+    sets = [*args.sets, *(f"{k}={v}" for k, v in shortcuts(args.controller, args.plant,
+                                                                args.inversion).items())]
     spawn, url = _live(args)
     sc = _load(args.scenario, sets, args.trust_code)
     if args.save is not None:
@@ -465,7 +460,7 @@ def cmd_run(args: argparse.Namespace) -> int:
 
     prog = _Progress(not args.no_progress)
     try:
-        with _signals_interrupt() as signals:
+        with interrupting() as signals:
             out_info = run_to_files(sc, out, record=not args.no_record, spawn=spawn,
                                     connect=url, progress=prog, warn=_warn,
                                     recording_path=args.save, notify=_notice)
@@ -477,9 +472,9 @@ def cmd_run(args: argparse.Namespace) -> int:
         raise InputError(str(exc)) from None
     except KeyboardInterrupt:  # before the loop was set up: nothing was written
         prog.close()
-        print(f"fadi-mj: interrupted ({_LAST_SIGNAL[0]}) before the run started; nothing "
+        print(f"fadi-mj: interrupted ({STOP.last}) before the run started; nothing "
               f"written", file=sys.stderr)
-        return EXIT_TERMINATED if _LAST_SIGNAL[0] == "SIGTERM" else EXIT_INTERRUPTED
+        return exit_status()
     finally:
         prog.close()
     meta, summary = out_info["meta"], out_info["summary"]
@@ -499,85 +494,23 @@ def cmd_run(args: argparse.Namespace) -> int:
               f"written", file=sys.stderr)
         return EXIT_FAILED
     if status == "interrupted":
-        print(f"fadi-mj: {meta['message']} ({_LAST_SIGNAL[0]}); partial results written",
+        print(f"fadi-mj: {meta['message']} ({STOP.last}); partial results written",
               file=sys.stderr)
-        return EXIT_TERMINATED if _LAST_SIGNAL[0] == "SIGTERM" else EXIT_INTERRUPTED
+        return exit_status()
     late = signals.received
     if late is not None:  # it came once every step was computed: held till written
         print(f"fadi-mj: {late} arrived while the results were written; they were "
               f"finished first (every step written, status ok)", file=sys.stderr)
-        return EXIT_TERMINATED if late == "SIGTERM" else EXIT_INTERRUPTED
+        return exit_status(late)
     return EXIT_OK
 
 
-_LAST_SIGNAL = ["SIGINT"]
-
-
-class _held_until_written:
-    """A command's final writes (a sweep's table, a comparison's files): a SIGINT or SIGTERM
-    that lands here waits until they are complete (:class:`fadi_mj.simulation.\
-deferred_signals`) and is then kept in :attr:`received`, not raised, so that the command
-    says what it wrote and exits 130/143 (N14: it printed 'nothing written' beside the files
-    it had written)."""
-
-    def __enter__(self) -> _held_until_written:
-        from .simulation import deferred_signals
-
-        self.received: str | None = None
-        self._sigs = _signals_interrupt().__enter__()
-        self._defer = deferred_signals().__enter__()
-        return self
-
-    def __exit__(self, *exc: Any) -> None:
-        try:
-            self._defer.__exit__(*exc)  # a held signal is delivered now, to _sigs' handler
-        except KeyboardInterrupt:
-            pass
-        finally:
-            self._sigs.__exit__(None, None, None)
-        self.received = self._sigs.received
-
-    @staticmethod
-    def said(received: str, what: str) -> int:
-        """Say that ``received`` came while ``what`` was written; the exit code."""
-        print(f"fadi-mj: {received} arrived while {what} were written; they were finished "
-              f"first", file=sys.stderr)
-        return EXIT_TERMINATED if received == "SIGTERM" else EXIT_INTERRUPTED
-
-
-class _signals_interrupt:
-    """During a run: SIGINT and SIGTERM end it like Ctrl-C (partial results are written);
-    the first signal restores the default handlers, so a second one aborts at once. A signal
-    ignored when the program starts stays ignored: a POSIX shell starts a background job
-    (``fadi-mj run ... &``, ``nohup``) with SIGINT ignored, so that the terminal's Ctrl-C
-    does not reach it; SIGTERM still ends it (N21)."""
-
-    def __enter__(self) -> _signals_interrupt:
-        from .simulation import STOP
-
-        self.received: str | None = None
-        self._old = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)}
-        STOP.clear()
-
-        def handler(signum: int, frame: Any) -> None:
-            _LAST_SIGNAL[0] = signal.Signals(signum).name
-            STOP.set(_LAST_SIGNAL[0])  # seen by the run even if a library swallows the raise
-            signal.signal(signal.SIGINT, signal.SIG_DFL)
-            signal.signal(signal.SIGTERM, signal.SIG_DFL)
-            raise KeyboardInterrupt
-
-        for sig, old in self._old.items():
-            if old is not signal.SIG_IGN:
-                signal.signal(sig, handler)
-        return self
-
-    def __exit__(self, *exc: Any) -> None:
-        from .simulation import STOP
-
-        for sig, old in self._old.items():
-            signal.signal(sig, old)
-        self.received = STOP.signal  # the run's, not a later one's in this process
-        STOP.clear()
+def _said(received: str, what: str) -> int:
+    """Say that signal ``received`` came while ``what`` was written (and waited for them:
+    :class:`fadi_mj.signals.held_until_written`); the exit status."""
+    print(f"fadi-mj: {received} arrived while {what} were written; they were finished "
+          f"first", file=sys.stderr)
+    return exit_status(received)
 
 
 def cmd_list(args: argparse.Namespace) -> int:
@@ -672,15 +605,15 @@ def cmd_report(args: argparse.Namespace) -> int:
 
     bar = Progress(not args.no_progress, unit="runs", delay=0.0)
     try:
-        with _signals_interrupt():
+        with interrupting():
             numbers = write_report(args.out, with_figures=not args.no_figures, fmt=args.format,
                                    dpi=args.dpi, progress=lambda label, k, n: bar(
                                        k, n, f" ({label})"))
     except KeyboardInterrupt:
         bar.close()
-        print(f"fadi-mj: report interrupted ({_LAST_SIGNAL[0]}); {args.out} not written",
+        print(f"fadi-mj: report interrupted ({STOP.last}); {args.out} not written",
               file=sys.stderr)
-        return EXIT_TERMINATED if _LAST_SIGNAL[0] == "SIGTERM" else EXIT_INTERRUPTED
+        return exit_status()
     bar.close()
     for claim, measured, verdict in claims(numbers):
         print(f"- {claim}\n    measured: {measured}\n    verdict: {verdict}")
@@ -737,7 +670,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
     from .outputs import atomic_write
 
     text = json.dumps(result, indent=2) + "\n"
-    held = _held_until_written()
+    held = held_until_written()
     with held:
         atomic_write(out / "comparison.json", lambda fh: fh.write(text), mode="w")
         if args.no_record:
@@ -772,7 +705,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
     print(f"  written: {out}/comparison.json" + ("" if args.no_record else
                                                   f", {out}/recording.rrd"))
     if held.received:
-        return held.said(held.received, "the comparison's files")
+        return _said(held.received, "the comparison's files")
     return EXIT_OK
 
 
@@ -855,17 +788,17 @@ def cmd_sweep(args: argparse.Namespace) -> int:
             label = f"local, {jobs} workers: " if dask else "1 worker: "
             prog = SweepProgress(not args.no_progress, label)
             try:
-                with _signals_interrupt():
+                with interrupting():
                     base = run_sweep(sweep, base_jobs, prog, keep_trajectories=keep)
             finally:
                 prog.close()
             if base.interrupted:
                 print(f"fadi-mj: interrupted during the {label[:-2]} timing run",
                       file=sys.stderr)
-                return EXIT_TERMINATED if _LAST_SIGNAL[0] == "SIGTERM" else EXIT_INTERRUPTED
+                return exit_status()
         prog = SweepProgress(not args.no_progress, "dask: " if args.timing and dask else "")
         try:
-            with _signals_interrupt():
+            with interrupting():
                 res = run_sweep(sweep, jobs, prog, engine=args.engine, scheduler=address,
                                 keep_trajectories=keep, workers_timeout=args.workers_timeout)
         finally:
@@ -894,7 +827,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
             "efficiency": base.wall_time_s / res.wall_time_s / jobs,
             "rows_identical": _same_rows(base.rows, res.rows),
         })
-    held = _held_until_written()
+    held = held_until_written()
     with held:
         files = write_sweep_files(res, sweep, out, name, address, keep, timing, n_pts,
                                   record=not args.no_record, warn=_warn)
@@ -922,11 +855,11 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         print(f"fadi-mj: ... and {len(res.lost) - 10} more lost workers (sweep.json, "
               f"lost_workers)", file=sys.stderr)
     if res.interrupted:
-        print(f"fadi-mj: interrupted ({_LAST_SIGNAL[0]}): {len(res.rows)} of {n_pts} points "
+        print(f"fadi-mj: interrupted ({STOP.last}): {len(res.rows)} of {n_pts} points "
               f"written", file=sys.stderr)
-        return EXIT_TERMINATED if _LAST_SIGNAL[0] == "SIGTERM" else EXIT_INTERRUPTED
+        return exit_status()
     if held.received:
-        return held.said(held.received, "the sweep's files")
+        return _said(held.received, "the sweep's files")
     if res.stopped:
         print(f"fadi-mj: {res.stopped}: the {len(res.rows)} rows finished are written",
               file=sys.stderr)
@@ -1036,14 +969,14 @@ def main(argv: list[str] | None = None) -> int:
     if args.command is None:
         parser.print_help()
         return EXIT_INPUT
-    _LAST_SIGNAL[0] = "SIGINT"
+    STOP.last = "SIGINT"
     stdout = sys.stdout
     sys.stdout = _GuardedStdout(stdout)
     try:
         try:
             # SIGTERM too, from the start: a signal before a run's own handling (loading
             # the scenario, compiled code) is an interrupt (130/143), not a death by signal
-            with _signals_interrupt():
+            with interrupting():
                 code = COMMANDS[args.command](args)
                 sys.stdout.flush()  # a full or closed stdout fails here, not at exit
                 return code
@@ -1056,8 +989,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"fadi-mj: {exc}", file=sys.stderr)
         return EXIT_INPUT
     except KeyboardInterrupt:
-        print(f"fadi-mj: interrupted ({_LAST_SIGNAL[0]}); nothing written", file=sys.stderr)
-        return EXIT_TERMINATED if _LAST_SIGNAL[0] == "SIGTERM" else EXIT_INTERRUPTED
+        print(f"fadi-mj: interrupted ({STOP.last}); nothing written", file=sys.stderr)
+        return exit_status()
     except _StdoutError as exc:
         _drop_stdout()
         if exc.errno == errno.EPIPE:  # closed by its reader (| head): stop quietly, as cat

@@ -20,6 +20,15 @@ REQUIRED: Any = dataclasses.MISSING
 CONTROLLERS = ("fadi", "abb")
 DEFAULT_DIVERGENCE_BOUND = 1e6
 
+
+def shortcuts(controller: str | None = None, plant: str | None = None,
+              reading: str | None = None) -> dict[str, str]:
+    """The scenario keys behind the faces' shortcuts (``fadi-mj run --controller --plant
+    --inversion``, ``fadi_mj.run(controller=, plant=, reading=)``): the ones given."""
+    given = {"controller.kind": controller, "plant.kind": plant,
+             "controller.reading": reading}
+    return {k: v for k, v in given.items() if v is not None}
+
 #: The value types a key may have, as the checker knows them: ``float``, ``int``, ``bool``,
 #: ``str``, ``expr`` (an expression of t and the states), ``expr_t`` (of t only), ``table``
 #: (a free table of numbers and strings), ``list[float]``, ``list[str]``, ``list[expr]``,

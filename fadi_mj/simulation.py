@@ -4,8 +4,6 @@ from __future__ import annotations
 
 import itertools
 import math
-import signal
-import threading
 import time
 import traceback
 from collections.abc import Callable, Sequence
@@ -34,6 +32,7 @@ from .loops import (
 )
 from .plants.base import Plant
 from .results import ARRAY_FIELDS, SimulationResult
+from .signals import STOP, deferred_signals
 
 #: Rows of the buffer the loop fills before handing them to its sinks.
 CHUNK_ROWS = 65_536
@@ -503,71 +502,6 @@ def _abort(sinks: Sequence[Any]) -> None:
                 abort()
             except Exception:  # cleaning up after a failure: the first error is the one told
                 pass
-
-
-class _Stop:
-    """Which signal asked the run to stop (``None``: none). The command line's handler sets
-    it as well as raising ``KeyboardInterrupt``, so an interrupt that a library swallowed
-    while the loop was compiled still ends the run at its next chunk."""
-
-    def __init__(self) -> None:
-        self.signal: str | None = None
-
-    def set(self, name: str) -> None:
-        self.signal = name
-
-    def clear(self) -> None:
-        self.signal = None
-
-    def check(self) -> None:
-        """Raise ``KeyboardInterrupt`` if a stop was asked for."""
-        if self.signal is not None:
-            raise KeyboardInterrupt
-
-
-#: The stop request of the running process (see :class:`_Stop`).
-STOP = _Stop()
-
-
-class deferred_signals:
-    """Hold SIGINT and SIGTERM back while a chunk goes to the sinks.
-
-    A signal that lands here is delivered (to the handler that was installed) when the block
-    ends, so an interrupt never leaves one sink with a chunk that another lacks. Outside the
-    main thread signals cannot be caught, and this does nothing. The handlers are put back
-    whatever happens, also when a signal lands while they are swapped.
-    """
-
-    SIGNALS = (signal.SIGINT, signal.SIGTERM)
-
-    def __enter__(self) -> deferred_signals:
-        self.pending: list[int] = []
-        self.old: dict[int, Any] = {}
-        if threading.current_thread() is threading.main_thread():
-            try:
-                for sig in self.SIGNALS:
-                    old = signal.getsignal(sig)
-                    if old is signal.SIG_IGN:  # ignored (a background job): stays so
-                        continue
-                    self.old[sig] = old
-                    signal.signal(sig, lambda s, f: self.pending.append(s))
-            except BaseException:  # a signal between the two swaps: undo them
-                self._restore()
-                raise
-        return self
-
-    def _restore(self, sigs: tuple[int, ...] | None = None) -> None:
-        sigs = tuple(self.old) if sigs is None else sigs
-        if sigs:
-            try:
-                signal.signal(sigs[0], self.old[sigs[0]])
-            finally:  # the others too, even if a signal lands in between
-                self._restore(sigs[1:])
-
-    def __exit__(self, *exc: Any) -> None:
-        self._restore()
-        if self.pending and exc[0] is None:
-            signal.raise_signal(self.pending[0])  # runs the restored handler now
 
 
 def canonical_nan(block: np.ndarray) -> None:

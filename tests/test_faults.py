@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fadi_mj import cli, outputs, runner, simulation
+from fadi_mj import cli, outputs, runner, signals, simulation
 from fadi_mj.outputs import NpzSink, SummarySink
 
 #: 0.05 s of the numerical example at dt = 1e-5: 5000 steps, 5001 samples (a second at most).
@@ -186,7 +186,7 @@ def test_deferred_signals_put_the_handlers_back_when_a_signal_lands_inside():
     try:
         signal.signal = swap
         with pytest.raises(KeyboardInterrupt):
-            with simulation.deferred_signals():
+            with signals.deferred_signals():
                 pass
     finally:
         signal.signal = real

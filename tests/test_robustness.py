@@ -18,7 +18,7 @@ import rerun.chunk as rrc
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from fadi_mj import cli
+from fadi_mj import cli, signals
 from fadi_mj.outputs import atomic_write
 from fadi_mj.runner import run_scenario
 from fadi_mj.scenario import load, load_raw, to_toml
@@ -116,12 +116,12 @@ def test_first_signal_restores_default_handlers():
     # What makes a second Ctrl-C abort at once: the first one raises KeyboardInterrupt in the
     # run and puts the default handlers back.
     with pytest.raises(KeyboardInterrupt):
-        with cli._signals_interrupt():
+        with signals.interrupting():
             os.kill(os.getpid(), signal.SIGINT)
             time.sleep(1)
     # outside the context the caller's handlers are back
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
-    with cli._signals_interrupt():
+    with signals.interrupting():
         try:
             os.kill(os.getpid(), signal.SIGTERM)
             time.sleep(1)
@@ -307,7 +307,7 @@ def test_long_run_keeps_memory_flat(tmp_path):
 def test_a_signal_during_a_flush_waits_for_the_flush():
     # The flaky failure this fixes: a SIGINT that landed between two sinks' writes of one
     # chunk left summary.json counting 65,536 rows more than trajectory.npz held.
-    from fadi_mj.simulation import deferred_signals
+    from fadi_mj.signals import deferred_signals
 
     done = []
     with pytest.raises(KeyboardInterrupt):

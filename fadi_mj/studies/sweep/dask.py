@@ -20,12 +20,12 @@ from __future__ import annotations
 import asyncio
 import logging
 import os
-import signal
 import time
 import uuid
 from collections.abc import Sequence
 from typing import Any
 
+from ...signals import ignore_interrupts
 from .local import default_jobs
 from .point import lost_row, run_point
 from .result import EngineRun, Progress
@@ -77,7 +77,7 @@ def dask_setup(worker: Any) -> None:
     parent) alone decides what it means (keep the finished rows, cancel the rest, close the
     cluster), as the local engine's workers do.
     """
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    ignore_interrupts()
     logging.getLogger("distributed.worker").addFilter(_ShutdownHeartbeat())
 
 

@@ -10,6 +10,7 @@ from collections import Counter, deque
 from collections.abc import Sequence
 from typing import Any
 
+from ...signals import ignore_interrupts
 from .point import lost_row, run_point
 from .result import EngineRun, Progress
 from .spec import RETRIES
@@ -30,7 +31,7 @@ def _serve(conn: Any) -> None:
     Workers ignore SIGINT: Ctrl-C reaches the whole process group, and the parent alone
     decides (it keeps the finished rows and terminates the workers).
     """
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    ignore_interrupts()
     while True:
         try:
             task = conn.recv()
@@ -66,7 +67,7 @@ class _Worker:
     """One spawned worker process of the local engine and the task it runs."""
 
     def __init__(self, ctx: Any) -> None:
-        from ...simulation import deferred_signals
+        from ...signals import deferred_signals
 
         parent, child = ctx.Pipe()
         self.proc = ctx.Process(target=_serve, args=(child,), daemon=True,
