@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from .keys import CONTROLLERS, shortcuts
+from .keys import CONTROLLERS, KERNELS, shortcuts
 from .results import ARRAY_FIELDS, SimulationResult
 from .scenario import Scenario, ScenarioError
 from .scenario import load as _load_scenario
@@ -174,8 +174,8 @@ def run(scenario: Scenario | str | os.PathLike[str], overrides: Overrides = None
     sc = _scenario(scenario, overrides, trust_code)
     if extra:
         sc = sc.with_overrides(extra)
-    if kernel is not None and kernel not in ("auto", "python", "compiled"):
-        raise ScenarioError(f"kernel: expected auto, python or compiled, got {kernel!r}")
+    if kernel is not None and kernel not in KERNELS:
+        raise ScenarioError(f"kernel: expected {', '.join(KERNELS)}, got {kernel!r}")
     cb, close = _progress(progress)
     try:
         if out is None:

@@ -19,6 +19,8 @@ REQUIRED: Any = dataclasses.MISSING
 #: state, u or an observer state counts as diverged (``output.divergence_bound``).
 CONTROLLERS = ("fadi", "abb")
 DEFAULT_DIVERGENCE_BOUND = 1e6
+#: ``output.kernel`` and ``fadi_mj.run(kernel=)``: compiled where it can be, never, always.
+KERNELS = ("auto", "python", "compiled")
 
 
 def shortcuts(controller: str | None = None, plant: str | None = None,

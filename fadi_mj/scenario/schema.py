@@ -24,14 +24,21 @@ from typing import Any
 
 from ..core.adi import ANTIWINDUPS, APPLIED, CONTROLLER_DISCRETIZATIONS, COUPLINGS, READINGS
 from ..core.ftdo import DISCRETIZATIONS
-from ..keys import CONTROLLERS, DEFAULT_DIVERGENCE_BOUND, REQUIRED, declared, default_of, key
+from ..keys import (
+    CONTROLLERS,
+    DEFAULT_DIVERGENCE_BOUND,
+    KERNELS,
+    REQUIRED,
+    declared,
+    default_of,
+    key,
+)
 
 
 class ScenarioError(ValueError):
     """A scenario that cannot be run; the message names the key and what is wrong."""
 
 
-KERNELS = ("auto", "python", "compiled")
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -109,7 +109,7 @@ class ArmDomain(Domain):
         true = parameters_from(ArmParameters, merged, "plant.constants", "the arm", base,
                                positive=True, build=arm_system)
         coeff_true = true.coefficients()
-        path = model_path(spec, source)
+        path = model_path(spec)
         if path is not None:  # the user's MJCF is the true plant
             from .mujoco_plant import read_parameters  # lazy: imports mujoco
 
@@ -125,7 +125,7 @@ class ArmDomain(Domain):
         pk = sc.plant
         physics = ExtraPhysics(friction=pk.friction,
                                joint_range=tuple(pk.joint_range) if pk.joint_range else None)
-        path = model_path(sc.spec, sc.source)
+        path = model_path(sc.spec)
         D = sc.true.system.kernel.params[0]
         return MujocoArmPlant(
             sc.true.params, sc.disturbance_exprs, sc.initial.x, sc.noise_exprs,
@@ -179,7 +179,7 @@ class ArmDomain(Domain):
         return {"L0": true.params.L0, "R0": true.params.R0}
 
 
-def model_path(spec: Any, source: str) -> Path | None:
+def model_path(spec: Any) -> Path | None:
     """The user's MJCF file of a scenario, or None. A path written in a scenario file is
     relative to that file (made absolute when the file is read,
     :func:`fadi_mj.scenario.files.load_raw`); one given with ``--set`` to the current
