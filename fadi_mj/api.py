@@ -285,6 +285,7 @@ def sweep(target: Any, *, grid: Mapping[str, Any] | None = None,
     FileExistsError, BlockingIOError
         As :func:`run` for ``out``.
     """
+    from .scenario import toml_value
     from .studies import sweep as S
 
     sw = target if isinstance(target, S.Sweep) else None
@@ -305,7 +306,7 @@ def sweep(target: Any, *, grid: Mapping[str, Any] | None = None,
     if seed is not None:
         sw.seed = seed
     if sets:
-        sw.sets += ([f"{k}={S.toml_value(v)}" for k, v in sets.items()]
+        sw.sets += ([f"{k}={toml_value(v)}" for k, v in sets.items()]
                     if isinstance(sets, Mapping) else list(sets))
     if metrics:
         sw.metrics = list(metrics)
@@ -339,7 +340,7 @@ def sweep(target: Any, *, grid: Mapping[str, Any] | None = None,
 
 def _axis_text(values: Any) -> str:
     """A grid axis's values as the CLI's text (a list: TOML values joined by commas)."""
-    from .studies.sweep import toml_value
+    from .scenario import toml_value
 
     if isinstance(values, str):
         return values

@@ -117,7 +117,7 @@ def run_sweep(sweep: Sweep, jobs: int | None = None, progress: Progress | None =
             for t in tasks:
                 t["out"] = str(base / str(t["point"]))
         if engine == "dask":
-            from ...dask import run_dask
+            from .dask import run_dask
 
             run_dask(tasks, jobs, scheduler, progress, retries, into=run,
                      workers_timeout=workers_timeout)

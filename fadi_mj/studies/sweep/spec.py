@@ -254,7 +254,7 @@ class Sweep:
     def tasks(self) -> list[dict[str, Any]]:
         """One self-contained dict per point, the argument of :func:`run_point` (what a task
         engine would ship to its workers)."""
-        from . import domains
+        from ... import domains
 
         mods = domains.modules()
         files = {str(v): self.scenario_file(v) for v in self.grid_values(SCENARIO_KEY)}
