@@ -270,7 +270,14 @@ def decimation(dt: float, rate: float) -> int:
     ``trajectory.npz``."""
     if rate <= 0 or dt <= 0:
         return 1
-    return max(1, int(round(1.0 / (rate * dt))))
+    period = rate * dt  # a tiny rate can underflow: its period is then beyond any run
+    steps = 1.0 / period if period > 0 else math.inf
+    return max(1, int(round(min(steps, _MAX_EVERY))))
+
+
+#: The largest decimation: 2**53 steps, beyond any run's rows (a rate of a period longer than
+#: the run keeps its first sample only).
+_MAX_EVERY = 2.0 ** 53
 
 
 def _optional(module: str, what: str, extra: str) -> Any:

@@ -88,6 +88,12 @@ def test_trajectory_rate_keeps_every_kth_row_and_the_metrics_keep_every_step(tmp
         assert sa[key] == sb[key], key
     assert cli.main([*args, "--set", "output.trajectory_rate=-1", "--out",
                      str(tmp_path / "bad")]) == 2
+    # a rate whose period outlasts the run keeps its first row, also where 1/(rate dt)
+    # overflows (found by tests/test_properties.py: an internal error, exit 1)
+    tiny = tmp_path / "tiny"
+    assert cli.main([*args, "--set", "output.trajectory_rate=2.2e-309", "--out",
+                     str(tiny)]) == 0
+    assert load_result(tiny).t.shape[0] == 1
 
 
 def test_a_deflated_trajectory_holds_the_same_rows_in_less_space(tmp_path):

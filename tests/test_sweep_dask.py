@@ -352,3 +352,24 @@ def test_only_the_heartbeat_of_a_closing_cluster_is_dropped():
     assert not f.filter(record("Failed to communicate with scheduler during heartbeat."))
     assert f.filter(record("Unexpected exception during heartbeat. Closing worker."))
     assert f.filter(record("Compute Failed"))
+
+
+def test_only_a_lost_schedulers_connection_tracebacks_are_dropped():
+    # N17 under load: asyncio logged "Task exception was never retrieved" with a closed
+    # comm's traceback after the one line saying the scheduler was lost. Those records go;
+    # a record without a connection error, or with another error, stays.
+    import logging
+
+    from distributed.comm.core import CommClosedError
+
+    from fadi_mj.studies.sweep.dask import _ConnectionNoise
+
+    def record(name, exc):
+        info = (type(exc), exc, None) if exc is not None else None
+        return logging.LogRecord(name, logging.ERROR, __file__, 1, "msg", (), info)
+
+    f = _ConnectionNoise()
+    assert not f.filter(record("asyncio", CommClosedError("in <TCP (closed)>")))
+    assert not f.filter(record("distributed.client", ConnectionRefusedError(111, "refused")))
+    assert f.filter(record("asyncio", None))
+    assert f.filter(record("distributed.client", ValueError("a real error")))

@@ -165,9 +165,14 @@ def _connect(address: str | None, jobs: int, workers_timeout: float | None = Non
     return client, None, n
 
 
+#: Where a lost scheduler's tracebacks are logged: the client's attempts to reconnect, and
+#: asyncio's "Task exception was never retrieved" for its closed comms.
+_NOISY_LOGGERS = ("distributed.client", "asyncio", "tornado.application")
+
+
 class _ConnectionNoise(logging.Filter):
-    """Drops the client's tracebacks of a lost scheduler (its attempts to reconnect): the
-    sweep says on one line that the scheduler was lost (``EngineRun.stopped``)."""
+    """Drops the tracebacks of a lost scheduler's closed connections (:data:`_NOISY_LOGGERS`):
+    the sweep says on one line that the scheduler was lost (``EngineRun.stopped``)."""
 
     def filter(self, record: logging.LogRecord) -> bool:
         exc = record.exc_info[1] if record.exc_info else None
@@ -222,13 +227,15 @@ def run_dask(tasks: Sequence[dict[str, Any]], jobs: int | None, scheduler: str |
     from distributed import as_completed
 
     noise = _ConnectionNoise()
-    log = logging.getLogger("distributed.client")
-    log.addFilter(noise)
+    logs = [logging.getLogger(name) for name in _NOISY_LOGGERS]
+    for log in logs:
+        log.addFilter(noise)
     try:
         return _run(tasks, jobs, scheduler, progress, retries, into, workers_timeout,
                     as_completed)
     finally:
-        log.removeFilter(noise)
+        for log in logs:
+            log.removeFilter(noise)
 
 
 def _run(tasks: Sequence[dict[str, Any]], jobs: int | None, scheduler: str | None,
