@@ -326,13 +326,19 @@ def sweep(target: Any, *, grid: Mapping[str, Any] | None = None,
             close()
     from .runner import locked_folder
 
+    address = None
+    if engine.get("engine") == "dask":  # as sweep.json names it: the address actually used
+        from .studies.sweep.dask import scheduler_address
+
+        address = scheduler_address(engine.get("scheduler"))
     with locked_folder(Path(out), overwrite) as folder:
+        S.clear_points(folder)
         try:
             res = S.run_sweep(sw, jobs, cb, **engine)
         finally:
             close()
         S.write_sweep_files(res, sw, folder, sw.name or Path(sw.scenario).stem,
-                            engine.get("scheduler"), engine.get("keep_trajectories"),
+                            address, engine.get("keep_trajectories"),
                             record=record, warn=lambda line: warnings.warn(line,
                                                                            stacklevel=3))
     return res

@@ -741,6 +741,7 @@ def _sweep_from_args(args: argparse.Namespace):
 def cmd_sweep(args: argparse.Namespace) -> int:
     from .studies.sweep import (
         SweepError,
+        clear_points,
         default_jobs,
         run_sweep,
         summary_lines,
@@ -769,11 +770,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     name = sweep.name or Path(sweep.scenario).stem
     out = _run_folder(args.out, f"{_folder_name(name)}-sweep", args.overwrite)
     keep = out if args.keep_trajectories else None
-    if (out / "points").is_dir() and all(p.name.isdigit() for p in (out / "points").iterdir()):
-        # --overwrite: no point folders of an earlier sweep are left beside the new table
-        import shutil
-
-        shutil.rmtree(out / "points")
+    clear_points(out)
     n_pts = len(sweep.points())
     shape = " x ".join(str(len(a.values)) for a in sweep.grid) or "1"
     draws = f" x {sweep.samples} draws, seed {sweep.seed}" if sweep.ranges else ""

@@ -100,7 +100,7 @@ def test_a_deflated_trajectory_holds_the_same_rows_in_less_space(tmp_path):
     # output.trajectory_compression = "deflate": every member deflated, the arrays equal to
     # the stored archive's bit for bit, and the file smaller (measured on this 0.05 s run:
     # 0.72 of the stored size: t, the reference, the constant columns deflate well, the
-    # states and estimates little; deterministic for a given zlib).
+    # states and estimates little; the band leaves room for another zlib's choices).
     import zipfile
 
     from fadi_mj import cli, load_result
@@ -116,6 +116,6 @@ def test_a_deflated_trajectory_holds_the_same_rows_in_less_space(tmp_path):
     with zipfile.ZipFile(packed / "trajectory.npz") as zf:
         assert {i.compress_type for i in zf.infolist()} == {zipfile.ZIP_DEFLATED}
     ratio = (packed / "trajectory.npz").stat().st_size / (stored / "trajectory.npz").stat().st_size
-    assert ratio < 0.8
+    assert 0.65 < ratio < 0.8
     assert cli.main([*args, "--set", "output.trajectory_compression=zstd", "--out",
                      str(tmp_path / "bad")]) == 2

@@ -84,7 +84,7 @@ def test_the_updated_input_leaves_no_limit_cycle():
     # the updated input cycles too at this step (measured: |du| up to 43 over [0.2, 1] s, the
     # last swing beyond 1 at t = 1.05 s; docs/ALGORITHM.md): its 2.5e-4 s limit holds late
     # in the run only.
-    swings, early = {}, {}
+    swings, early, last = {}, {}, {}
     for applied in ("sampled", "updated"):
         r = run_scenario(load("numerical", {"plant.dt": 2e-4, "horizon": 5.05, **IMPLICIT,
                                             "controller.applied": applied}))
@@ -92,9 +92,11 @@ def test_the_updated_input_leaves_no_limit_cycle():
         du = np.abs(np.diff(r.u[:, 0]))
         swings[applied] = float(np.max(du[t >= 4.95]))
         early[applied] = float(np.max(du[(t >= 0.2) & (t < 1.0)]))
+        last[applied] = float(t[du > 1.0][-1])
     assert swings["sampled"] > 10.0
     assert swings["updated"] < 1e-2
-    assert early["updated"] > 10.0
+    assert early["updated"] > 30.0  # 43
+    assert 0.95 < last["updated"] < 1.15  # 1.05 s: calm from then on
 
 
 @pytest.mark.parametrize("name", ["numerical", "arm_as_printed"])

@@ -262,6 +262,14 @@ def test_a_scheduler_that_cannot_be_reached_is_bad_input(capsys, monkeypatch):
                    "answered within 1 s)\n")
 
 
+def test_a_malformed_scheduler_address_says_so(capsys):
+    assert main(["sweep", "numerical", "--grid", "horizon=0.01,0.02", "--engine", "dask",
+                 "--scheduler", "tcp://host:notaport", "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("fadi-mj: --scheduler tcp://host:notaport: not an address (")
+    assert err.rstrip().endswith("expected e.g. tcp://host:8786)") and err.count("\n") == 1
+
+
 def test_a_server_that_is_not_dask_is_bad_input(capsys):
     # N11: a server that answers with something else (here HTTP) once made the client try
     # to allocate 3 EiB, a traceback; now one line, exit 2, as soon as the reply is read.

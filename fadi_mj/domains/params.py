@@ -41,9 +41,9 @@ def parameters_from(cls: type[T], consts: Mapping[str, Any], prefix: str, what: 
 
 def constant(default: float, unit: str, doc: str) -> Any:
     """A field of a domain's frozen dataclass of constants: its default, its SI unit (``"-"``
-    for none) and what it is, with the paper's symbol. The unit is what ``fadi-mj show``, the
-    sweep's table and the recording's properties print beside the value
-    (:func:`units_of`)."""
+    for none) and what it is, with the paper's symbol. ``fadi-mj show`` prints the unit beside
+    the value, and a sweep's table and figure name it for a swept constant
+    (:func:`units_of`, :attr:`fadi_mj.domains.base.Model.units`)."""
     return dataclasses.field(default=default, metadata={"unit": unit, "doc": doc})
 
 

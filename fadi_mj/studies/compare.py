@@ -1,5 +1,5 @@
 """One scenario on several plants and controllers: MuJoCo against the analytic model, FADI
-against ABB (``fadi-mj compare`` and :func:`fadi_mj.studies.compare`)."""
+against ABB (``fadi-mj compare`` and :func:`fadi_mj.compare`)."""
 
 from __future__ import annotations
 

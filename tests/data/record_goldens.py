@@ -25,8 +25,7 @@ from tests.golden_cases import cases, digest, sample_rows  # noqa: E402
 
 
 def main() -> None:
-    from fadi_mj.run import run_scenario
-
+    from fadi_mj.runner import run_scenario
     from fadi_mj.scenario import builtin_names, load
 
     scen = {}

@@ -44,11 +44,20 @@ from .spec import (
     parse_range,
     sweep_dir,
 )
-from .table import METRIC_UNITS, columns, summary_lines, units, write_sweep_files, write_table
+from .table import (
+    METRIC_UNITS,
+    clear_points,
+    columns,
+    summary_lines,
+    units,
+    write_sweep_files,
+    write_table,
+)
 
 __all__ = ["ENGINES", "HEAD_COLUMNS", "MAX_POINTS", "METRIC_COLUMNS", "METRIC_UNITS", "PLOTTABLE",
            "RETRIES", "SCENARIO_KEY", "TRACKING", "Axis", "EngineRun", "Progress", "Sweep",
-           "SweepError", "SweepResult", "SweepSection", "columns", "counts_text", "default_jobs",
+           "SweepError", "SweepResult", "SweepSection", "clear_points", "columns",
+           "counts_text", "default_jobs",
            "draw", "load_sweep", "lost_row", "parse_grid", "parse_range", "plot", "run_local",
            "run_point", "run_sweep", "summary_lines", "sweep_dir", "tracking", "tracking_counts",
            "units", "write_sweep_files", "write_table"]

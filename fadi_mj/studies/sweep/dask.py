@@ -147,6 +147,17 @@ def _connect(address: str | None, jobs: int, workers_timeout: float | None = Non
         except BaseException:
             cluster.close()
             raise
+    from distributed.comm.addressing import parse_address, parse_host_port
+    from distributed.comm.registry import get_backend
+
+    try:
+        scheme, where = parse_address(address)
+        get_backend(scheme)  # a scheme distributed knows
+        if scheme in ("tcp", "tls"):
+            parse_host_port(where, 8786)  # a port, where one is given, is a number
+    except (ValueError, TypeError) as exc:
+        raise SweepError(f"--scheduler {address}: not an address ({exc}; expected e.g. "
+                         f"tcp://host:8786)") from None
     try:
         client = Client(address, timeout=connect_timeout)
     except Exception as exc:  # OSError, TimeoutError, or what a server that is not Dask sends
@@ -161,6 +172,9 @@ def _connect(address: str | None, jobs: int, workers_timeout: float | None = Non
         client.close()
         raise SweepError(f"--scheduler {address}: the scheduler has no workers after "
                          f"{workers_timeout:g} s (start some: dask worker {address})") from None
+    except BaseException:  # Ctrl-C while waiting: no client is left open
+        client.close()
+        raise
     n = sum(client.nthreads().values())
     return client, None, n
 
@@ -256,14 +270,15 @@ def _run(tasks: Sequence[dict[str, Any]], jobs: int | None, scheduler: str | Non
         futures = client.map(run_point, list(tasks), key=[
             f"fadi-mj-point-{t['point']}-{token}" for t in tasks], pure=False, retries=retries)
         task_of = {f.key: t for f, t in zip(futures, tasks, strict=True)}
+        cancelled = 0
         for fut, result in as_completed(futures, with_results=True, raise_errors=False):
-            if fut.status not in ("finished", "error"):  # cancelled: the scheduler is gone
-                where = f"at {address}" if address else "of the embedded cluster"
-                run.stopped = (f"the Dask scheduler {where} was lost after {len(rows)} of "
-                               f"{len(tasks)} points")
-                break
-            if fut.status == "finished":
+            # What the result is, not the future's status now: a row gathered before its
+            # worker died (status "lost" since) is still the point's row.
+            if isinstance(result, dict):
                 row = result
+            elif isinstance(result, BaseException):  # cancelled: only a lost scheduler
+                cancelled += 1  # cancels here (Ctrl-C cancels below); drain the rest, so
+                continue  # that every row already gathered is kept
             else:  # erred: the workers that ran it died, or the task raised
                 exc = fut.exception()
                 task = task_of[fut.key]
@@ -272,11 +287,15 @@ def _run(tasks: Sequence[dict[str, Any]], jobs: int | None, scheduler: str | Non
                 if where is not None:
                     lost.append({"worker": where, "point": task["point"],
                                  "cause": "died while running it", "rerun": False})
+            rows.append(row)
             seen.add(fut.key)
             fut.release()
-            rows.append(row)
             if progress is not None:
                 progress(len(rows), len(tasks), row)
+        if cancelled:
+            where = f"at {address}" if address else "of the embedded cluster"
+            run.stopped = (f"the Dask scheduler {where} was lost after {len(rows)} of "
+                           f"{len(tasks)} points")
     except KeyboardInterrupt:
         interrupted = True
         try:

@@ -7,6 +7,7 @@ import csv
 import io
 import json
 import re
+import shutil
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
@@ -237,3 +238,11 @@ def write_sweep_files(res: SweepResult, sweep: Sweep, out: Path, name: str,
     if keep and (out / "points").is_dir():
         files.append(out / "points")
     return files
+
+
+def clear_points(out: Path) -> None:
+    """Remove an earlier sweep's ``out/points/`` (``--overwrite``: no point folders of it are
+    left beside the new table), where it holds point folders only."""
+    points = Path(out) / "points"
+    if points.is_dir() and all(p.name.isdigit() for p in points.iterdir()):
+        shutil.rmtree(points)
