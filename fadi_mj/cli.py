@@ -505,6 +505,11 @@ def cmd_run(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _unit(unit: str) -> str:
+    """`` rad`` after a number; nothing for a dimensionless one (``1``, ``-``)."""
+    return "" if unit in ("", "1", "-") else f" {unit}"
+
+
 def _said(received: str, what: str) -> int:
     """Say that signal ``received`` came while ``what`` was written (and waited for them:
     :class:`fadi_mj.signals.held_until_written`); the exit status."""
@@ -698,8 +703,9 @@ def cmd_compare(args: argparse.Namespace) -> int:
     for pair, d in cmp.pairs.items():
         first = next(iter(d))
         du = max(v["max"] for k, v in d.items() if k == "u" or k.startswith("u_"))
-        print(f"  {pair}: max |d {first}| = {d[first]['max']:.3g} {system.state_units[0]}, "
-              f"max |d u| = {du:.3g} {u_unit}" + ("" if "u" in d else " (over the inputs)"))
+        print(f"  {pair}: max |d {first}| = {d[first]['max']:.3g}"
+              f"{_unit(system.state_units[0])}, max |d u| = {du:.3g}{_unit(u_unit)}"
+              + ("" if "u" in d else " (over the inputs)"))
     if cmp.analysis.get("summary"):
         print(f"  {cmp.analysis['summary']}")
     print(f"  written: {out}/comparison.json" + ("" if args.no_record else

@@ -44,3 +44,19 @@ def test_compare_reports_the_perfect_tracking_voltage(cli, tmp_path):
     v = json.loads((out / "comparison.json").read_text())["perfect_tracking_voltage"]
     assert v["set"] == "dawson1994" and v["max_abs_V"] > v["M"]
     assert "a perfect tracker (model inverted along y_r) needs" in p.stdout
+
+
+def test_a_dimensionless_state_is_named_once_and_printed_without_a_unit(capsys):
+    # compare of example 1 printed "max |d x1_x1| = 1.21 1": the state's label repeated its
+    # default name, and the dimensionless unit "1" stood after the number.
+    from fadi_mj.cli import main
+
+    assert main(["compare", "numerical", "--set", "horizon=0.05", "--set",
+                 "output.kernel=python", "--no-record"]) == 0
+    line = next(ln for ln in capsys.readouterr().out.splitlines()
+                if ln.startswith("  run/analytic/fadi vs run/analytic/abb: "))
+    import re
+
+    number = r"[0-9.]+(e[+-][0-9]+)?"
+    assert re.fullmatch(rf"  run/analytic/fadi vs run/analytic/abb: max \|d x1\| = {number}, "
+                        rf"max \|d u\| = {number}", line), line

@@ -87,8 +87,8 @@ def pair_difference(a: SimulationResult, b: SimulationResult) -> dict[str, dict[
     labels = a.meta.get("state_labels") or [f"x{i + 1}" for i in range(a.n)]
     for i, lab in enumerate(labels):
         d = a.x[:n, i] - b.x[:n, i]
-        out[f"x{i + 1}_{lab}"] = {"max": float(np.max(np.abs(d))),
-                                  "rms": float(np.sqrt(np.mean(d * d)))}
+        key = f"x{i + 1}" if lab == f"x{i + 1}" else f"x{i + 1}_{lab}"  # not "x1_x1"
+        out[key] = {"max": float(np.max(np.abs(d))), "rms": float(np.sqrt(np.mean(d * d)))}
     ea = a.x[:, a.output_columns] - a.y_ref
     eb = b.x[:, b.output_columns] - b.y_ref
     m = a.u.shape[1]
