@@ -770,6 +770,12 @@ def cmd_sweep(args: argparse.Namespace) -> int:
             raise InputError(str(exc)) from None
     elif args.scheduler is not None:
         raise InputError("--scheduler needs --engine dask")
+    if args.workers_timeout is not None:
+        if address is None:  # only a scheduler of its own has to wait for workers
+            raise InputError("--workers-timeout needs a scheduler (--engine dask --scheduler "
+                             "ADDRESS, or $DASK_SCHEDULER_ADDRESS)")
+        if not args.workers_timeout > 0:
+            raise InputError(f"--workers-timeout must be > 0 s, got {args.workers_timeout:g}")
     if args.timing and jobs < 2 and not dask:
         raise InputError("--timing compares 1 worker with --jobs J: needs J >= 2 (this "
                          "machine gives " + str(default_jobs()) + " cores)")

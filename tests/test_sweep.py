@@ -599,3 +599,18 @@ def test_the_sweeps_help_gives_the_dask_timeouts_it_uses():
     text = " ".join(sub.choices["sweep"].format_help().split())
     assert f"answer within {CONNECT_TIMEOUT_S:g} s" in text
     assert f"exit 2 (default {WORKERS_TIMEOUT_S:g})" in text
+
+
+def test_workers_timeout_without_a_scheduler_or_not_positive_is_one_line(capsys):
+    # It would be silently ignored without a scheduler (the local engine and the embedded
+    # cluster start their own workers); a value <= 0 s or nan is refused before any run.
+    base = ["sweep", "numerical", "--grid", "initial.u=0,1", "--no-progress"]
+    assert main([*base, "--workers-timeout", "5"]) == 2
+    assert capsys.readouterr().err == ("fadi-mj: --workers-timeout needs a scheduler "
+                                       "(--engine dask --scheduler ADDRESS, or "
+                                       "$DASK_SCHEDULER_ADDRESS)\n")
+    pytest.importorskip("distributed")
+    for bad in ("0", "-1", "nan"):
+        assert main([*base, "--engine", "dask", "--scheduler", "tcp://127.0.0.1:9",
+                     "--workers-timeout", bad]) == 2
+        assert capsys.readouterr().err.startswith("fadi-mj: --workers-timeout must be > 0 s")
