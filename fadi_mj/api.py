@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 
 from .keys import CONTROLLERS, KERNELS, shortcuts
-from .results import ARRAY_FIELDS, SimulationResult
+from .results import LOOP_ARRAYS, SimulationResult, controller_blocks
 from .scenario import Scenario, ScenarioError
 from .scenario import load as _load_scenario
 
@@ -372,12 +372,14 @@ def load_result(folder: str | os.PathLike[str]) -> SimulationResult:
     try:
         with np.load(path, allow_pickle=False) as data:
             names = set(data.files)
-            missing = [k for k in ARRAY_FIELDS if k not in names and k != "d_hat"]
+            missing = [k for k in LOOP_ARRAYS if k not in names]
             if missing:
                 raise ValueError(f"{path}: not a fadi-mj trajectory (no {', '.join(missing)})")
-            arrays = {k: data[k] for k in ARRAY_FIELDS if k != "d_hat"}
-            extras = {k[6:]: data[k] for k in sorted(names) if k.startswith("extra_")}
             meta = json.loads(str(data["meta"])) if "meta" in names else {}
+            blocks = (controller_blocks(meta) if "n" in meta
+                      else {k: None for k in ("z", "alpha", "omega", "e")})
+            arrays = {k: data[k] for k in (*LOOP_ARRAYS, *blocks) if k in names}
+            extras = {k[6:]: data[k] for k in sorted(names) if k.startswith("extra_")}
     except ValueError:
         raise
     except Exception as exc:  # a truncated or damaged file: zip, npy or JSON errors
@@ -400,4 +402,4 @@ def load_result(folder: str | os.PathLike[str]) -> SimulationResult:
     if not meta:  # a trajectory from before the labels were stored: what the arrays say
         n, m = arrays["x"].shape[1], arrays["u"].shape[1]
         meta = {"n": n, "m": m, "z_labels": [], "extra_labels": {}, "M": math.inf}
-    return SimulationResult(**arrays, extras=extras, meta=meta)
+    return SimulationResult.from_arrays(arrays, extras, meta)

@@ -164,75 +164,25 @@ def _system_lines(system: PureFeedbackSystem, prefix: str, inject: dict[str, Any
     return imports, assigns
 
 
-def structure(system: PureFeedbackSystem | None, plant: PlantCode, observers: str
-              ) -> dict[str, Any]:
-    """What fixes a loop's shape, as constants of its module: the controller's chains
-    (``cstart``, ``clen``), observer offsets (``zoff``: r_i + 1 states per channel, eq. 9;
-    n + 1 zeros without observers) and whether it has observers (``has_obs``), and the
-    plant's chains (``plant_cstart``, ``plant_clen``); all of them follow from the system and
-    the observers' discretization, which name the module anyway. With them constant, numba's
-    LLVM unrolls the loops over channels and chains, resolves every slot and every f_i at
-    compile time, and computes a call that two parts of a step make with equal arguments once
-    (the same numbers: integer arithmetic and branches are folded, and equal pure calls shared;
-    see the module's docstring on powers).
+def structure(code: Any, plant: PlantCode, n: int | None, m: int | None) -> dict[str, Any]:
+    """What fixes a loop's shape, as constants of its module: its states and inputs (``NX``,
+    ``NU``), the controller part's own constants (:attr:`fadi_mj.parts.ControllerCode.\
+constants`: for ADI the chains, observer offsets and whether it has observers), and the
+    plant's chains (``plant_cstart``, ``plant_clen``). With them constant, numba's LLVM
+    unrolls the loops over channels and chains and resolves every slot and every f_i at
+    compile time (the same numbers: integer arithmetic and branches are folded; see the
+    module's docstring on powers).
 
     Options that would add modules stay run-time values: ``controller.applied`` as a
     constant spared one ``tanh`` a step in example 1, but gave the test suite 17 more loops
     to compile (about 5 minutes of compiling on 2 cores)."""
-    from .core.ftdo import FTDOBank, observer_offsets
-
-    out: dict[str, Any] = {}
-    if system is not None:
-        out["has_obs"] = observers != "none"
-        n, chains = system.n, list(system.chain_lengths)
-        out["cstart"] = tuple(int(c) for c in system.cstart)
-        out["clen"] = tuple(int(c) for c in chains)
-        out["zoff"] = (tuple(int(o) for o in observer_offsets(FTDOBank.orders(n, chains)))
-                       if observers != "none" else (0,) * (n + 1))
+    out: dict[str, Any] = {} if n is None else {"NX": int(n), "NU": int(m)}
+    if code is not None:
+        out.update(code.constants)
     if plant.system is not None:
         out["plant_cstart"] = tuple(int(c) for c in plant.system.cstart)
         out["plant_clen"] = tuple(int(c) for c in plant.system.chain_lengths)
     return out
-
-
-def _structure_lines(shape: dict[str, Any], observers: str, used: list[Callable[..., Any]]
-                     ) -> tuple[list[str], list[str]]:
-    """(constants, bindings): the constants of :func:`structure`, and the templates that read
-    them: ``fixed_params(P)`` (the controller's parameters with those constants in place of
-    its arrays, :func:`fadi_mj.loops.fixed_params`) and, for ``implicit`` observers,
-    ``ired_fixed`` (:func:`_ired_lines`); those templates are appended to ``used``."""
-    from . import loops
-
-    consts = [f"{k.upper() if not k.startswith('plant_') else k} = {v!r}"
-              for k, v in shape.items()]
-    binds = []
-    if "cstart" in shape:
-        binds.append("fixed_params = KERNEL(bind(fadi_mj.loops.fixed_params, globals()))")
-        used.append(loops.fixed_params)
-    if "zoff" in shape and observers == "implicit":
-        binds += _ired_lines(shape["zoff"])
-        used += [loops.ired_group, loops.ired_end]
-    return consts, binds
-
-
-def _ired_lines(zoff: Sequence[int]) -> list[str]:
-    """``ired_fixed``: :func:`fadi_mj.core.ftdo.ired_update` over the observers at offsets
-    ``zoff`` as a chain of :func:`fadi_mj.loops.ired_group` bindings, one per order (in order
-    of first appearance), each with its order and its observers' offsets and coefficients as
-    constants (LLVM does not unroll ired_update's loop over observers: its body is too
-    large)."""
-    orders = [zoff[i + 1] - zoff[i] - 1 for i in range(len(zoff) - 1)]
-    c0 = [sum((r + 1) * (r + 1) for r in orders[:i]) for i in range(len(orders))]
-    groups = [(r, tuple((i, zoff[i], c0[i]) for i, ri in enumerate(orders) if ri == r))
-              for r in dict.fromkeys(orders)]
-    names = ["ired_fixed", *(f"ired_fixed_{g + 1}" for g in range(len(groups)))]
-    lines = [f"{names[-1]} = KERNEL(bind(fadi_mj.loops.ired_end, globals(), {names[-1]!r}))"]
-    for g in reversed(range(len(groups))):
-        r, group = groups[g]
-        lines.append(f"{names[g]} = KERNEL(bind(fadi_mj.loops.ired_group, globals(), "
-                     f"{names[g]!r}, IRED_ORDER={r}, IRED_GROUP={group!r}, "
-                     f"ired_next={names[g + 1]}))")
-    return lines
 
 
 def _functions_source(name: str, args: str, items: Sequence[Any], call: str,
@@ -514,50 +464,14 @@ def _first_line(exc: BaseException) -> str:
     return detail[:160]
 
 
-def steps(observers: str, controller: str, coupling: str = "none"
-          ) -> tuple[Callable[..., Any], ...]:
-    """The templates of the loop's discretization steps: the observers' (``euler``,
-    ``taylor``, ``implicit``, or ``none`` without observers), the controller's (``euler``,
-    ``implicit``) and its coupling's (``none``, ``jacobian``)."""
-    from .core.adi import controller_implicit, coupled_implicit, implicit_input, newton_slot
-    from .loops import (
-        controller_backward,
-        controller_backward_coupled,
-        controller_euler,
-        evaluate_coupled,
-        evaluate_uncoupled,
-        no_observer_after,
-        no_observer_before,
-        no_observer_sample,
-        observer_explicit,
-        observer_implicit,
-        remember_sample,
-    )
-
-    if observers == "implicit":
-        obs = (observer_implicit, remember_sample, no_observer_after)
-    elif observers == "none":
-        obs = (no_observer_before, no_observer_sample, no_observer_after)
-    else:
-        obs = (no_observer_before, no_observer_sample, observer_explicit)
-    coupled = coupling == "jacobian"
-    if controller == "implicit":
-        ctrl = ((newton_slot, implicit_input, coupled_implicit, controller_backward_coupled)
-                if coupled else (newton_slot, implicit_input, controller_implicit,
-                                 controller_backward))
-    else:
-        ctrl = (controller_euler,)
-    return obs + ctrl + ((evaluate_coupled,) if coupled else (evaluate_uncoupled,))
-
-
-def _observed_is_plant_f(system: PureFeedbackSystem | None, plant: PlantCode, observers: str,
-                         functions: Functions) -> bool:
-    """True where the observers' f at the sample (``W.f_obs``: the controller's f at the measured
-    state, the applied input in the top slots) is, bit for bit, the plant's f at its state
-    with the input it holds: there are observers, the measurement is noise-free, and the plant
-    integrates the controller's own system kernel, with the same chains (so the same slots)
-    and constants of equal bits."""
-    if system is None or plant.system is None or observers == "none" or functions.noise:
+def _observed_is_plant_f(code: Any, plant: PlantCode, functions: Functions) -> bool:
+    """True where the controller part's f at the sample (``W.f_obs``: its model's f at the
+    measured state, the applied input in the top slots) is, bit for bit, the plant's f at its
+    state with the input it holds: the part fills ``W.f_obs``, the measurement is noise-free,
+    and the plant integrates the controller's own system kernel, with the same chains (so the
+    same slots) and constants of equal bits."""
+    system = code.model if code is not None else None
+    if system is None or plant.system is None or not code.fills_f_obs or functions.noise:
         return False
     a, b = system.kernel, plant.system.kernel
     return (a is not None and b is not None and a.functions() == b.functions()
@@ -565,31 +479,38 @@ def _observed_is_plant_f(system: PureFeedbackSystem | None, plant: PlantCode, ob
             and [float(v).hex() for v in a.params] == [float(v).hex() for v in b.params])
 
 
-def build(system: PureFeedbackSystem | None, plant: PlantCode, functions: Functions,
-          with_loop: bool = True, observers: str = "euler", controller: str = "euler",
-          coupling: str = "none") -> LoopModule:
-    """Generate (or find) the loop module of ``system`` (the controller's nominal model; None
-    for a plant-only module) on ``plant`` with ``functions``, with the steps of the
-    ``observers`` and ``controller`` discretizations and the controller's ``coupling``
-    (:func:`steps`).
+def _shape_lines(shape: dict[str, Any]) -> list[str]:
+    return [f"{k} = {v!r}" for k, v in shape.items()]
 
-    The module holds imports (the system's kernels, what the templates call), the shape
-    constants (:func:`structure`), the scenario's expressions as generated functions, and one
-    binding per template (:func:`fadi_mj.core.jit.bind`): the templates' own code, their slots
-    resolved in the module.
+
+def build(code: Any, plant: PlantCode, functions: Functions, n: int | None = None,
+          m: int | None = None, with_loop: bool = True) -> LoopModule:
+    """Generate (or find) the loop module of the controller part's ``code``
+    (:class:`fadi_mj.parts.ControllerCode`; None for a plant-only module) on ``plant`` with
+    ``functions``, for n states and m inputs (None for a plant-only module).
+
+    The module holds imports (the controller's model's kernels, what the templates call), the
+    shape constants (:func:`structure`), the scenario's expressions as generated functions,
+    and one binding per template (:func:`fadi_mj.core.jit.bind`): the templates' own code,
+    their slots resolved in the module.
 
     Returns
     -------
     LoopModule
     """
+    from .loops import closed_loop, diverged
+
     inject: dict[str, Any] = {}
     used: list[Callable[..., Any]] = []  # templates bound by assignments
-    shape = structure(system, plant, observers)
-    consts, binds = _structure_lines(shape, observers, used)
+    shape = structure(code if with_loop else None, plant, n if with_loop else None, m)
+    binds = list(code.bindings) if code is not None and with_loop else []
+    if binds:
+        used += list(code.bound)
+    system = code.model if code is not None and with_loop else None
     imports: list[str] = []
     assigns: list[str] = []
     if system is not None:
-        i, a = _system_lines(system, "sys", inject, used, jacobian=coupling == "jacobian")
+        i, a = _system_lines(system, "sys", inject, used, jacobian=code.jacobian)
         imports, assigns = imports + i, assigns + a
     if plant.system is not None:
         same = (system is not None and system.kernel is not None and plant.system.kernel
@@ -607,20 +528,17 @@ def build(system: PureFeedbackSystem | None, plant: PlantCode, functions: Functi
                           gens["cr"]),
         _functions_source("noise", "t, x, out, c, rs", functions.noise or (), "{}(t, x)",
                           inject, gens["cn"])]
-    from .loops import closed_loop, control_observe, control_sample
-
-    templates = list(plant.templates) + ([*steps(observers, controller, coupling),
-                                          control_sample, control_observe, closed_loop]
+    templates = list(plant.templates) + ([*code.templates, diverged, closed_loop]
                                          if with_loop else [])
     if (with_loop and plant.observed_step is not None and _observed_is_plant_f(
-            system, plant, observers, functions)):
+            code, plant, functions)):
         templates = [plant.observed_step if getattr(t, "__fadi_template__", "") == "plant_step"
                      else t for t in templates]
     cacheable = not inject and (system is None or system.kernel is None or
                                 system.kernel.cacheable)
     constants = {k: np.array(g.constants or [0.0]) for k, g in gens.items()}
     noalias = plant.own_memory and with_loop and not inject  # a user's code: no promise
-    module = _load(_Source(imports, consts, assigns, generated,
+    module = _load(_Source(imports, _shape_lines(shape), assigns, generated,
                            binds + [_binding(t) for t in templates], [*used, *templates]),
                    inject, cacheable, noalias)
     lm = LoopModule(module, constants, cacheable)
@@ -628,26 +546,21 @@ def build(system: PureFeedbackSystem | None, plant: PlantCode, functions: Functi
     return lm
 
 
-def controller_module(system: PureFeedbackSystem, observers: str, controller: str,
-                      coupling: str = "none") -> LoopModule:
-    """The controller's steps of the closed loop without a plant: the module of
-    :func:`fadi_mj.loops.python_evaluate` and :func:`~fadi_mj.loops.python_advance`, which
-    run the loop's own :func:`~fadi_mj.loops.control_sample`, ``controller_step`` and
-    :func:`~fadi_mj.loops.control_observe` (with the steps of :func:`steps`) for a
-    controller stepped from Python (:mod:`fadi_mj.stepper`)."""
-    from .loops import control_observe, control_sample, python_advance, python_evaluate
-
+def controller_module(code: Any, n: int, m: int) -> LoopModule:
+    """The controller part's templates without a plant or a loop: ``ctrl_sample`` and
+    ``ctrl_advance``, exactly the functions the closed loop runs, for a controller stepped
+    from Python (:mod:`fadi_mj.stepper`)."""
     inject: dict[str, Any] = {}
-    used: list[Callable[..., Any]] = []
-    shape = structure(system, PlantCode(()), observers)
-    consts, binds = _structure_lines(shape, observers, used)
-    imports, assigns = _system_lines(system, "sys", inject, used,
-                                     jacobian=coupling == "jacobian")
-    templates = (*steps(observers, controller, coupling), control_sample, control_observe,
-                 python_evaluate, python_advance)
-    cacheable = not inject and (system.kernel is None or system.kernel.cacheable)
-    module = _load(_Source(imports, consts, assigns, [],
-                           binds + [_binding(t) for t in templates], [*used, *templates]),
+    used: list[Callable[..., Any]] = list(code.bound)
+    shape = structure(code, PlantCode(()), n, m)
+    imports, assigns = ([], []) if code.model is None else _system_lines(
+        code.model, "sys", inject, used, jacobian=code.jacobian)
+    templates = tuple(code.templates)
+    cacheable = not inject and (code.model is None or code.model.kernel is None or
+                                code.model.kernel.cacheable)
+    module = _load(_Source(imports, _shape_lines(shape), assigns, [],
+                           list(code.bindings) + [_binding(t) for t in templates],
+                           [*used, *templates]),
                    inject, cacheable)
     lm = LoopModule(module, {}, cacheable)
     lm.structure = shape
@@ -740,15 +653,8 @@ def _load(src: _Source, inject: dict[str, Any], cacheable: bool, noalias: bool =
     return module
 
 
-def work_arrays(n: int, m: int, nz: int, levels: int = 1) -> Work:
-    """Scratch of :func:`fadi_mj.loops.closed_loop` for n channels, m inputs, nz observer
-    states, and the slot Jacobians of ``levels`` levels (the ``jacobian`` coupling's)."""
-    from .core.adi import coupling_scratch
-
+def work_arrays(n: int, m: int) -> Work:
+    """Scratch of :func:`fadi_mj.loops.closed_loop` for n channels and m inputs."""
     z = np.zeros
-    J, CW = coupling_scratch(m, levels)
     return Work(x=z(n), x_meas=z(n), meas_noise=z(n), d=z(n), ref=z(2 * m), y_ref=z(m),
-                dy_ref=z(m), S=z(n), x_hat=z(n), slots=z(n), obs_slots=z(n), f_ctrl=z(n),
-                f_sat=z(m), f_obs=z(n), e=z(n), d_alpha=z(max(n - m, 0)), d_u=z(m),
-                d_omega=z(m), u_applied=z(m), dz=z(n + 1), z_old=z(n + 1), jac=J,
-                jac_work=CW)
+                dy_ref=z(m), u_applied=z(m), f_obs=z(n))

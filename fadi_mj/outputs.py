@@ -21,9 +21,9 @@ import numpy as np
 
 from .keys import DEFAULT_DIVERGENCE_BOUND
 from .results import (
-    ARRAY_FIELDS,
     MetricsAccumulator,
     SimulationResult,
+    array_names,
     column_labels,
     column_units,
     jsonable,
@@ -158,7 +158,8 @@ class NpzSink:
         cols.update({f"extra_{k}": len(v) for k, v in meta.get("extra_labels", {}).items()})
         self.rows_max = -(-int(meta["rows"]) // self.every)
         offset = 0
-        for name in (*ARRAY_FIELDS, *sorted(k for k in cols if k not in ARRAY_FIELDS)):
+        order = array_names(meta)
+        for name in (*order, *sorted(k for k in cols if k not in order)):
             if name not in cols:
                 continue
             c = cols[name]

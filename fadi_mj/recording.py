@@ -99,7 +99,6 @@ def domain_view(meta: Mapping[str, Any]) -> View:
 def streams(meta: Mapping[str, Any], root: str = "") -> list[_Stream]:
     """Every scalar stream of a run with the given meta, under ``root``."""
     pre = f"{root}/" if root else ""
-    n = meta["n"]
     labels, units = _labels(meta)
     zl = list(meta.get("z_labels", []))
     unit_u = meta.get("input_unit", "-")
@@ -119,11 +118,7 @@ def streams(meta: Mapping[str, Any], root: str = "") -> list[_Stream]:
                            lambda r: np.full(r.t.shape[0], M), (200, 0, 0)))
         out.append(_Stream(f"{pre}input/limit_lower", f"-M [{unit_u}]",
                            lambda r: np.full(r.t.shape[0], -M), (200, 0, 0)))
-    for i in range(n - 1):
-        out.append(_Stream(f"{pre}controller/alpha{i + 1}", f"alpha{i + 1} [{units[i + 1]}]",
-                           _col("alpha", i)))
-    out.append(_Stream(f"{pre}controller/omega", f"omega [{_per_s(units[n - 1])}]",
-                       _col("omega", 0)))
+    out += _part_streams(meta, pre)
     extra_labels = meta.get("extra_labels", {})
     for st in domain_view(meta).streams:
         if st.extra in extra_labels:
@@ -131,6 +126,22 @@ def streams(meta: Mapping[str, Any], root: str = "") -> list[_Stream]:
     if root:  # runs overlaid (fadi-mj compare): say which run a line is, colours per line
         tag = root.removeprefix("run/")
         out = [dataclasses.replace(st, name=f"{tag}: {st.name}", color=None) for st in out]
+    return out
+
+
+def _part_streams(meta: Mapping[str, Any], pre: str) -> list[_Stream]:
+    """The controller part's recorded blocks (:class:`fadi_mj.parts.Block`), each column
+    ``<stream>/<label>`` (ADI: ``controller/alpha1``, ``controller/omega``, ``errors/e1``), but
+    the blocks the recording draws itself (``stream`` None: ADI's observers)."""
+    from .results import controller_blocks
+
+    out = []
+    for name, block in controller_blocks(dict(meta)).items():
+        folder = block.get("stream", "controller")
+        if folder is None:
+            continue
+        for j, (lab, unit) in enumerate(zip(block["labels"], block["units"], strict=True)):
+            out.append(_Stream(f"{pre}{folder}/{lab}", f"{lab} [{unit}]", _col(name, j)))
     return out
 
 
@@ -150,7 +161,6 @@ def _state_streams(meta: Mapping[str, Any], pre: str, labels: list[str], units: 
         if f"z{i + 1}_0" in zl:
             out.append(_Stream(f"{base}/estimate_z{i + 1}_0", f"z{i + 1}_0 [{unit}] estimate",
                                _col("z", zl.index(f"z{i + 1}_0")), red))
-        out.append(_Stream(f"{pre}errors/e{i + 1}", f"e{i + 1} [{unit}]", _col("e", i)))
         dbase = f"{pre}disturbances/d{i + 1}"
         out.append(_Stream(f"{dbase}/true", f"d{i + 1} [{_per_s(unit)}] true", _col("d", i),
                            blue))
@@ -171,11 +181,8 @@ def _streams_multi(meta: Mapping[str, Any], pre: str, root: str, labels: list[st
                    units: list[str], zl: list[str]) -> list[_Stream]:
     """:func:`streams` of a multi-input run: per chain c its output ``output/y{c}_ref``, its
     input ``input/<label>/raw`` and ``applied`` with its limits, its alpha and omega."""
-    from .results import column_labels, column_units
-
     m = int(meta["m"])
     starts = list(meta.get("chain_starts", [0]))
-    cl, cu = column_labels(meta), column_units(meta)
     ins = list(meta.get("input_labels") or [f"u{c + 1}" for c in range(m)])
     ius = list(meta.get("input_units") or ["1"] * m)
     Ms = [float(v) for v in np.atleast_1d(np.asarray(meta.get("M", math.nan), float))]
@@ -199,10 +206,7 @@ def _streams_multi(meta: Mapping[str, Any], pre: str, root: str, labels: list[st
                                lambda r, M=Mc: np.full(r.t.shape[0], M), (200, 0, 0)))
             out.append(_Stream(f"{pre}input/{lab}/limit_lower", f"-M [{unit}]",
                                lambda r, M=Mc: np.full(r.t.shape[0], -M), (200, 0, 0)))
-        out.append(_Stream(f"{pre}controller/{cl['omega'][c]}",
-                           f"{cl['omega'][c]} [{cu['omega'][c]}]", _col("omega", c)))
-    for a, (lab, unit) in enumerate(zip(cl["alpha"], cu["alpha"], strict=True)):
-        out.append(_Stream(f"{pre}controller/{lab}", f"{lab} [{unit}]", _col("alpha", a)))
+    out += _part_streams(meta, pre)
     extra_labels = meta.get("extra_labels", {})
     for st in domain_view(meta).streams:
         if st.extra in extra_labels:

@@ -11,9 +11,34 @@ import numpy as np
 
 from .keys import DEFAULT_DIVERGENCE_BOUND
 
-#: Arrays saved to ``trajectory.npz``; each is (n_steps, k).
+#: The closed loop's own arrays (:data:`fadi_mj.loops.BLOCKS`), whatever the controller;
+#: each is (n_steps, k). The controller part's blocks follow (``controller_blocks`` of the
+#: meta), and ``d_hat``, derived from an observer block ``z``.
+LOOP_ARRAYS = ("t", "x", "x_meas", "y_ref", "dy_ref", "u", "u_applied", "d")
+#: The arrays of an ADI run (FADI, ABB), in ``trajectory.npz``'s order before the part's
+#: blocks were declared by the part (files written then hold these).
 ARRAY_FIELDS = ("t", "x", "x_meas", "y_ref", "dy_ref", "u", "u_applied", "d", "z", "d_hat",
                 "alpha", "omega", "e")
+
+
+def controller_blocks(meta: dict[str, Any]) -> dict[str, dict[str, Any]]:
+    """The controller part's recorded blocks of a run: name -> ``labels``, ``units``,
+    ``what`` (and ``stream``), as the part declared them (:class:`fadi_mj.parts.Block`). A
+    run's meta from before the parts declared them is an ADI run's."""
+    if "controller_blocks" in meta:
+        return dict(meta["controller_blocks"])
+    from .controllers.adi import adi_blocks
+
+    n, m = int(meta["n"]), int(meta.get("m", 1))
+    blocks = adi_blocks(n, m, list(meta.get("state_units") or ["1"] * n),
+                        list(meta.get("chain_starts", [0])), list(meta.get("z_labels", [])))
+    return {b.name: b.as_meta() for b in blocks}
+
+
+def array_names(meta: dict[str, Any]) -> tuple[str, ...]:
+    """The arrays of a run with this meta, in ``trajectory.npz``'s order: the loop's, the
+    controller part's blocks, ``d_hat``."""
+    return (*LOOP_ARRAYS, *controller_blocks(meta), "d_hat")
 
 #: Sample times at which ``abs_error_at`` is reported [s]; "end" is added.
 ERROR_SAMPLE_TIMES = (1.0, 2.0, 5.0)
@@ -36,10 +61,11 @@ class SimulationResult:
     u : (N, 1) raw control u (the controller's state)
     u_applied : (N, 1) input the plant received (sat(u) for FADI, u for ABB)
     d : (N, n) true lumped disturbances d_i
-    z : (N, nz) every observer state z^i_j (``z_labels``), nz = 0 without observers
-    alpha : (N, n-1) virtual controls alpha_i
-    omega : (N, 1) saturation compensator omega
-    e : (N, n) tracking errors e_i of the backstepping (e_1 = xh_1 - y_r)
+    controller : dict of (N, k) arrays, the controller part's recorded blocks
+        (:class:`fadi_mj.parts.Block`), each also an attribute (``res.alpha``). FADI's and
+        ABB's: ``z`` (N, nz) every observer state z^i_j (``z_labels``, nz = 0 without
+        observers), ``alpha`` (N, n-m) virtual controls alpha_i, ``omega`` (N, m) saturation
+        compensator, ``e`` (N, n) tracking errors of the backstepping (e_1 = xh_1 - y_r)
     extras : dict of (N, k) arrays the plant adds (pose, motor voltage, current, torque)
     meta : labels, units, plant, controller, status and the resolved scenario
     """
@@ -52,12 +78,26 @@ class SimulationResult:
     u: np.ndarray
     u_applied: np.ndarray
     d: np.ndarray
-    z: np.ndarray
-    alpha: np.ndarray
-    omega: np.ndarray
-    e: np.ndarray
+    controller: dict[str, np.ndarray] = field(default_factory=dict)
     extras: dict[str, np.ndarray] = field(default_factory=dict)
     meta: dict[str, Any] = field(default_factory=dict)
+
+    @classmethod
+    def from_arrays(cls, arrays: dict[str, np.ndarray], extras: dict[str, np.ndarray],
+                    meta: dict[str, Any]) -> SimulationResult:
+        """The result of ``arrays`` keyed by name: the loop's (:data:`LOOP_ARRAYS`), and the
+        rest the controller part's blocks (``d_hat`` is derived, dropped)."""
+        own = {k: arrays[k] for k in LOOP_ARRAYS}
+        return cls(**own, controller={k: v for k, v in arrays.items()
+                                      if k not in own and k != "d_hat"},
+                   extras=extras, meta=meta)
+
+    def __getattr__(self, name: str) -> np.ndarray:
+        blocks = self.__dict__.get("controller")
+        if blocks is not None and name in blocks:
+            return blocks[name]
+        raise AttributeError(f"SimulationResult has no array {name!r} (its controller "
+                             f"records {', '.join(blocks or ()) or 'no block'})")
 
     def _headline(self) -> list[tuple[str, str]]:
         """(what, value) of the one-line and HTML summaries."""
@@ -100,10 +140,11 @@ class SimulationResult:
         """Disturbance estimates z^i_1 per channel, (N, n); NaN where there are no observers."""
         labels = self.z_labels
         out = np.full((self.t.shape[0], self.n), np.nan)
+        z = self.controller.get("z")
         for i in range(self.n):
             name = f"z{i + 1}_1"
-            if name in labels:
-                out[:, i] = self.z[:, labels.index(name)]
+            if name in labels and z is not None:
+                out[:, i] = z[:, labels.index(name)]
         return out
 
     # ---------------------------------------------------------------- labels and units
@@ -196,6 +237,8 @@ class SimulationResult:
             if name == "t":
                 continue
             dim, coords = dim_of.get(name, (f"{name}_column", labels[name]))
+            if len(coords) != arr.shape[1]:  # a controller's block of another width
+                dim, coords = f"{name}_column", labels[name]
             data[name] = xr.DataArray(arr, dims=("t", dim), coords={dim: list(coords)},
                                       attrs={"units": units[name], "columns": labels[name]})
         return xr.Dataset(data, coords={"t": ("t", self.time, {"units": "s"})},
@@ -251,17 +294,24 @@ class SimulationResult:
 
     def arrays(self) -> dict[str, np.ndarray]:
         """The arrays of ``trajectory.npz`` (plus the plant's extras)."""
-        out = {name: getattr(self, name) for name in ARRAY_FIELDS}
+        out = {name: getattr(self, name) for name in LOOP_ARRAYS}
+        out.update(self.controller)
+        out["d_hat"] = self.d_hat
         out.update({f"extra_{k}": v for k, v in self.extras.items()})
         return out
 
-    def truncated(self, n_rows: int) -> SimulationResult:
-        """The first ``n_rows`` samples (used when a run stops early)."""
+    def rows(self, a: int, b: int) -> SimulationResult:
+        """Samples ``a .. b - 1`` (views)."""
         return SimulationResult(
-            **{name: getattr(self, name)[:n_rows] for name in ARRAY_FIELDS if name != "d_hat"},
-            extras={k: v[:n_rows] for k, v in self.extras.items()},
+            **{name: getattr(self, name)[a:b] for name in LOOP_ARRAYS},
+            controller={k: v[a:b] for k, v in self.controller.items()},
+            extras={k: v[a:b] for k, v in self.extras.items()},
             meta=self.meta,
         )
+
+    def truncated(self, n_rows: int) -> SimulationResult:
+        """The first ``n_rows`` samples (used when a run stops early)."""
+        return self.rows(0, n_rows)
 
 
 def decimation(dt: float, rate: float) -> int:
@@ -350,11 +400,9 @@ def column_labels(meta: dict[str, Any]) -> dict[str, list[str]]:
         "u_applied": [f"{lab}_applied" for lab in inp],
         "d": [f"d{i + 1}" for i in range(n)],
         "d_hat": [f"d{i + 1}_hat" for i in range(n)],
-        "z": list(meta.get("z_labels", [])),
-        "alpha": [f"alpha{a + 1}" for a in range(n - m)],
-        "omega": [f"omega{c + 1}" if m > 1 else "omega" for c in range(m)],
-        "e": [f"e{i + 1}" for i in range(n)],
     }
+    for name, block in controller_blocks(meta).items():
+        out[name] = list(block["labels"])
     for name, labels in meta.get("extra_labels", {}).items():
         out[f"extra_{name}"] = [lab.split(" [")[0] for lab in labels]
     return out
@@ -365,14 +413,7 @@ def column_units(meta: dict[str, Any]) -> dict[str, list[str]]:
     n, m = int(meta["n"]), int(meta.get("m", 1))
     su = list(meta.get("state_units") or ["1"] * n)
     starts = list(meta.get("chain_starts", [0]))
-    lens = [(starts[c + 1] if c + 1 < m else n) - starts[c] for c in range(m)]
     iu = meta.get("input_units") or [meta.get("input_unit", "1")] * m
-    # alpha_i of chain c stands for x_{i+1}: the units of the states after each chain's first
-    alpha_u = [su[starts[c] + k + 1] for c in range(m) for k in range(lens[c] - 1)]
-    z_u = []
-    for lab in meta.get("z_labels", []):
-        i, j = (int(v) for v in lab[1:].split("_"))
-        z_u.append(su[i - 1] if j == 0 else _per(su[i - 1], j))
     out = {
         "t": ["s"],
         "x": su,
@@ -383,11 +424,9 @@ def column_units(meta: dict[str, Any]) -> dict[str, list[str]]:
         "u_applied": list(iu),
         "d": [_per(u) for u in su],
         "d_hat": [_per(u) for u in su],
-        "z": z_u,
-        "alpha": alpha_u,
-        "omega": [_per(su[starts[c] + lens[c] - 1]) for c in range(m)],
-        "e": su,
     }
+    for name, block in controller_blocks(meta).items():
+        out[name] = list(block["units"])
     for name, labels in meta.get("extra_labels", {}).items():
         out[f"extra_{name}"] = [lab.split(" [", 1)[1].rstrip("]") if " [" in lab else "1"
                                 for lab in labels]

@@ -11,27 +11,25 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from .controllers import part_of
 from .core.adi import ADIController
-from .core.ftdo import FTDOBank
 from .core.reference import Reference
 from .keys import DEFAULT_DIVERGENCE_BOUND
 from .loops import (
     BLOCKS,
-    DV_ALPHA,
     DV_DIST,
+    DV_PART,
     DV_STATE,
     DV_U,
-    DV_Z,
     INFO_ROWS,
     INFO_SIZE,
     ST_DIVERGED,
     ST_END,
     Constants,
-    ControllerState,
     RunParams,
 )
 from .plants.base import Plant
-from .results import ARRAY_FIELDS, SimulationResult
+from .results import SimulationResult, controller_blocks
 from .signals import STOP, deferred_signals
 
 #: Rows of the buffer the loop fills before handing them to its sinks.
@@ -71,8 +69,9 @@ class MemorySink:
     def write(self, chunk: SimulationResult, start: int) -> None:
         res = self._res
         m = chunk.t.shape[0]
-        for name in RESULT_ARRAYS:
-            getattr(res, name)[start:start + m] = getattr(chunk, name)
+        for name, arr in chunk.arrays().items():
+            if name != "d_hat" and not name.startswith("extra_"):
+                getattr(res, name)[start:start + m] = arr
         for k, v in chunk.extras.items():
             res.extras[k][start:start + m] = v
         self._rows = start + m
@@ -85,37 +84,46 @@ class MemorySink:
         return res if self._rows == res.t.shape[0] else res.truncated(self._rows)
 
 
-#: Arrays the runner fills (``d_hat`` is derived from ``z``).
-RESULT_ARRAYS = tuple(a for a in ARRAY_FIELDS if a != "d_hat")
-
-
 def widths(meta: dict[str, Any]) -> dict[str, int]:
-    """Columns of each result array of a run with this meta (n states, m inputs)."""
-    n, m, nz = meta["n"], meta.get("m", 1), len(meta["z_labels"])
-    return {"t": 1, "x": n, "x_meas": n, "y_ref": m, "dy_ref": m, "u": m, "u_applied": m,
-            "d": n, "z": nz, "alpha": n - m, "omega": m, "e": n}
+    """Columns of each result array of a run with this meta (n states, m inputs): the loop's
+    own (:data:`fadi_mj.loops.BLOCKS`), then the controller part's blocks."""
+    n, m = meta["n"], meta.get("m", 1)
+    out = {"t": 1, "x": n, "x_meas": n, "y_ref": m, "dy_ref": m, "u": m, "u_applied": m,
+           "d": n}
+    out.update((name, len(b["labels"])) for name, b in controller_blocks(meta).items())
+    return out
 
 
 def allocate(rows: int, meta: dict[str, Any]) -> SimulationResult:
     """An empty result of ``rows`` samples for a run with this meta."""
-    arrays = {k: np.empty((rows, c)) for k, c in widths(meta).items()}
-    extras = {k: np.empty((rows, len(lab))) for k, lab in meta["extra_labels"].items()}
-    return SimulationResult(**arrays, extras=extras, meta=meta)
+    return _result({k: np.empty((rows, c)) for k, c in widths(meta).items()},
+                   {k: np.empty((rows, len(lab))) for k, lab in meta["extra_labels"].items()},
+                   meta)
+
+
+def _result(arrays: dict[str, np.ndarray], extras: dict[str, np.ndarray],
+            meta: dict[str, Any]) -> SimulationResult:
+    return SimulationResult.from_arrays(arrays, extras, meta)
 
 
 def _layout(meta: dict[str, Any]) -> tuple[np.ndarray, int, dict[str, tuple[int, int]]]:
-    """Column offsets of the blocks of a row (``loops.BLOCKS``), the row width, and the
-    column range of every array and extra."""
+    """Column offsets of the blocks of a row, in the loop's order of ``O``
+    (:data:`fadi_mj.loops.BLOCKS`, the extras, the controller part's blocks), the row width,
+    and the column range of every array and extra. The columns hold the loop's blocks, the
+    part's, then the extras."""
     w = widths(meta)
     offsets, ranges, col = [], {}, 0
-    for block in BLOCKS[:-1]:
-        offsets.append(col)
+    part = [name for name in w if name not in BLOCKS]
+    starts = {}
+    for block in (*BLOCKS, *part):
+        starts[block] = col
         ranges[block] = (col, col + w[block])
         col += w[block]
-    offsets.append(col)
+    extras_at = col
     for name, labels in meta["extra_labels"].items():
         ranges[f"extra:{name}"] = (col, col + len(labels))
         col += len(labels)
+    offsets = [starts[b] for b in BLOCKS] + [extras_at] + [starts[b] for b in part]
     return np.array(offsets, dtype=np.int64), max(col, 1), ranges
 
 
@@ -125,13 +133,15 @@ def _views(buf: np.ndarray, rows: int, ranges: dict[str, tuple[int, int]],
     b = buf[:rows]
     arrays = {k: b[:, lo:hi] for k, (lo, hi) in ranges.items() if not k.startswith("extra:")}
     extras = {k[6:]: b[:, lo:hi] for k, (lo, hi) in ranges.items() if k.startswith("extra:")}
-    return SimulationResult(**arrays, extras=extras, meta=meta)
+    return _result(arrays, extras, meta)
 
 
-def run_meta(plant: Plant, controller: ADIController, horizon: float, dt: float,
+def run_meta(plant: Plant, controller: Any, horizon: float, dt: float,
              meta: dict[str, Any] | None = None) -> dict[str, Any]:
-    """The metadata known before a run: sizes, labels, units, step."""
-    system = controller.system
+    """The metadata known before a run: sizes, labels, units, step, and the controller
+    part's recorded blocks (``controller_blocks``: name -> labels, units, what)."""
+    part = part_of(controller)
+    system = part.system
     n = system.n
     out = dict(meta or {})
     out.update(
@@ -149,10 +159,11 @@ def run_meta(plant: Plant, controller: ADIController, horizon: float, dt: float,
         input_units=list(system.input_units),
         chains=list(system.chain_lengths),
         chain_starts=list(system.cstart),
-        z_labels=(FTDOBank.labels(n, system.chain_lengths) if controller.observers is not None
-                  else []),
+        z_labels=[],
         extra_labels={k: list(v) for k, v in plant.extra_labels.items()},
+        controller_blocks={b.name: b.as_meta() for b in part.blocks()},
     )
+    out.update(part.meta())
     return out
 
 
@@ -173,15 +184,12 @@ def _check_sizes(shape: dict[str, Any], system: Any) -> None:
                              f"controller's {system.n} and {system.m}: they must be equal")
 
 
-def _check_structure(shape: dict[str, Any], params: Any) -> None:
-    """The loop module's constant chains, observer offsets and has_obs are the
-    controller's."""
-    for key in ("cstart", "clen", "zoff", "has_obs"):
-        value = getattr(params, key)
-        have = bool(value) if key == "has_obs" else tuple(int(v) for v in value)
-        if key in shape and have != shape[key]:
-            raise RuntimeError(f"the loop module's {key} {shape[key]} is not the controller's "
-                               f"{have}")
+def _check_structure(shape: dict[str, Any], part: Any) -> None:
+    """The loop module's shape constants are the controller part's (where it checks them:
+    ``check_shape``)."""
+    check = getattr(part, "check_shape", None)
+    if check is not None:
+        check(shape)
 
 
 def _arrays(obj: Any) -> list[np.ndarray]:
@@ -217,7 +225,7 @@ class Loop:
     ``"compiled"`` or raises.
     """
 
-    def __init__(self, plant: Plant, controller: ADIController, reference: Reference,
+    def __init__(self, plant: Plant, controller: Any, reference: Reference,
                  meta: dict[str, Any], divergence_bound: float, chunk_rows: int,
                  kernel_mode: str = "auto",
                  notify: Callable[[str], None] | None = None) -> None:
@@ -230,12 +238,12 @@ class Loop:
         check_step(plant, meta["dt"])
         self.meta = meta
         self.plant, self.controller = plant, controller
+        #: The controller as a part of the loop (:mod:`fadi_mj.parts`).
+        self.part = part = part_of(controller)
+        system = part.system
         fns = K.Functions(plant.disturbances, reference.functions(), plant.noise)
         code = plant.loop_code()
-        obs = controller.observers.discretization if controller.observers is not None \
-            else "none"
-        self.lm = K.build(controller.system, code, fns, observers=obs,
-                          controller=controller.discretization, coupling=controller.coupling)
+        self.lm = K.build(part.loop_code(), code, fns, system.n, system.m)
         note = ""
         if kernel_mode == "python":
             note = "output.kernel = python"
@@ -252,28 +260,24 @@ class Loop:
         self.N = rows - 1
         self.O, ncol, self.ranges = _layout(meta)
         self.buf = np.empty((min(rows, chunk_rows), ncol))
-        n = controller.system.n
-        sysk = controller.system.kernel
+        model = part.loop_code().model
+        sysk = model.kernel if model is not None else None
         psys = code.system
         pp = (psys.kernel.params if psys is not None and psys.kernel is not None else (0.0,))
         c = self.lm.constants
         self.args = (
             RunParams(float(meta["dt"]), self.N, float(divergence_bound),
-                      plant.noise is not None, bool(getattr(controller, "init_z", False)),
-                      getattr(controller, "applied", "sampled") == "updated"),
-            controller.params,
-            ControllerState(controller.z_state, controller.alpha_state, controller.u_state,
-                            controller.omega_state, controller.observer_memory),
+                      plant.noise is not None, bool(part.updated)),
+            *part.loop_args(),
             plant.loop_data(),
             Constants(np.array(sysk.params if sysk is not None else (0.0,), dtype=np.float64),
                       np.array(pp, dtype=np.float64), c["cd"], c["cr"], c["cn"]),
             random_state(plant.noise_seed if _uses_random(plant.noise) else None),
-            K.work_arrays(n, controller.system.m, controller.z_state.shape[0],
-                          controller.system.chain_lengths[0]),
+            K.work_arrays(system.n, system.m),
         )
         self.info = np.zeros(INFO_SIZE)
-        _check_sizes(self.lm.structure, controller.system)
-        _check_structure(self.lm.structure, controller.params)
+        _check_sizes(self.lm.structure, system)
+        _check_structure(self.lm.structure, part)
         if self.lm.noalias:
             _check_distinct((*self.args, self.buf, self.O, self.info))
         # Compiled (or loaded) here, before any step: a user's Python function numba cannot
@@ -283,7 +287,7 @@ class Loop:
         self.compiled_now = self.fn.will_compile()
         if self.compiled_now and notify is not None:
             notify(f"compiling the closed loop of this system and plant, once for this "
-                   f"machine (about {COMPILE_GUESS_S[self.controller.system.m > 1]}; later "
+                   f"machine (about {COMPILE_GUESS_S[system.m > 1]}; later "
                    f"runs load it from {self.lm.path.parent})")
         t0 = time.perf_counter()
         self.fn.notify = notify
@@ -327,10 +331,9 @@ class Loop:
             return f"state x{idx + 1}", value
         if code == DV_U:
             return "input u" if self.meta.get("m", 1) == 1 else f"input u{idx + 1}", value
-        if code == DV_Z:
-            return f"observer {self.meta['z_labels'][idx]}", value
-        if code == DV_ALPHA:
-            return f"virtual control alpha{idx + 1}", value
+        if code >= DV_PART:  # a block of the controller part
+            block = self.part.blocks()[code - DV_PART]
+            return f"{block.what or block.name} {block.labels[idx]}".strip(), value
         if code == DV_DIST:
             return f"disturbance d{idx + 1}", value
         return "reference", value
@@ -355,7 +358,7 @@ def plant_stage_fault(plant: Plant) -> tuple[int, float] | None:
 
 def run_loop(
     plant: Plant,
-    controller: ADIController,
+    controller: Any,
     reference: Reference,
     horizon: float,
     dt: float,
@@ -532,7 +535,7 @@ def _flush(sinks: Sequence[Sink], loop: Loop, rows: int, start: int) -> None:
 
 def simulate(
     plant: Plant,
-    controller: ADIController,
+    controller: Any,
     reference: Reference,
     horizon: float,
     dt: float,
@@ -547,8 +550,8 @@ def simulate(
     ----------
     plant : Plant
         Analytic or MuJoCo plant, already at its initial state.
-    controller : ADIController
-        FADI or ABB, at its initial state.
+    controller : ADIController or ControllerPart
+        FADI or ABB, or any controller part (:mod:`fadi_mj.parts`), at its initial state.
     reference : Reference
         y_r and dy_r/dt.
     horizon, dt : float
@@ -588,7 +591,7 @@ def simulate(
 EARLY_EPS = 10.0
 
 
-def divergence_message(what: str, value: float, t: float, ctrl: ADIController,
+def divergence_message(what: str, value: float, t: float, ctrl: Any,
                        dt: float | None = None, stage: tuple[int, float] | None = None) -> str:
     """What diverged, when, and the likely cause.
 
@@ -607,6 +610,10 @@ def divergence_message(what: str, value: float, t: float, ctrl: ADIController,
     if what == "reference":
         return f"reference y_r or dy_r/dt is {value} at t = {t:.6g} s"
     kind = "became non-finite" if not math.isfinite(value) else f"reached {value:.3g}"
+    if not isinstance(ctrl, ADIController):  # a part says its own likely cause, if any
+        hint = getattr(part_of(ctrl), "divergence_hint", None)
+        why = hint(what, t, dt) if hint is not None else ""
+        return f"{what} {kind} at t = {t:.6g} s" + (f"; likely cause: {why}" if why else "")
     eps = ctrl.gains.eps
     if dt is not None and t <= EARLY_EPS * eps and ctrl.discretization == "euler":
         return (f"{what} {kind} at t = {t:.6g} s, within {t / eps:.2g} eps of the start; "

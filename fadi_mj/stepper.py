@@ -1,9 +1,9 @@
 """A controller stepped from Python through the closed loop's own functions.
 
-:class:`ControllerStepper` runs, for one :class:`~fadi_mj.core.adi.ADIController`, exactly the
-functions the closed loop runs at a sample and after its row (:func:`fadi_mj.loops.\
-control_sample`, the controller's step, :func:`fadi_mj.loops.control_observe`), from a module
-of :func:`fadi_mj.kernel.controller_module`, compiled where numba is. There is no second
+:class:`ControllerStepper` runs, for one controller part (:mod:`fadi_mj.parts`; the ADI
+controller's is :class:`fadi_mj.controllers.adi.AdiPart`), exactly the functions the closed
+loop runs at a sample and over a step (``ctrl_sample``, ``ctrl_advance``), from a module of
+:func:`fadi_mj.kernel.controller_module`, compiled where numba is. There is no second
 orchestration of a step: every discretization of the observers and the fast states, and the
 ``jacobian`` coupling, steps from Python as it steps in the loop, to the bit
 (tests/test_stepper.py).
@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from .loops import Constants, ControllerState
+from .loops import Constants
 
 
 class ControllerStepper:
@@ -24,9 +24,9 @@ class ControllerStepper:
 
     Parameters
     ----------
-    ctrl : ADIController
-        The controller; its state arrays (z, alpha, u, omega, the implicit observers'
-        memory) and its results (e, dalpha, du, domega) are advanced in place.
+    ctrl : ADIController or a controller part
+        The controller; its state arrays (for ADI: z, alpha, u, omega, the implicit
+        observers' memory, and its results e, dalpha, du, domega) are advanced in place.
     kernel_mode : {"auto", "python", "compiled"}
         As ``output.kernel``: compiled where numba is installed and can compile every
         function, never, or compiled or raise.
@@ -39,46 +39,49 @@ class ControllerStepper:
     """
 
     def __init__(self, ctrl: Any, kernel_mode: str = "auto") -> None:
+        from .controllers import part_of
         from .kernel import controller_module, work_arrays
 
-        system = ctrl.system
-        obs = ctrl.observers.discretization if ctrl.observers is not None else "none"
-        self.lm = controller_module(system, obs, ctrl.discretization, ctrl.coupling)
-        n, m = system.n, system.m
-        W = work_arrays(n, m, ctrl.z_state.shape[0], system.chain_lengths[0])
-        self.W = W._replace(e=ctrl.e, d_alpha=ctrl.dalpha_state, d_u=ctrl.du,
-                            d_omega=ctrl.domega, jac=ctrl.J, jac_work=ctrl.CW)
-        kern = system.kernel
+        part = part_of(ctrl)
+        system = part.system
+        code = part.loop_code()
+        self.lm = controller_module(code, system.n, system.m)
+        self.W = work_arrays(system.n, system.m)
+        kern = code.model.kernel if code.model is not None else None
         z1 = np.zeros(1)
         self.EX = Constants(np.array(kern.params if kern is not None else (0.0,), np.float64),
                             z1, z1, z1, z1)
-        self.CS = ControllerState(ctrl.z_state, ctrl.alpha_state, ctrl.u_state,
-                                  ctrl.omega_state, ctrl.observer_memory)
-        self.P0 = ctrl.params
-        self.updated = ctrl.applied == "updated"
-        self.init_z = bool(getattr(ctrl, "init_z", False))
+        self.CP, self.CS, self.CW = part.loop_args()
+        self.updated = bool(part.updated)
         pure, strict = kernel_mode == "python", kernel_mode == "compiled"
-        self._evaluate = self.lm.function("python_evaluate", pure=pure, strict=strict)
-        self._advance = self.lm.function("python_advance", pure=pure, strict=strict)
+        self._evaluate = self.lm.function("ctrl_sample", pure=pure, strict=strict)
+        self._advance = self.lm.function("ctrl_advance", pure=pure, strict=strict)
         self.samples = 0
         self.dt = 0.0
 
     def evaluate(self, xm: Sequence[float], yr: Any, dyr: Any) -> None:
-        """The loop's :func:`~fadi_mj.loops.control_sample` at the measurement ``xm`` with the
-        reference ``yr`` and its derivative ``dyr`` (one per output)."""
+        """The loop's ``ctrl_sample`` at the measurement ``xm`` with the reference ``yr`` and
+        its derivative ``dyr`` (one per output)."""
         W = self.W
         W.x_meas[:] = np.asarray(xm, dtype=np.float64)
         W.y_ref[:] = np.atleast_1d(np.asarray(yr, dtype=np.float64))
         W.dy_ref[:] = np.atleast_1d(np.asarray(dyr, dtype=np.float64))
-        start = self.samples == 0 and self.init_z
-        self._evaluate(self.P0, self.CS, W, self.EX, W.x_meas, self.dt, start, self.updated)
+        self._evaluate(self.CP, self.CS, self.CW, W, self.EX, W.x_meas, self.dt,
+                       self.samples == 0, self.updated)
         self.samples += 1
 
     def advance(self, dt: float) -> None:
-        """The loop's step of the fast states and the observers over ``dt`` [s] from the last
-        :meth:`evaluate`'s sample."""
+        """The loop's ``ctrl_advance`` over ``dt`` [s] from the last :meth:`evaluate`'s
+        sample."""
         self.dt = float(dt)
-        self._advance(self.P0, self.CS, self.W, self.EX, self.W.x_meas, self.dt, self.updated)
+        self._advance(self.CP, self.CS, self.CW, self.W, self.EX, self.W.x_meas, self.dt,
+                      self.updated)
+
+    @property
+    def applied(self) -> np.ndarray:
+        """The input the plant would hold (``W.u_applied``), after :meth:`evaluate` (or,
+        ``updated``, after :meth:`advance`)."""
+        return self.W.u_applied
 
     @property
     def compiled(self) -> bool:

@@ -48,7 +48,10 @@ def test_a_module_holds_imports_constants_and_bindings_only(name, sets, plant):
                 ast.unparse(node)
     assert defs <= {"dist", "reference", "noise"}
     assert bound["closed_loop"] == "fadi_mj.loops.closed_loop"
-    assert bound["control_sample"] == "fadi_mj.loops.control_sample"
+    # the controller's five slots, bound to the ADI part's templates (fadi_mj.parts)
+    assert bound["ctrl_sample"] == "fadi_mj.controllers.adi.adi_sample"
+    assert bound["ctrl_advance"] == "fadi_mj.controllers.adi.adi_advance"
+    assert bound["control_sample"] == "fadi_mj.controllers.adi.control_sample"
     text = lm.path.read_text()
     assert "def closed_loop" not in text and "sys_" not in text.split("import", 1)[0]
 

@@ -20,6 +20,7 @@ import numpy as np
 import pytest
 
 from fadi_mj import expr
+from fadi_mj.controllers.adi import AdiPart
 from fadi_mj.core.jit import available, pure
 from fadi_mj.runner import run_scenario
 from fadi_mj.scenario import builtin_names, load
@@ -221,12 +222,18 @@ def test_the_first_stage_reuse_needs_the_same_kernel_chains_and_constants():
     chains = dataclasses.replace(s, chains=(1, 1), M=(10.0, 10.0), input_label=("u1", "u2"),
                                  input_unit=("1", "1"))
     consts = dataclasses.replace(s, kernel=dataclasses.replace(s.kernel, params=(2.5, 1.7)))
+    from types import SimpleNamespace
+
+    def code(system, observers=True):  # what the rule reads of a controller part's code
+        return SimpleNamespace(model=system, fills_f_obs=observers)
+
     quiet, noisy = K.Functions((), (), None), K.Functions((), (), ("0.01*randn()",))
-    assert K._observed_is_plant_f(s, K.PlantCode((), s), "implicit", quiet)
-    assert not K._observed_is_plant_f(s, K.PlantCode((), chains), "implicit", quiet)
-    assert not K._observed_is_plant_f(s, K.PlantCode((), consts), "implicit", quiet)
-    assert not K._observed_is_plant_f(s, K.PlantCode((), s), "none", quiet)
-    assert not K._observed_is_plant_f(s, K.PlantCode((), s), "euler", noisy)
+    assert K._observed_is_plant_f(code(s), K.PlantCode((), s), quiet)
+    assert not K._observed_is_plant_f(code(s), K.PlantCode((), chains), quiet)
+    assert not K._observed_is_plant_f(code(s), K.PlantCode((), consts), quiet)
+    assert not K._observed_is_plant_f(code(s, False), K.PlantCode((), s), quiet)
+    assert not K._observed_is_plant_f(code(s), K.PlantCode((), s), noisy)
+    assert not K._observed_is_plant_f(code(None), K.PlantCode((), s), quiet)
 
 
 @pytest.mark.parametrize("name, sets, plant, noalias", [
@@ -252,39 +259,40 @@ def test_a_loop_holds_its_shape_as_constants(name, sets, plant, noalias):
     loop = Loop(p, ctrl, sc.ref, run_meta(p, ctrl, sc.horizon, sc.dt, meta), 1e6, 16, "python")
     shape, P, mod = loop.lm.structure, ctrl.params, loop.lm.module
     for key in ("cstart", "clen", "zoff"):
-        assert shape[key] == tuple(int(v) for v in getattr(P, key))
-        assert getattr(mod, key.upper()) == shape[key]
+        assert shape[key.upper()] == tuple(int(v) for v in getattr(P, key))
+        assert getattr(mod, key.upper()) == shape[key.upper()]
+    assert (mod.NX, mod.NU) == (ctrl.system.n, ctrl.system.m)
     if plant == "analytic" or (plant is None and sc.plant.kind == "analytic"):
-        assert (mod.plant_cstart, mod.plant_clen) == (shape["cstart"], shape["clen"])
+        assert (mod.plant_cstart, mod.plant_clen) == (shape["CSTART"], shape["CLEN"])
     fixed = jit.pure(mod.fixed_params)(P)
-    assert fixed.cstart == shape["cstart"] and fixed.lam is P.lam
+    assert fixed.cstart == shape["CSTART"] and fixed.lam is P.lam
     assert mod.HAS_OBS is bool(P.has_obs) is fixed.has_obs
     assert loop.lm.noalias == (noalias and jit.NOALIAS)
     assert ("noalias=True" in loop.lm.path.read_text()) == (noalias and jit.NOALIAS)
-    assert K.structure(ctrl.system, p.loop_code(), "none")["zoff"] == (0,) * (ctrl.system.n + 1)
+    abb = AdiPart(load(name, ["controller.kind=abb"]).make_controller())
+    assert abb.shape()["zoff"] == (0,) * (ctrl.system.n + 1)
+    assert K.structure(None, p.loop_code(), None, None).keys() <= {"plant_cstart", "plant_clen"}
 
 
 @needs_numba
 @pytest.mark.parametrize("chains", [(6,), (3, 3), (2, 2, 2)])
 def test_the_unrolled_implicit_observers_are_ired_update_bit_for_bit(chains):
     # A loop runs the implicit observers as ired_observer calls with their offsets and orders
-    # constants, those of one order in one loop (kernel._ired_lines); the shipped
+    # constants, those of one order in one loop (controllers.observers.ired_lines); the shipped
     # orders (1 to 3, each once a chain, and the two-link arm's 3, 2, 1 twice) are covered by
     # the compiled-against-Python cases above (the goldens pin euler observers). Here orders
     # 1 to 6, and repeated orders across chains, compiled both ways, on states drawn so that
     # both branches (exact sliding and the root) are taken: every word equal.
-    from fadi_mj import kernel as K
+    import fadi_mj.controllers.observers
+    from fadi_mj.controllers.observers import ired_lines
     from fadi_mj.core import jit
-    from fadi_mj.core.ftdo import FTDOBank, ired_update, observer_offsets
+    from fadi_mj.core.ftdo import FTDOBank, ired_observer, ired_update, observer_offsets
 
     orders = FTDOBank.orders(6, chains)  # (6 .. 1), (3, 2, 1) twice, (2, 1) three times
     zoff = tuple(int(v) for v in observer_offsets(orders))
-    import fadi_mj.loops
-    from fadi_mj.core.ftdo import ired_observer
-
     ns = {"KERNEL": jit.kernel(cache=False), "bind": jit.bind, "fadi_mj": fadi_mj,
           "ired_observer": ired_observer, "TOKEN": f"test_{len(chains)}"}
-    exec("\n".join(K._ired_lines(zoff)), ns)
+    exec("\n".join(ired_lines(zoff)[0]), ns)
     lam = [[2.0 + j for j in range(r + 1)] for r in orders]
     mem = FTDOBank(6, lam, [1.0] * 6, [[0.0] * (r + 1) for r in orders], chains=chains).memory
     rng = np.random.default_rng(7)
@@ -323,15 +331,25 @@ def test_a_loop_runs_no_more_steps_than_its_buffer_holds():
 @pytest.mark.parametrize("compiled", [True, False])
 def test_divergence_names_the_first_bad_value_in_the_documented_order(compiled):
     # loops.diverged makes one pass without branches first, then looks for the culprit in
-    # the order state, u, z, alpha, d, reference; the verdict and info must be those of
-    # looking value by value: NaN, inf and a value at the bound are bad, -0.0 and values
-    # inside are not.
+    # the order state, u, the controller part's checked blocks (ADI: z, then alpha), d,
+    # reference; the verdict and info must be those of looking value by value: NaN, inf and
+    # a value at the bound are bad, -0.0 and values inside are not. Bound here as a loop
+    # module binds it: the ADI part's ctrl_bad and ctrl_which, 3 states, 1 input, 4
+    # observer states (ZOFF[NX]).
     from fadi_mj import loops as L
+    from fadi_mj.controllers import adi as A
+    from fadi_mj.core import jit
 
-    fn = L.diverged if compiled else pure(L.diverged)
     if compiled and not available():
         pytest.skip("numba not installed")
+    wrap = jit.kernel(cache=False) if compiled else (lambda f: f)
+    ns = {**vars(L), **vars(A), "ZOFF": (0, 2, 3, 4), "NX": 3, "NU": 1,
+          "TOKEN": f"test_diverged_{compiled}"}
+    for slot, fn in (("ctrl_bad", A.adi_bad), ("ctrl_which", A.adi_which)):
+        ns[slot] = wrap(jit.bind(fn, ns, slot))
+    fn = wrap(jit.bind(L.diverged, ns))
     B = 10.0
+    Z, ALPHA = L.DV_PART + A.BLOCK_Z, L.DV_PART + A.BLOCK_ALPHA
 
     def check(**bad):
         arr = {"x": np.zeros(3), "u": np.full(1, -0.0), "z": np.ones(4), "alpha": np.zeros(2),
@@ -339,15 +357,15 @@ def test_divergence_names_the_first_bad_value_in_the_documented_order(compiled):
         for name, (i, v) in bad.items():
             arr[name][i] = v
         info = np.zeros(L.INFO_SIZE)
-        hit = fn(B, arr["x"], arr["u"], arr["z"], arr["alpha"], arr["dv"], arr["yr"],
-                 arr["dyr"], info, 3, 1, 4, 2)
+        CS = A.ControllerState(arr["z"], arr["alpha"], arr["u"], np.zeros(1), np.zeros(1))
+        hit = fn(B, arr["x"], arr["u"], arr["dv"], arr["yr"], arr["dyr"], CS, info, 3, 1)
         return hit, int(info[0]), int(info[1]), info[2]
 
     assert check() == (False, 0, 0, 0.0)
     assert check(x=(2, B)) == (True, L.DV_STATE, 2, B)                  # at the bound: out
     assert check(u=(0, -math.inf)) == (True, L.DV_U, 0, -math.inf)
-    assert check(z=(3, -11.0), alpha=(0, math.nan))[:3] == (True, L.DV_Z, 3)  # z before alpha
-    assert check(alpha=(1, math.nan))[:3] == (True, L.DV_ALPHA, 1)
+    assert check(z=(3, -11.0), alpha=(0, math.nan))[:3] == (True, Z, 3)  # z before alpha
+    assert check(alpha=(1, math.nan))[:3] == (True, ALPHA, 1)
     assert check(dv=(1, math.inf), x=(0, 5.0)) == (True, L.DV_DIST, 1, math.inf)  # d: finite only
     assert check(dyr=(0, math.nan))[:3] == (True, L.DV_REF, 0)
     assert check(x=(1, 12.0), dyr=(0, math.nan)) == (True, L.DV_STATE, 1, 12.0)
@@ -372,10 +390,10 @@ def test_a_loop_refuses_a_shape_or_arrays_that_break_its_promises():
     # noalias loop that overlap, are the package's bugs: they stop the run before it steps.
     from fadi_mj.simulation import _check_distinct, _check_structure
 
-    P = load("numerical").make_controller().params
-    _check_structure({"cstart": (0,), "clen": (2,), "zoff": (0, 3, 5)}, P)
+    part = AdiPart(load("numerical").make_controller())
+    _check_structure({"CSTART": (0,), "CLEN": (2,), "ZOFF": (0, 3, 5), "NX": 2}, part)
     with pytest.raises(RuntimeError, match=r"clen \(3,\) is not the controller's \(2,\)"):
-        _check_structure({"cstart": (0,), "clen": (3,)}, P)
+        _check_structure({"CSTART": (0,), "CLEN": (3,)}, part)
     buf = np.zeros(10)
     _check_distinct((buf[:5], (buf[5:], np.zeros(0)), np.zeros(3)))
     with pytest.raises(RuntimeError, match="overlap in memory"):

@@ -77,6 +77,7 @@ class OpenLoop:
 
         code = plant.loop_code()
         n = len(plant.disturbances)
+        m = getattr(plant, "m", 1)
         self.lm = build(None, code, Functions(plant.disturbances, (), None), with_loop=False)
         self.plant = plant
         pp = code.system.kernel.params if code.system is not None and \
@@ -84,7 +85,7 @@ class OpenLoop:
         self.EX = Constants(np.zeros(1), np.array(pp, dtype=np.float64),
                             self.lm.constants["cd"], np.zeros(1), np.zeros(1))
         self.RS = random_state(None)
-        self.W = work_arrays(n, getattr(plant, "m", 1), 0)
+        self.W = work_arrays(n, m)
         self._step = self.lm.function("plant_step")
         self._read = self.lm.function("plant_read")
         self._dist = self.lm.function("dist")

@@ -133,10 +133,7 @@ def _floor_time(folder: Path) -> float:
 
 def _rows(res: Any, a: int, b: int) -> Any:
     """Rows ``a .. b - 1`` of a result, as a chunk the sinks take."""
-    from ..results import ARRAY_FIELDS, SimulationResult
-
-    return SimulationResult(**{k: getattr(res, k)[a:b] for k in ARRAY_FIELDS if k != "d_hat"},
-                            extras={k: v[a:b] for k, v in res.extras.items()}, meta=res.meta)
+    return res.rows(a, b)
 
 
 def _writing_times(res: Any, meta: dict[str, Any], folder: Path, chunk: int = 65_536
