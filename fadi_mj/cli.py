@@ -443,6 +443,12 @@ def _check_save(save: Path, args: argparse.Namespace, source: str) -> None:
         raise InputError(f"--save {save}: exists (use --overwrite to replace it)")
 
 
+def _controller_words(sc: Any) -> str:
+    """``fadi (measured)`` for ADI, the kind alone for another controller."""
+    reading = getattr(sc.controller, "reading", None)
+    return f"{sc.controller.kind} ({reading})" if reading else sc.controller.kind
+
+
 def cmd_run(args: argparse.Namespace) -> int:
     sets = [*args.sets, *(f"{k}={v}" for k, v in shortcuts(args.controller, args.plant,
                                                                 args.inversion).items())]
@@ -454,7 +460,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     from .runner import run_to_files
 
     print(f"fadi-mj run: {sc.name} | plant {sc.plant.kind} | controller "
-          f"{sc.controller.kind} ({sc.controller.reading}) | horizon {sc.horizon:g} s, "
+          f"{_controller_words(sc)} | horizon {sc.horizon:g} s, "
           f"dt {sc.dt:g} s", flush=True)
     from .simulation import OutputError
 

@@ -266,7 +266,7 @@ def _prepare(sc: Scenario, plant_kind: str | None) -> tuple[Plant, Any, dict[str
         "scenario": sc.name,
         "plant": plant_kind,
         "controller": sc.controller.kind,
-        "reading": sc.controller.reading,
+        "reading": getattr(sc.controller, "reading", None),  # ADI's (measured, virtual)
         "system_kind": sc.system.kind,
         "resolved_scenario": sc.table(),
         "constants_used": sc.used(),

@@ -1,14 +1,109 @@
-"""Controllers as parts of the closed loop (:mod:`fadi_mj.parts`).
+"""Controllers as parts of the closed loop (:mod:`fadi_mj.parts`), and the kinds a scenario names.
 
 :func:`part_of` gives the part of a controller object: the ADI controller of the core
 (:class:`fadi_mj.core.adi.ADIController`: FADI and ABB) is wrapped by
 :class:`~fadi_mj.controllers.adi.AdiPart`; any other object is a part where it has
 ``loop_part()`` (or is one already: it has ``loop_code``).
+
+``controller.kind`` names ``fadi`` or ``abb`` (the scenario's own ``[controller]`` keys), a
+kind registered with :func:`register` (a :class:`ControllerKind`: its section of keys and how
+it builds its controller), or ``module:NAME``, a :class:`ControllerKind` named NAME in a
+Python module beside the scenario file or on ``sys.path``, which runs only with
+``--trust-code`` (docs/api.md, "A controller of your own").
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any
+
+from ..keys import CONTROLLERS
+from ..usercode import import_beside
+
+
+@dataclass(frozen=True)
+class ControllerKind:
+    """A controller a scenario names by ``controller.kind``.
+
+    Parameters
+    ----------
+    name : str
+        The value of ``controller.kind``.
+    description : str
+        One line (``fadi-mj keys``).
+    section : type
+        A frozen dataclass of its ``[controller]`` keys, each declared with
+        :func:`fadi_mj.keys.key` (type, default, SI unit, meaning); it has ``kind``.
+    build : callable
+        ``build(spec, nominal)``: the controller (a part, :mod:`fadi_mj.parts`) of the
+        checked scenario ``spec`` on the nominal model (``nominal.system``), at its initial
+        state; a ValueError names the key at fault.
+    """
+
+    name: str
+    description: str
+    section: type
+    build: Callable[[Any, Any], Any]
+
+
+_KINDS: dict[str, ControllerKind] = {}
+_MODULES: list[str] = []
+
+
+def register(kind: ControllerKind, module: str | None = None) -> ControllerKind:
+    """Make ``kind`` a value of ``controller.kind`` (returns it), replacing one of its name.
+
+    ``module`` is the importable module that registers it when imported; worker processes of
+    a sweep import it to know the kind too (default: the module of ``kind.build``).
+    """
+    if kind.name in CONTROLLERS or ":" in kind.name or not kind.name:
+        raise ValueError(f"controller kind {kind.name!r}: the names fadi and abb, and names "
+                         f"with ':' (module:NAME), are taken")
+    _KINDS[kind.name] = kind
+    mod = module or getattr(kind.build, "__module__", None)
+    if mod and mod not in _MODULES and not mod.startswith("fadi_mj."):
+        _MODULES.append(mod)
+    return kind
+
+
+def modules() -> list[str]:
+    """The modules outside the package that registered kinds (a worker imports them)."""
+    return list(_MODULES)
+
+
+def names() -> list[str]:
+    """Every value ``controller.kind`` takes without code named in the scenario."""
+    return [*CONTROLLERS, *_KINDS]
+
+
+def kind_of(name: str, source: str = "", trusted: bool = False) -> ControllerKind | None:
+    """The registered or named (``module:NAME``) kind ``controller.kind = name`` means; None
+    for the ADI kinds (``fadi``, ``abb``). ValueError for an unknown name, or for code named
+    without ``trusted``."""
+    if name in CONTROLLERS:
+        return None
+    if name in _KINDS:
+        return _KINDS[name]
+    mod_name, sep, attr = name.partition(":")
+    if not (sep and mod_name and attr):
+        raise ValueError(f"controller.kind: unknown controller {name!r} (known: "
+                         f"{', '.join(names())}; or module:NAME for a controller of your "
+                         f"own, with --trust-code)")
+    if not trusted:
+        raise ValueError(f"controller.kind: {name!r} names Python code to run; a scenario "
+                         f"file is data that may come from anyone, so fadi-mj runs code named "
+                         f"in one only with --trust-code (Python API: trust_code=True)")
+    try:
+        module = import_beside(mod_name, source)
+    except Exception as exc:  # the user's code: report, don't crash
+        raise ValueError(f"controller.kind: cannot import module {mod_name!r} "
+                         f"({type(exc).__name__}: {exc})") from None
+    kind = getattr(module, attr, None)
+    if not isinstance(kind, ControllerKind):
+        raise ValueError(f"controller.kind: module {mod_name!r} has no ControllerKind "
+                         f"named {attr!r}")
+    return kind
 
 
 def part_of(controller: Any) -> Any:

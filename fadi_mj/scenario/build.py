@@ -14,12 +14,12 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from .. import domains, expr
+from .. import controllers, domains, expr
 from ..core.adi import ADIController, AntiWindup, ControllerGains, abb_controller, fadi_controller
 from ..core.ftdo import FTDOBank
 from ..core.reference import Reference
 from ..domains.base import Domain, Model
-from ..keys import declared
+from ..keys import CONTROLLERS, declared
 from .schema import (
     EXTENDED,
     SECTIONS,
@@ -48,8 +48,13 @@ def _elsewhere(section: str, own: Domain | None) -> dict[str, str]:
     return out
 
 
-def check(raw: Mapping[str, Any]) -> tuple[ScenarioSpec, Domain]:
-    """The typed spec of a raw table (defaults filled) and its system's domain."""
+def check(raw: Mapping[str, Any], source: str = "", trusted: bool = False
+          ) -> tuple[ScenarioSpec, Domain]:
+    """The typed spec of a raw table (defaults filled) and its system's domain. The
+    ``[controller]`` section is the ADI controller's (``controller.kind`` ``fadi`` or
+    ``abb``) or the section of the kind it names (:mod:`fadi_mj.controllers`; code named
+    in the scenario is imported only where ``trusted``), and ``[observer]`` belongs to FADI:
+    None for another kind."""
     for k, v in raw.items():
         if isinstance(v, dict):
             if k not in SECTIONS:
@@ -77,10 +82,27 @@ def check(raw: Mapping[str, Any]) -> tuple[ScenarioSpec, Domain]:
         top[name] = fill_one(f, raw, name)
     if top["horizon"] <= 0:
         raise ScenarioError(f"horizon: must be > 0 s, got {top['horizon']:g}")
+    ctrl_raw = raw.get("controller", {})
+    ckind = None
+    if isinstance(ctrl_raw, dict) and "kind" in ctrl_raw:
+        try:
+            ckind = controllers.kind_of(check_value("controller.kind", "str",
+                                                    ctrl_raw["kind"]), source, trusted)
+        except ValueError as exc:
+            raise ScenarioError(str(exc)) from None
     sections: dict[str, Any] = {}
     for name, cls in SECTIONS.items():
         table = dict(raw.get(name, {}))
         opts = None
+        if ckind is not None and name in ("controller", "observer"):
+            if name == "controller":
+                sections[name] = fill(ckind.section, table, "controller.")
+            elif table:
+                raise ScenarioError(f"observer: the FTDOs are FADI's; controller.kind = "
+                                    f"{ckind.name!r} has none (remove the [observer] table)")
+            else:
+                sections[name] = None
+            continue
         if name in EXTENDED:
             ocls = getattr(domain, EXTENDED[name])
             onames = {f.name for f in declared(ocls)} if ocls is not None else set()
@@ -134,6 +156,8 @@ def spec_table(spec: ScenarioSpec) -> dict[str, Any]:
                            "horizon": spec.horizon}
     for name in SECTIONS:
         sec = getattr(spec, name)
+        if sec is None:  # [observer] of a controller without FTDOs
+            continue
         table = {f.name: _plain(getattr(sec, f.name)) for f in declared(type(sec))}
         opts = getattr(sec, "options", None) if name in EXTENDED else None
         if opts is not None:
@@ -299,6 +323,9 @@ def make_controller(spec: ScenarioSpec, nominal: Model) -> ADIController:
     """The controller of ``spec`` on the nominal model; a bad value raises ValueError naming
     its key (the core's message with the scenario's prefix)."""
     c, ini, obs = spec.controller, spec.initial, spec.observer
+    if c.kind not in CONTROLLERS:  # a kind of its own (fadi_mj.controllers): it builds it
+        kind = controllers.kind_of(c.kind, trusted=True)  # resolved by the check already
+        return kind.build(spec, nominal)
     n, m = nominal.system.n, nominal.system.m
     try:
         gains = ControllerGains(tuple(c.k), c.eps, c.eps1, c.reading)
@@ -356,7 +383,7 @@ def _derivative(e: expr.Expression, key: str) -> expr.Expression:
 def build(raw: Mapping[str, Any], source: str = "", trusted: bool = False) -> Scenario:
     """Check ``raw`` and build its scenario; every failure a :class:`ScenarioError` of one
     line naming the key."""
-    spec, domain = check(raw)
+    spec, domain = check(raw, source, trusted)
     if domain.runs_code and not trusted:
         raise ScenarioError(
             f"system.kind: {spec.system.kind!r} names Python code to run; a scenario file is "

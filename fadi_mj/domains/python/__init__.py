@@ -10,28 +10,12 @@ numba can compile it, and otherwise runs uncompiled (the run's meta says why).
 
 from __future__ import annotations
 
-import importlib
-import importlib.util
-import sys
-from pathlib import Path
 from typing import Any
 
 from ...core.system import PureFeedbackSystem
+from ...usercode import import_beside
 from .. import register
 from ..base import Domain, Model
-
-
-def _import(mod_name: str, source: str) -> Any:
-    here = Path(source).resolve().parent if source and Path(source).suffix == ".toml" else None
-    if here is not None and (here / f"{mod_name.split('.')[0]}.py").is_file():
-        path = here / f"{mod_name.replace('.', '/')}.py"
-        if path.is_file():
-            spec = importlib.util.spec_from_file_location(mod_name, path)
-            module = importlib.util.module_from_spec(spec)
-            sys.modules[mod_name] = module
-            spec.loader.exec_module(module)
-            return module
-    return importlib.import_module(mod_name)
 
 
 class PythonDomain(Domain):
@@ -49,7 +33,7 @@ class PythonDomain(Domain):
         kind = spec.system.kind
         mod_name, _, fn_name = kind.partition(":")
         try:
-            mod = _import(mod_name, source)
+            mod = import_beside(mod_name, source)
         except Exception as exc:  # the user's code: report, don't crash
             raise ValueError(f"system.kind: cannot import module {mod_name!r} "
                              f"({type(exc).__name__}: {exc})") from None

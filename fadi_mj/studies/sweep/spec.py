@@ -254,9 +254,9 @@ class Sweep:
     def tasks(self) -> list[dict[str, Any]]:
         """One self-contained dict per point, the argument of :func:`run_point` (what a task
         engine would ship to its workers)."""
-        from ... import domains
+        from ... import controllers, domains
 
-        mods = domains.modules()
+        mods = [*domains.modules(), *controllers.modules()]
         files = {str(v): self.scenario_file(v) for v in self.grid_values(SCENARIO_KEY)}
         base, sets = self.scenario_file(self.scenario), list(self.sets)
         return [{"scenario": base, "scenario_files": files, "sets": sets,
@@ -299,7 +299,7 @@ class Sweep:
             try:
                 raw = apply_overrides(load_raw(self.scenario_file(name)), self.sets,
                                       defaults=DEFAULTS)
-                check(raw)
+                check(raw, self.scenario_file(name), self.trust_code)
             except ScenarioError as exc:
                 raise SweepError(f"{name}: {exc}") from None
             for a in [*self.grid, *self.ranges]:
@@ -313,7 +313,7 @@ class Sweep:
                     except ScenarioError as exc:
                         raise SweepError(str(exc)) from None
                     try:
-                        check(probe)
+                        check(probe, self.scenario_file(name), self.trust_code)
                     except ScenarioError as exc:
                         raise SweepError(f"{a.key} = {_show(v)}: {exc}") from None
         if any(a.key == SCENARIO_KEY for a in self.ranges):
