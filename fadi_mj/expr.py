@@ -482,6 +482,31 @@ class CodeGen:
         self.lines.append(f"{name} = {rhs}")
         return name
 
+    def text(self, node: Node, limit: int = 160) -> str:
+        """``node`` as infix text with each number as the constant it reads (``c[k]``), for a
+        comment beside its code: the same for every scenario whose code is the same (the
+        numbers' values are arguments, not source). Shortened past ``limit`` characters."""
+        def show(n: Node, top: bool = False) -> str:
+            if isinstance(n, Num):
+                bits = float(n.value).hex()
+                return f"{self.const}[{self._slots[bits]}]" if bits in self._slots else "?"
+            if isinstance(n, Var):
+                return self.names.get(n.name, n.name)
+            if isinstance(n, Rand):
+                return f"{n.kind}()"
+            if isinstance(n, Neg):
+                return f"-{show(n.a)}"
+            if isinstance(n, Fn):
+                return f"{n.name}({show(n.a, True)})"
+            out = f"{show(n.a)} {n.op} {show(n.b)}"
+            return out if top else f"({out})"
+
+        try:
+            out = show(node, True)
+        except RecursionError:
+            return "(nested too deeply to show)"
+        return out if len(out) <= limit else out[:limit - 3] + "..."
+
     def emit(self, node: Node) -> str:
         """Append the code of ``node`` (where not already in this function); returns the name
         holding its value."""

@@ -198,8 +198,11 @@ def _functions_source(name: str, args: str, items: Sequence[Any], call: str,
             inject[key] = item
             lines.append((i, call.format(key)))
     gen.lines = []
-    for i, tree in trees:
-        gen.lines.append(f"out[{i}] = {gen.emit(tree)}")
+    for i, tree in trees:  # each expression's code under its text, numbers as their c[k]
+        start = len(gen.lines)
+        value = gen.emit(tree)
+        gen.lines.insert(start, f"# out[{i}] = {gen.text(tree)}")
+        gen.lines.append(f"out[{i}] = {value}")
     body = [f"    {ln}" for ln in gen.lines] + [f"    out[{i}] = {c}" for i, c in lines]
     head = "".join(f"{k} = injected(TOKEN, {k!r})\n" for k in inject if k.startswith(
         f"user_{name}_"))

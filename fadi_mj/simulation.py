@@ -456,6 +456,7 @@ def run_loop(
                 kernel_note="" if loop is None else loop.note,
                 wall_time_s=time.perf_counter() - wall0, rows_written=start + rows,
                 setup_time_s=None if loop is None else loop.setup_s,
+                loop_module=None if loop is None else str(loop.lm.path),
                 compiled_now=loop is not None and loop.compiled_now)
     # Every computed step goes to every sink, whatever signal lands now: the signal is held
     # until the files are complete (then :attr:`STOP` says it came, for the exit code).

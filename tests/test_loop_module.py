@@ -77,3 +77,18 @@ def test_a_slot_is_filled_by_the_module_not_where_it_is_declared():
     module = _loop("numerical").lm.module  # the module imports the domain's own kernels
     assert module.sys_f is numerical_f and module.sys_dfds is numerical_dfds
     assert isinstance(loops.sys_f, jit.Slot) and not isinstance(module.closed_loop, jit.Slot)
+
+
+def test_each_expression_stands_under_its_text_and_numbers_stay_arguments():
+    # The comment shows the expression with its numbers as the constants it reads, so two
+    # scenarios that differ only in those numbers still share one module (the comment is
+    # the same), and the run's meta names the module a reader opens.
+    from fadi_mj.runner import run_scenario
+
+    a = _loop("numerical", ["disturbance.d=['0.5*sin(3*t) + x1', '0']"]).lm
+    b = _loop("numerical", ["disturbance.d=['0.7*sin(2*t) + x1', '0']"]).lm
+    assert a.path == b.path
+    assert "    # out[0] = (c[0] * sin(c[1] * t)) + x1\n" in a.path.read_text()
+    res = run_scenario(load("numerical", ["horizon=0.001"]), kernel="python")
+    assert res.meta["loop_module"].endswith(".py") and "def dist" in open(
+        res.meta["loop_module"]).read()
