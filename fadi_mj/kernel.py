@@ -63,6 +63,8 @@ from .core.system import PureFeedbackSystem
 from .loops import Work
 
 _INJECTED: dict[str, dict[str, Any]] = {}
+#: The scenario's functions of a loop, in :func:`fadi_mj.loops.loop_entry`'s order.
+EXPRESSION_FUNCTIONS = ("dist", "reference", "noise")
 _MODULES: dict[str, ModuleType] = {}
 _TOKENS = itertools.count()
 
@@ -333,9 +335,12 @@ class LoopModule:
     module : module
         The imported module (``closed_loop``, ``plant_step``, ``dist``, ...).
     constants : dict
-        The constants arrays of the generated functions (``cd``, ``cr``, ``cn``).
+        The constants arrays of the scenario's functions (``cd``, ``cr``, ``cn``).
+    expressions : module or None
+        The module of the scenario's functions (``dist``, ``reference``, ``noise``:
+        :func:`expression_module`).
     cacheable : bool
-        False where the module holds a user's Python functions.
+        False where the module or its expressions hold a user's Python functions.
     path : Path
         The generated file.
     structure : dict
@@ -350,11 +355,33 @@ class LoopModule:
         self.path = Path(module.__file__)
         self.structure: dict[str, Any] = {}
         self.noalias = False
+        self.expressions: ModuleType | None = None
 
     def get(self, name: str, pure: bool = False) -> Callable[..., Any]:
-        """Function ``name`` of the module, compiled (where numba is) or its pure reference."""
-        fn = getattr(self.module, name)
+        """Function ``name`` of the module (``dist``, ``reference``, ``noise``: of its
+        expressions' module), compiled (where numba is) or its pure reference."""
+        where = (self.expressions if name in EXPRESSION_FUNCTIONS and self.expressions
+                 is not None else self.module)
+        fn = getattr(where, name)
         return jit.pure(fn) if pure else fn
+
+    def expression_functions(self, pure: bool = False) -> tuple[Any, Any, Any]:
+        """(``dist``, ``reference``, ``noise``): the scenario's functions, as the loop takes
+        them (:func:`fadi_mj.loops.loop_entry`)."""
+        return tuple(self.get(name, pure) for name in EXPRESSION_FUNCTIONS)
+
+    def compile_expressions(self, W: Any, EX: Any, RS: Any) -> None:
+        """Compile the scenario's functions for the loop's argument types (each one
+        signature, which the loop is compiled for: :func:`function_type`)."""
+        nb, f64 = jit.numba, jit.numba.float64
+        t = nb.typeof
+        sigs = {"dist": (f64, t(W.x), t(W.d), t(EX.cd), t(RS)),
+                "reference": (f64, t(W.ref), t(EX.cr)),
+                "noise": (f64, t(W.x), t(W.meas_noise), t(EX.cn), t(RS))}
+        for name, sig in sigs.items():
+            fn = getattr(self.expressions, name)
+            if not fn.signatures:
+                fn.compile(sig)
 
     def function(self, name: str, pure: bool = False, strict: bool = False) -> Fallback:
         """Function ``name``, compiled where it can be: a :class:`Fallback` that runs the
@@ -370,6 +397,9 @@ class Fallback:
 
     def __init__(self, lm: LoopModule, name: str, pure: bool, strict: bool = False) -> None:
         self.lm, self.name, self.strict = lm, name, strict
+        #: Run first inside the compile's guard (the scenario's functions, compiled for the
+        #: loop's types: a user's function numba cannot compile falls back there too).
+        self.before: Callable[[], None] | None = None
         #: One line for the user where the disk cache had to be rebuilt (set by the loop).
         self.notify: Callable[[str], None] | None = None
         self.compiled = not pure
@@ -420,7 +450,7 @@ class Fallback:
         if self.notify is not None:
             self.notify(f"the cached compiled loop could not be loaded ({_first_line(exc)}); "
                         f"compiling it again")
-        self.fn.compile(tuple(jit.numba.typeof(a) for a in args))
+        self._compile_for(args)
 
     def _user_functions_first(self) -> None:
         """Compile a user's Python functions of the module alone, with the types the loop
@@ -431,12 +461,32 @@ class Fallback:
         sigs = {"user_sys": (nb.int64, x, nb.float64), "user_plant": (nb.int64, x, nb.float64),
                 "user_dist": (nb.float64, x), "user_noise": (nb.float64, x),
                 "user_reference": (nb.float64,)}
-        for key in _INJECTED.get(getattr(self.lm.module, "TOKEN", ""), {}):
-            sig = next((v for k, v in sigs.items() if key == k or key.startswith(k + "_")),
-                       None)
-            fn = getattr(self.lm.module, key, None)
-            if sig is not None and jit.is_kernel(fn):
-                fn.compile(sig)
+        for mod in (self.lm.module, self.lm.expressions):
+            for key in _INJECTED.get(getattr(mod, "TOKEN", ""), {}):
+                sig = next((v for k, v in sigs.items() if key == k or key.startswith(k + "_")),
+                           None)
+                fn = getattr(mod, key, None)
+                if sig is not None and jit.is_kernel(fn):
+                    fn.compile(sig)
+
+    def _types(self, args: tuple[Any, ...]) -> tuple[Any, ...]:
+        """The numba types of ``args``, a compiled function (the scenario's) typed as a
+        first-class function of its signature (:func:`function_type`)."""
+        return tuple(function_type(a) if jit.is_kernel(a) else jit.numba.typeof(a)
+                     for a in args)
+
+    def _compile_for(self, args: tuple[Any, ...]) -> None:
+        """Compile for ``args`` and accept no other types after: a call converts the
+        scenario's functions to their first-class type (numba does so only for a dispatcher
+        that compiles nothing new), instead of compiling the loop again for them."""
+        if not any(jit.is_kernel(a) for a in args):
+            self.fn.compile(self._types(args))
+            return
+        self.fn.disable_compile(False)
+        try:
+            self.fn.compile(self._types(args))
+        finally:
+            self.fn.disable_compile(True)
 
     def _compile(self, args: tuple[Any, ...]) -> None:
         """Compile for the types of ``args`` now, before anything runs: a failure here is
@@ -444,7 +494,9 @@ class Fallback:
         try:
             if not self.lm.cacheable:
                 self._user_functions_first()
-            self.fn.compile(tuple(jit.numba.typeof(a) for a in args))
+            if self.before is not None:
+                self.before()
+            self._compile_for(args)
         except Exception as exc:
             if self.lm.cacheable:
                 self._compile_again(args, exc)
@@ -501,7 +553,7 @@ def build(code: Any, plant: PlantCode, functions: Functions, n: int | None = Non
     -------
     LoopModule
     """
-    from .loops import closed_loop, diverged
+    from .loops import call_dist, call_noise, call_reference, closed_loop, diverged, loop_entry
 
     inject: dict[str, Any] = {}
     used: list[Callable[..., Any]] = []  # templates bound by assignments
@@ -523,6 +575,33 @@ def build(code: Any, plant: PlantCode, functions: Functions, n: int | None = Non
         else:
             i, a = _system_lines(plant.system, "plant", inject, used)
             imports, assigns = imports + i, assigns + a
+    exprs, constants = expression_module(functions)
+    templates = [*plant.templates, call_dist, call_noise, call_reference,
+                 *([*code.templates, diverged, closed_loop, loop_entry] if with_loop else [])]
+    if (with_loop and plant.observed_step is not None and _observed_is_plant_f(
+            code, plant, functions)):
+        templates = [plant.observed_step if getattr(t, "__fadi_template__", "") == "plant_step"
+                     else t for t in templates]
+    cacheable = not inject and (system is None or system.kernel is None or
+                                system.kernel.cacheable)
+    user_exprs = bool(_INJECTED.get(exprs.TOKEN))
+    noalias = plant.own_memory and with_loop and not inject and not user_exprs
+    module = _load(_Source(imports, _shape_lines(shape), assigns, [],
+                           binds + [_binding(t) for t in templates], [*used, *templates]),
+                   inject, cacheable, noalias)
+    lm = LoopModule(module, constants, cacheable and not user_exprs)
+    lm.structure, lm.noalias, lm.expressions = shape, noalias and jit.NOALIAS, exprs
+    return lm
+
+
+def expression_module(functions: Functions) -> tuple[ModuleType, dict[str, np.ndarray]]:
+    """The module of the scenario's disturbances, reference and noise (``dist``,
+    ``reference``, ``noise``: :class:`fadi_mj.expr.CodeGen`'s code, each expression under its
+    text), and their constants arrays (``cd``, ``cr``, ``cn``). Compiled apart from the loop,
+    which calls them through their address (:func:`fadi_mj.loops.loop_entry`): a scenario
+    that differs from another only in its expressions compiles these alone (a fraction of a
+    second), and scenarios that differ only in numbers share this module too."""
+    inject: dict[str, Any] = {}
     gens = {"cd": expr.CodeGen("c"), "cr": expr.CodeGen("c"), "cn": expr.CodeGen("c")}
     generated = [
         _functions_source("dist", "t, x, out, c, rs", functions.disturbances, "{}(t, x)",
@@ -531,22 +610,15 @@ def build(code: Any, plant: PlantCode, functions: Functions, n: int | None = Non
                           gens["cr"]),
         _functions_source("noise", "t, x, out, c, rs", functions.noise or (), "{}(t, x)",
                           inject, gens["cn"])]
-    templates = list(plant.templates) + ([*code.templates, diverged, closed_loop]
-                                         if with_loop else [])
-    if (with_loop and plant.observed_step is not None and _observed_is_plant_f(
-            code, plant, functions)):
-        templates = [plant.observed_step if getattr(t, "__fadi_template__", "") == "plant_step"
-                     else t for t in templates]
-    cacheable = not inject and (system is None or system.kernel is None or
-                                system.kernel.cacheable)
-    constants = {k: np.array(g.constants or [0.0]) for k, g in gens.items()}
-    noalias = plant.own_memory and with_loop and not inject  # a user's code: no promise
-    module = _load(_Source(imports, _shape_lines(shape), assigns, generated,
-                           binds + [_binding(t) for t in templates], [*used, *templates]),
-                   inject, cacheable, noalias)
-    lm = LoopModule(module, constants, cacheable)
-    lm.structure, lm.noalias = shape, noalias and jit.NOALIAS
-    return lm
+    module = _load(_Source([], [], [], generated, [], ()), inject, not inject)
+    return module, {k: np.array(g.constants or [0.0]) for k, g in gens.items()}
+
+
+def function_type(fn: Any) -> Any:
+    """The numba type of a compiled function of one signature as a value (a first-class
+    function: its address and signature), by which a loop compiled for the signature calls
+    any function of it (the scenario's expressions, :func:`expression_module`)."""
+    return jit.numba.types.FunctionType(fn.nopython_signatures[0])
 
 
 def controller_module(code: Any, n: int, m: int) -> LoopModule:

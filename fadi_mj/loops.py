@@ -25,7 +25,7 @@ sys_dfdsj = Slot("df_k/ds_j(k, j, x, s, p) of the controller's model (coupling '
 f_of = Slot("the f(k, x, s, p) a central difference differentiates (difference_dfdsj)")
 difference_of = Slot("difference_dfdsj bound with the f_of of difference_dfds")
 user_f = Slot("a user's Python f(k, x, s_k) (system kind 'python', --trust-code)")
-dist = Slot("the disturbances d(t, x, out, c, rs): out[i] = d_i, constants c, draws rs")
+dist = Slot("the disturbances d(t, x, out, c, rs): out[i] = d_i, c their Fx, draws rs")
 noise = Slot("the measurement noise n(t, x, out, c, rs), as dist")
 reference = Slot("the reference r(t, out, c): out[2c], out[2c+1] = y_r, dy_r/dt of chain c")
 plant_read = Slot("the plant's read(PL, x): its state into x")
@@ -59,8 +59,12 @@ B_EXTRAS, B_PART = len(BLOCKS), len(BLOCKS) + 1
 #: sample's (``controller.applied = "updated"``).
 RunParams = namedtuple("RunParams", ["dt", "N", "bound", "has_noise", "updated"])
 #: Constants of the compiled functions: the controller's and the plant's system parameters,
-#: and the constants of the disturbance, reference and noise expressions.
+#: and the disturbance, reference and noise functions with their constants (``Fx``; in the
+#: arguments of :func:`loop_entry`, the constants alone).
 Constants = namedtuple("Constants", ["pc", "pp", "cd", "cr", "cn"])
+#: One of the scenario's functions (compiled apart: :func:`fadi_mj.kernel.build`) and the
+#: constants array it reads.
+Fx = namedtuple("Fx", ["f", "c"])
 #: Scratch of the loop, made by :func:`fadi_mj.kernel.work_arrays` (n channels, m inputs):
 #:
 #: - ``x`` (n): the plant's state at the sample; ``x_meas`` (n): x + the measurement noise
@@ -128,6 +132,36 @@ def diverged(B, x, u, dv, yr, dyr, CS, info, n, m):
             info[2] = yr[c] if not math.isfinite(yr[c]) else dyr[c]
             return True
     return False
+
+
+@template("dist")
+def call_dist(t, x, out, c, rs):
+    """The disturbances d(t, x) into ``out``: ``c`` is their :data:`Fx`, the scenario's
+    function (compiled in a module of its own and called through its address, so that a
+    loop serves every scenario whose expressions differ) and its constants."""
+    return c.f(t, x, out, c.c, rs)
+
+
+@template("noise")
+def call_noise(t, x, out, c, rs):
+    """The measurement noise n(t, x), as :func:`call_dist`."""
+    return c.f(t, x, out, c.c, rs)
+
+
+@template("reference")
+def call_reference(t, out, c):
+    """y_r and dy_r/dt of every chain, as :func:`call_dist`."""
+    return c.f(t, out, c.c)
+
+
+@template()
+def loop_entry(k0, k1, R, CP, CS, CW, PL, EX0, FD, FR, FN, RS, W, out, O, info):
+    """:func:`closed_loop` with the scenario's disturbance, reference and noise functions
+    ``FD``, ``FR``, ``FN`` given apart (``EX0`` holds their constants): the loop is compiled
+    for their signature (:func:`fadi_mj.kernel.function_type`), not for the functions, so a
+    scenario with other expressions runs the same compiled loop."""
+    EX = Constants(EX0.pc, EX0.pp, Fx(FD, EX0.cd), Fx(FR, EX0.cr), Fx(FN, EX0.cn))
+    return closed_loop(k0, k1, R, CP, CS, CW, PL, EX, RS, W, out, O, info)
 
 
 @template()

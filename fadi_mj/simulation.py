@@ -252,7 +252,7 @@ class Loop:
             if kernel_mode == "compiled":
                 raise ValueError(f'output.kernel = "compiled": the compiled kernel cannot '
                                  f"run this loop: {note}")
-        self.fn = self.lm.function("closed_loop", pure=bool(note),
+        self.fn = self.lm.function("loop_entry", pure=bool(note),
                                    strict=kernel_mode == "compiled")
         self._note = note
         self.mode = kernel_mode
@@ -272,9 +272,12 @@ class Loop:
             plant.loop_data(),
             Constants(np.array(sysk.params if sysk is not None else (0.0,), dtype=np.float64),
                       np.array(pp, dtype=np.float64), c["cd"], c["cr"], c["cn"]),
+            *self.lm.expression_functions(pure=bool(note)),
             random_state(plant.noise_seed if _uses_random(plant.noise) else None),
             K.work_arrays(system.n, system.m),
         )
+        EX0, RS, W = self.args[5], self.args[9], self.args[10]
+        self.fn.before = lambda: self.lm.compile_expressions(W, EX0, RS)
         self.info = np.zeros(INFO_SIZE)
         _check_sizes(self.lm.structure, system)
         _check_structure(self.lm.structure, part)
@@ -292,6 +295,9 @@ class Loop:
         t0 = time.perf_counter()
         self.fn.notify = notify
         self.fn.prepare(0, 0, *self.args, self.buf, self.O, self.info)
+        if not self.fn.compiled:  # fell back (a user's function): the functions' references
+            self.args = (*self.args[:6], *self.lm.expression_functions(pure=True),
+                         *self.args[9:])
         #: Seconds the compile (or the load from the cache) took.
         self.compile_s = time.perf_counter() - t0
         if self.compiled_now and notify is not None:

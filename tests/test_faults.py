@@ -528,7 +528,7 @@ def test_a_sweep_is_checked_once(monkeypatch):
 
     calls = []
     real = spec.check
-    monkeypatch.setattr(spec, "check", lambda raw: calls.append(1) or real(raw))
+    monkeypatch.setattr(spec, "check", lambda raw, *a: calls.append(1) or real(raw, *a))
     sw = sweeps.Sweep("numerical", [sweeps.parse_grid("controller.eps=0.01,0.02,0.03")])
     sw.check()
     first = len(calls)

@@ -46,7 +46,7 @@ def test_a_module_holds_imports_constants_and_bindings_only(name, sets, plant):
         else:
             assert isinstance(node, (ast.Import, ast.ImportFrom, ast.Assign, ast.Expr)), \
                 ast.unparse(node)
-    assert defs <= {"dist", "reference", "noise"}
+    assert not defs  # the scenario's functions are a module of their own
     assert bound["closed_loop"] == "fadi_mj.loops.closed_loop"
     # the controller's five slots, bound to the ADI part's templates (fadi_mj.parts)
     assert bound["ctrl_sample"] == "fadi_mj.controllers.adi.adi_sample"
@@ -80,15 +80,19 @@ def test_a_slot_is_filled_by_the_module_not_where_it_is_declared():
 
 
 def test_each_expression_stands_under_its_text_and_numbers_stay_arguments():
-    # The comment shows the expression with its numbers as the constants it reads, so two
-    # scenarios that differ only in those numbers still share one module (the comment is
-    # the same), and the run's meta names the module a reader opens.
+    # The scenario's functions are a module of their own, which the loop calls through
+    # their address: scenarios that differ in expressions share the loop's module, and
+    # those that differ only in numbers share the expressions' too (the comment shows each
+    # expression with its numbers as the constants it reads). The run's meta names the
+    # loop's module.
     from fadi_mj.runner import run_scenario
 
     a = _loop("numerical", ["disturbance.d=['0.5*sin(3*t) + x1', '0']"]).lm
     b = _loop("numerical", ["disturbance.d=['0.7*sin(2*t) + x1', '0']"]).lm
-    assert a.path == b.path
-    assert "    # out[0] = (c[0] * sin(c[1] * t)) + x1\n" in a.path.read_text()
+    c = _loop("numerical", ["disturbance.d=['0.5*cos(3*t) * x2', 'x1']"]).lm
+    assert a.path == b.path == c.path and "def dist" not in a.path.read_text()
+    assert a.expressions is b.expressions is not c.expressions
+    text = open(a.expressions.__file__).read()
+    assert "    # out[0] = (c[0] * sin(c[1] * t)) + x1\n" in text
     res = run_scenario(load("numerical", ["horizon=0.001"]), kernel="python")
-    assert res.meta["loop_module"].endswith(".py") and "def dist" in open(
-        res.meta["loop_module"]).read()
+    assert open(res.meta["loop_module"]).read() == _loop("numerical").lm.path.read_text()

@@ -41,8 +41,9 @@ def test_the_scenario_section_is_the_controllers_own(heater_pi):
         load(str(heater_pi), {"controller.ki": -1.0})
     with pytest.raises(ScenarioError, match="observer: the FTDOs are FADI's"):
         load(str(heater_pi), {"observer.L": [1.0]})
-    with pytest.raises(ScenarioError, match=r"unknown controller 'pid' \(known: fadi, abb, "
-                                            r"pi"):
+    with pytest.raises(ScenarioError, match=r"controller\.kind: 'pid' is not one of fadi, "
+                                            r"abb \(did you mean 'pi'\?\), nor a registered "
+                                            r"kind \(pi\)"):
         load(str(heater_pi), {"controller.kind": "pid"})
 
 

@@ -87,9 +87,12 @@ def kind_of(name: str, source: str = "", trusted: bool = False) -> ControllerKin
         return _KINDS[name]
     mod_name, sep, attr = name.partition(":")
     if not (sep and mod_name and attr):
-        raise ValueError(f"controller.kind: unknown controller {name!r} (known: "
-                         f"{', '.join(names())}; or module:NAME for a controller of your "
-                         f"own, with --trust-code)")
+        from ..scenario.schema import did_you_mean
+
+        others = f", nor a registered kind ({', '.join(_KINDS)})" if _KINDS else ""
+        raise ValueError(f"controller.kind: {name!r} is not one of {', '.join(CONTROLLERS)}"
+                         f"{did_you_mean(name, names())}{others}; or module:NAME for a "
+                         f"controller of your own, with --trust-code")
     if not trusted:
         raise ValueError(f"controller.kind: {name!r} names Python code to run; a scenario "
                          f"file is data that may come from anyone, so fadi-mj runs code named "

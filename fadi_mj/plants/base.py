@@ -71,9 +71,10 @@ class OpenLoop:
     the open-loop tests and tools drive a plant through exactly what the closed loop runs."""
 
     def __init__(self, plant: Plant) -> None:
+        from ..core.jit import available
         from ..expr_runtime import random_state
         from ..kernel import Functions, build, work_arrays
-        from ..loops import Constants
+        from ..loops import Constants, Fx
 
         code = plant.loop_code()
         n = len(plant.disturbances)
@@ -82,8 +83,10 @@ class OpenLoop:
         self.plant = plant
         pp = code.system.kernel.params if code.system is not None and \
             code.system.kernel is not None else (0.0,)
+        cd = self.lm.constants["cd"]
         self.EX = Constants(np.zeros(1), np.array(pp, dtype=np.float64),
-                            self.lm.constants["cd"], np.zeros(1), np.zeros(1))
+                            Fx(self.lm.get("dist", pure=not available()), cd), np.zeros(1),
+                            np.zeros(1))
         self.RS = random_state(None)
         self.W = work_arrays(n, m)
         self._step = self.lm.function("plant_step")
@@ -98,7 +101,7 @@ class OpenLoop:
     def disturbance(self, t: float) -> list[float]:
         x = self.state()
         dv = np.zeros(x.shape[0])
-        self._dist(float(t), x, dv, self.EX.cd, self.RS)
+        self._dist(float(t), x, dv, self.EX.cd.c, self.RS)
         return [float(v) for v in dv]
 
     def step(self, t: float, dt: float, v: float | Sequence[float]) -> None:
