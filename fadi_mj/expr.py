@@ -552,13 +552,22 @@ class CodeGen:
             self._memo[key] = name
         return name, key
 
+    def assignments(self, trees: Sequence[tuple[int, Node]], out: str = "out") -> list[str]:
+        """The lines writing ``out[i]`` = the value of each ``(i, tree)``, in one function
+        (shared subtrees computed once), each expression's code under its :meth:`text`."""
+        self.lines = []
+        for i, tree in trees:
+            start = len(self.lines)
+            value = self.emit(tree)
+            self.lines.insert(start, f"# {out}[{i}] = {self.text(tree)}")
+            self.lines.append(f"{out}[{i}] = {value}")
+        return self.lines
+
     def function(self, name: str, args: str, trees: list[Node], out: str = "out") -> str:
         """Source of ``def name(args)`` writing ``out[i]`` = value of ``trees[i]`` (the
         expressions evaluated from Python, :meth:`Expression.compile`)."""
-        self.lines = []
-        for i, tree in enumerate(trees):
-            self.lines.append(f"{out}[{i}] = {self.emit(tree)}")
-        body = "\n".join(f"    {line}" for line in self.lines) or "    pass"
+        lines = self.assignments(list(enumerate(trees)), out)
+        body = "\n".join(f"    {line}" for line in lines) or "    pass"
         return f"def {name}({args}):\n{body}\n    return 0\n"
 
 

@@ -63,7 +63,7 @@ from .core.system import PureFeedbackSystem
 from .loops import Work
 
 _INJECTED: dict[str, dict[str, Any]] = {}
-#: The scenario's functions of a loop, in :func:`fadi_mj.loops.loop_entry`'s order.
+#: The scenario's functions of a loop, in :func:`fadi_mj.loops.closed_loop`'s order.
 EXPRESSION_FUNCTIONS = ("dist", "reference", "noise")
 _MODULES: dict[str, ModuleType] = {}
 _TOKENS = itertools.count()
@@ -199,13 +199,8 @@ def _functions_source(name: str, args: str, items: Sequence[Any], call: str,
             key = f"user_{name}_{i}"
             inject[key] = item
             lines.append((i, call.format(key)))
-    gen.lines = []
-    for i, tree in trees:  # each expression's code under its text, numbers as their c[k]
-        start = len(gen.lines)
-        value = gen.emit(tree)
-        gen.lines.insert(start, f"# out[{i}] = {gen.text(tree)}")
-        gen.lines.append(f"out[{i}] = {value}")
-    body = [f"    {ln}" for ln in gen.lines] + [f"    out[{i}] = {c}" for i, c in lines]
+    body = [f"    {ln}" for ln in gen.assignments(trees)] + [f"    out[{i}] = {c}"
+                                                             for i, c in lines]
     head = "".join(f"{k} = injected(TOKEN, {k!r})\n" for k in inject if k.startswith(
         f"user_{name}_"))
     return (f"{head}\n\n@KERNEL\ndef {name}({args}):\n" + "\n".join(body or ["    pass"])
@@ -367,7 +362,7 @@ class LoopModule:
 
     def expression_functions(self, pure: bool = False) -> tuple[Any, Any, Any]:
         """(``dist``, ``reference``, ``noise``): the scenario's functions, as the loop takes
-        them (:func:`fadi_mj.loops.loop_entry`)."""
+        them (:func:`fadi_mj.loops.closed_loop`)."""
         return tuple(self.get(name, pure) for name in EXPRESSION_FUNCTIONS)
 
     def compile_expressions(self, W: Any, EX: Any, RS: Any) -> None:
@@ -553,7 +548,7 @@ def build(code: Any, plant: PlantCode, functions: Functions, n: int | None = Non
     -------
     LoopModule
     """
-    from .loops import call_dist, call_noise, call_reference, closed_loop, diverged, loop_entry
+    from .loops import call_dist, call_noise, call_reference, closed_loop, diverged
 
     inject: dict[str, Any] = {}
     used: list[Callable[..., Any]] = []  # templates bound by assignments
@@ -577,7 +572,7 @@ def build(code: Any, plant: PlantCode, functions: Functions, n: int | None = Non
             imports, assigns = imports + i, assigns + a
     exprs, constants = expression_module(functions)
     templates = [*plant.templates, call_dist, call_noise, call_reference,
-                 *([*code.templates, diverged, closed_loop, loop_entry] if with_loop else [])]
+                 *([*code.templates, diverged, closed_loop] if with_loop else [])]
     if (with_loop and plant.observed_step is not None and _observed_is_plant_f(
             code, plant, functions)):
         templates = [plant.observed_step if getattr(t, "__fadi_template__", "") == "plant_step"
@@ -598,7 +593,7 @@ def expression_module(functions: Functions) -> tuple[ModuleType, dict[str, np.nd
     """The module of the scenario's disturbances, reference and noise (``dist``,
     ``reference``, ``noise``: :class:`fadi_mj.expr.CodeGen`'s code, each expression under its
     text), and their constants arrays (``cd``, ``cr``, ``cn``). Compiled apart from the loop,
-    which calls them through their address (:func:`fadi_mj.loops.loop_entry`): a scenario
+    which calls them through their address (:func:`fadi_mj.loops.closed_loop`): a scenario
     that differs from another only in its expressions compiles these alone (a fraction of a
     second), and scenarios that differ only in numbers share this module too."""
     inject: dict[str, Any] = {}

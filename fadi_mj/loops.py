@@ -60,7 +60,7 @@ B_EXTRAS, B_PART = len(BLOCKS), len(BLOCKS) + 1
 RunParams = namedtuple("RunParams", ["dt", "N", "bound", "has_noise", "updated"])
 #: Constants of the compiled functions: the controller's and the plant's system parameters,
 #: and the disturbance, reference and noise functions with their constants (``Fx``; in the
-#: arguments of :func:`loop_entry`, the constants alone).
+#: arguments of :func:`closed_loop`, the constants alone).
 Constants = namedtuple("Constants", ["pc", "pp", "cd", "cr", "cn"])
 #: One of the scenario's functions (compiled apart: :func:`fadi_mj.kernel.build`) and the
 #: constants array it reads.
@@ -138,7 +138,8 @@ def diverged(B, x, u, dv, yr, dyr, CS, info, n, m):
 def call_dist(t, x, out, c, rs):
     """The disturbances d(t, x) into ``out``: ``c`` is their :data:`Fx`, the scenario's
     function (compiled in a module of its own and called through its address, so that a
-    loop serves every scenario whose expressions differ) and its constants."""
+    loop serves every scenario whose expressions differ: :func:`closed_loop`) and its
+    constants."""
     return c.f(t, x, out, c.c, rs)
 
 
@@ -155,17 +156,7 @@ def call_reference(t, out, c):
 
 
 @template()
-def loop_entry(k0, k1, R, CP, CS, CW, PL, EX0, FD, FR, FN, RS, W, out, O, info):
-    """:func:`closed_loop` with the scenario's disturbance, reference and noise functions
-    ``FD``, ``FR``, ``FN`` given apart (``EX0`` holds their constants): the loop is compiled
-    for their signature (:func:`fadi_mj.kernel.function_type`), not for the functions, so a
-    scenario with other expressions runs the same compiled loop."""
-    EX = Constants(EX0.pc, EX0.pp, Fx(FD, EX0.cd), Fx(FR, EX0.cr), Fx(FN, EX0.cn))
-    return closed_loop(k0, k1, R, CP, CS, CW, PL, EX, RS, W, out, O, info)
-
-
-@template()
-def closed_loop(k0, k1, R, CP, CS, CW, PL, EX, RS, W, out, O, info):
+def closed_loop(k0, k1, R, CP, CS, CW, PL, EX0, FD, FR, FN, RS, W, out, O, info):
     """Steps ``k0 .. k1 - 1`` of the closed loop, one row of ``out`` each from row 0.
 
     Parameters
@@ -179,7 +170,14 @@ def closed_loop(k0, k1, R, CP, CS, CW, PL, EX, RS, W, out, O, info):
     PL : tuple
         The plant's data (its ``loop_data()``), read and advanced by ``plant_read`` and
         ``plant_step``.
-    EX : Constants
+    EX0 : Constants
+        The constants; its ``cd``, ``cr``, ``cn`` those of ``FD``, ``FR``, ``FN``.
+    FD, FR, FN
+        The scenario's disturbance, reference and noise functions
+        (:func:`fadi_mj.kernel.expression_module`), given apart: the loop is compiled for
+        their signature (:func:`fadi_mj.kernel.function_type`), not for them, so a scenario
+        with other expressions runs the same compiled loop. The loop's calls read them with
+        their constants as ``EX.cd`` ... (:data:`Fx`).
     RS : RandomState
         The noise's random draws (:mod:`fadi_mj.expr_runtime`).
     W : Work
@@ -205,6 +203,7 @@ def closed_loop(k0, k1, R, CP, CS, CW, PL, EX, RS, W, out, O, info):
     ``u_applied`` and extras are then rewritten with it, and a u beyond the divergence bound
     stops the run at that row before the plant holds it; the last row keeps the sample's).
     """
+    EX = Constants(EX0.pc, EX0.pp, Fx(FD, EX0.cd), Fx(FR, EX0.cr), Fx(FN, EX0.cn))
     n, m = NX, NU
     x, xm, dv = W.x, W.x_meas, W.d
     j = 0

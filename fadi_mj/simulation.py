@@ -252,7 +252,7 @@ class Loop:
             if kernel_mode == "compiled":
                 raise ValueError(f'output.kernel = "compiled": the compiled kernel cannot '
                                  f"run this loop: {note}")
-        self.fn = self.lm.function("loop_entry", pure=bool(note),
+        self.fn = self.lm.function("closed_loop", pure=bool(note),
                                    strict=kernel_mode == "compiled")
         self._note = note
         self.mode = kernel_mode

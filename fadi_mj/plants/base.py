@@ -7,6 +7,8 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from ..core import jit
+
 
 class Plant(Protocol):
     """A plant the closed loop (:mod:`fadi_mj.kernel`, :mod:`fadi_mj.loops`) can drive.
@@ -71,7 +73,6 @@ class OpenLoop:
     the open-loop tests and tools drive a plant through exactly what the closed loop runs."""
 
     def __init__(self, plant: Plant) -> None:
-        from ..core.jit import available
         from ..expr_runtime import random_state
         from ..kernel import Functions, build, work_arrays
         from ..loops import Constants, Fx
@@ -85,7 +86,7 @@ class OpenLoop:
             code.system.kernel is not None else (0.0,)
         cd = self.lm.constants["cd"]
         self.EX = Constants(np.zeros(1), np.array(pp, dtype=np.float64),
-                            Fx(self.lm.get("dist", pure=not available()), cd), np.zeros(1),
+                            Fx(self.lm.get("dist", pure=not jit.available()), cd), np.zeros(1),
                             np.zeros(1))
         self.RS = random_state(None)
         self.W = work_arrays(n, m)
@@ -109,5 +110,10 @@ class OpenLoop:
         x = self.state()
         dv = np.array(self.disturbance(t))
         vv = np.atleast_1d(np.asarray(v, dtype=np.float64))
-        self._step(self.plant.loop_data(), float(t), float(dt), vv, x, dv, self.EX, self.RS,
-                   self.W)
+        args = [self.plant.loop_data(), float(t), float(dt), vv, x, dv, self.EX, self.RS,
+                self.W]
+        self._step.prepare(*args)
+        if not self._step.compiled and jit.is_kernel(self.EX.cd.f):  # fell back: a user's d
+            self.EX = self.EX._replace(cd=self.EX.cd._replace(f=self.lm.get("dist", True)))
+            args[6] = self.EX
+        self._step(*args)
