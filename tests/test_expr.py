@@ -167,7 +167,10 @@ def test_the_deepest_accepted_expression_generates_well_inside_the_stack():
             else below(n - 1)
 
     src = below(400)
-    assert src.count(" = ") == 450  # 449 sums and the output (no two subtrees are equal)
+    code = [ln for ln in src.splitlines() if not ln.lstrip().startswith("#")]
+    assert sum(" = " in ln for ln in code) == 450  # 449 sums and the output (no two equal)
+    # the comment above the code: the expression's text, shortened past 160 characters
+    assert src.splitlines()[1].startswith("    # out[0] = (((") and "..." in src.splitlines()[1]
 
 
 def test_a_power_is_the_c_librarys_pow_on_both_paths():
