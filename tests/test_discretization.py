@@ -84,10 +84,12 @@ def test_the_updated_input_leaves_no_limit_cycle():
     # the updated input cycles too at this step (measured: |du| up to 43 over [0.2, 1] s, the
     # last swing beyond 1 at t = 1.05 s; docs/ALGORITHM.md): its 2.5e-4 s limit holds late
     # in the run only.
+    # Uncompiled: the implicit controller step is a loop module of its own (a minute of
+    # compiling on 2 cores); the Python path runs its functions, to the bit (goldens).
     swings, early, last = {}, {}, {}
     for applied in ("sampled", "updated"):
         r = run_scenario(load("numerical", {"plant.dt": 2e-4, "horizon": 5.05, **IMPLICIT,
-                                            "controller.applied": applied}))
+                                            "controller.applied": applied}), kernel="python")
         t = r.t[1:, 0]
         du = np.abs(np.diff(r.u[:, 0]))
         swings[applied] = float(np.max(du[t >= 4.95]))
