@@ -351,6 +351,8 @@ class LoopModule:
         self.structure: dict[str, Any] = {}
         self.noalias = False
         self.expressions: ModuleType | None = None
+        #: The scenario's functions are compiled apart and called through their address.
+        self.apart = False
 
     def get(self, name: str, pure: bool = False) -> Callable[..., Any]:
         """Function ``name`` of the module (``dist``, ``reference``, ``noise``: of its
@@ -362,7 +364,10 @@ class LoopModule:
 
     def expression_functions(self, pure: bool = False) -> tuple[Any, Any, Any]:
         """(``dist``, ``reference``, ``noise``): the scenario's functions, as the loop takes
-        them (:func:`fadi_mj.loops.closed_loop`)."""
+        them (:func:`fadi_mj.loops.closed_loop`); placeholders where they are compiled into
+        the loop."""
+        if not self.apart:
+            return tuple(np.zeros(0) for _ in EXPRESSION_FUNCTIONS)
         return tuple(self.get(name, pure) for name in EXPRESSION_FUNCTIONS)
 
     def compile_expressions(self, W: Any, EX: Any, RS: Any) -> None:
@@ -534,7 +539,8 @@ def _shape_lines(shape: dict[str, Any]) -> list[str]:
 
 
 def build(code: Any, plant: PlantCode, functions: Functions, n: int | None = None,
-          m: int | None = None, with_loop: bool = True) -> LoopModule:
+          m: int | None = None, with_loop: bool = True, expressions: str = "inlined"
+          ) -> LoopModule:
     """Generate (or find) the loop module of the controller part's ``code``
     (:class:`fadi_mj.parts.ControllerCode`; None for a plant-only module) on ``plant`` with
     ``functions``, for n states and m inputs (None for a plant-only module).
@@ -548,7 +554,15 @@ def build(code: Any, plant: PlantCode, functions: Functions, n: int | None = Non
     -------
     LoopModule
     """
-    from .loops import call_dist, call_noise, call_reference, closed_loop, diverged
+    from .loops import (
+        call_dist,
+        call_noise,
+        call_reference,
+        closed_loop,
+        diverged,
+        functions_apart,
+        functions_inlined,
+    )
 
     inject: dict[str, Any] = {}
     used: list[Callable[..., Any]] = []  # templates bound by assignments
@@ -570,8 +584,15 @@ def build(code: Any, plant: PlantCode, functions: Functions, n: int | None = Non
         else:
             i, a = _system_lines(plant.system, "plant", inject, used)
             imports, assigns = imports + i, assigns + a
-    exprs, constants = expression_module(functions)
-    templates = [*plant.templates, call_dist, call_noise, call_reference,
+    apart = expressions == "apart" or not with_loop  # a plant alone: always apart
+    if apart:
+        exprs, constants = expression_module(functions)
+        generated: list[str] = []
+        calls = [call_dist, call_noise, call_reference, functions_apart]
+    else:  # the functions written into the loop's module, compiled into its code
+        generated, constants = _expression_sources(functions, inject)
+        calls = [functions_inlined]
+    templates = [*plant.templates, *(calls if with_loop else calls[:3]),
                  *([*code.templates, diverged, closed_loop] if with_loop else [])]
     if (with_loop and plant.observed_step is not None and _observed_is_plant_f(
             code, plant, functions)):
@@ -579,13 +600,15 @@ def build(code: Any, plant: PlantCode, functions: Functions, n: int | None = Non
                      else t for t in templates]
     cacheable = not inject and (system is None or system.kernel is None or
                                 system.kernel.cacheable)
-    user_exprs = bool(_INJECTED.get(exprs.TOKEN))
+    user_exprs = apart and bool(_INJECTED.get(exprs.TOKEN))
     noalias = plant.own_memory and with_loop and not inject and not user_exprs
-    module = _load(_Source(imports, _shape_lines(shape), assigns, [],
+    module = _load(_Source(imports, _shape_lines(shape), assigns, generated,
                            binds + [_binding(t) for t in templates], [*used, *templates]),
                    inject, cacheable, noalias)
     lm = LoopModule(module, constants, cacheable and not user_exprs)
-    lm.structure, lm.noalias, lm.expressions = shape, noalias and jit.NOALIAS, exprs
+    lm.structure, lm.noalias = shape, noalias and jit.NOALIAS
+    lm.expressions = exprs if apart else module
+    lm.apart = apart
     return lm
 
 
@@ -597,6 +620,14 @@ def expression_module(functions: Functions) -> tuple[ModuleType, dict[str, np.nd
     that differs from another only in its expressions compiles these alone (a fraction of a
     second), and scenarios that differ only in numbers share this module too."""
     inject: dict[str, Any] = {}
+    generated, constants = _expression_sources(functions, inject)
+    module = _load(_Source([], [], [], generated, [], ()), inject, not inject)
+    return module, constants
+
+
+def _expression_sources(functions: Functions, inject: dict[str, Any]
+                        ) -> tuple[list[str], dict[str, np.ndarray]]:
+    """The sources of ``dist``, ``reference`` and ``noise`` and their constants arrays."""
     gens = {"cd": expr.CodeGen("c"), "cr": expr.CodeGen("c"), "cn": expr.CodeGen("c")}
     generated = [
         _functions_source("dist", "t, x, out, c, rs", functions.disturbances, "{}(t, x)",
@@ -605,8 +636,7 @@ def expression_module(functions: Functions) -> tuple[ModuleType, dict[str, np.nd
                           gens["cr"]),
         _functions_source("noise", "t, x, out, c, rs", functions.noise or (), "{}(t, x)",
                           inject, gens["cn"])]
-    module = _load(_Source([], [], [], generated, [], ()), inject, not inject)
-    return module, {k: np.array(g.constants or [0.0]) for k, g in gens.items()}
+    return generated, {k: np.array(g.constants or [0.0]) for k, g in gens.items()}
 
 
 def function_type(fn: Any) -> Any:

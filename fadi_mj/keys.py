@@ -21,6 +21,8 @@ CONTROLLERS = ("fadi", "abb")
 DEFAULT_DIVERGENCE_BOUND = 1e6
 #: ``output.kernel`` and ``fadi_mj.run(kernel=)``: compiled where it can be, never, always.
 KERNELS = ("auto", "python", "compiled")
+#: ``output.expressions``: the scenario's functions compiled into the loop, or apart from it.
+EXPRESSIONS = ("inlined", "apart")
 
 
 def shortcuts(controller: str | None = None, plant: str | None = None,

@@ -31,6 +31,7 @@ reference = Slot("the reference r(t, out, c): out[2c], out[2c+1] = y_r, dy_r/dt 
 plant_read = Slot("the plant's read(PL, x): its state into x")
 plant_step = Slot("the plant's step(PL, t, dt, v, x, dv, EX, RS, W) over dt [s], v held")
 plant_extras = Slot("the plant's extra streams extras(PL, out, j, col, t, x, v, dv)")
+with_functions = Slot("EX of the loop from its constants and the scenario's functions")
 ctrl_sample = Slot("the controller at a sample (fadi_mj.parts): sets W.u_applied")
 ctrl_advance = Slot("the controller's states over a step (fadi_mj.parts)")
 ctrl_record = Slot("the controller's recorded blocks into a row (fadi_mj.parts)")
@@ -155,6 +156,20 @@ def call_reference(t, out, c):
     return c.f(t, out, c.c)
 
 
+@template("with_functions")
+def functions_apart(EX0, FD, FR, FN):
+    """The loop's EX with the scenario's functions given apart (``output.expressions =
+    "apart"``): each with its constants, as :func:`call_dist` ... read them."""
+    return Constants(EX0.pc, EX0.pp, Fx(FD, EX0.cd), Fx(FR, EX0.cr), Fx(FN, EX0.cn))
+
+
+@template("with_functions")
+def functions_inlined(EX0, FD, FR, FN):
+    """EX as given (``output.expressions = "inlined"``): the module defines the scenario's
+    functions itself, and ``FD``, ``FR``, ``FN`` are unused placeholders."""
+    return EX0
+
+
 @template()
 def closed_loop(k0, k1, R, CP, CS, CW, PL, EX0, FD, FR, FN, RS, W, out, O, info):
     """Steps ``k0 .. k1 - 1`` of the closed loop, one row of ``out`` each from row 0.
@@ -173,11 +188,13 @@ def closed_loop(k0, k1, R, CP, CS, CW, PL, EX0, FD, FR, FN, RS, W, out, O, info)
     EX0 : Constants
         The constants; its ``cd``, ``cr``, ``cn`` those of ``FD``, ``FR``, ``FN``.
     FD, FR, FN
-        The scenario's disturbance, reference and noise functions
-        (:func:`fadi_mj.kernel.expression_module`), given apart: the loop is compiled for
+        With ``output.expressions = "apart"``, the scenario's disturbance, reference and
+        noise functions (:func:`fadi_mj.kernel.expression_module`): the loop is compiled for
         their signature (:func:`fadi_mj.kernel.function_type`), not for them, so a scenario
-        with other expressions runs the same compiled loop. The loop's calls read them with
-        their constants as ``EX.cd`` ... (:data:`Fx`).
+        with other expressions runs the same compiled loop, and its calls read them with
+        their constants as ``EX.cd`` ... (:data:`Fx`, ``with_functions``). With
+        ``"inlined"`` (the default) the module defines them, compiled into the loop, and
+        these are unused placeholders.
     RS : RandomState
         The noise's random draws (:mod:`fadi_mj.expr_runtime`).
     W : Work
@@ -203,7 +220,7 @@ def closed_loop(k0, k1, R, CP, CS, CW, PL, EX0, FD, FR, FN, RS, W, out, O, info)
     ``u_applied`` and extras are then rewritten with it, and a u beyond the divergence bound
     stops the run at that row before the plant holds it; the last row keeps the sample's).
     """
-    EX = Constants(EX0.pc, EX0.pp, Fx(FD, EX0.cd), Fx(FR, EX0.cr), Fx(FN, EX0.cn))
+    EX = with_functions(EX0, FD, FR, FN)
     n, m = NX, NU
     x, xm, dv = W.x, W.x_meas, W.d
     j = 0

@@ -286,7 +286,8 @@ def _loop(sc: Scenario, plant: Plant, ctrl: Any, sinks: list[Any], meta: dict[st
     """``run_loop`` with the scenario's reference, horizon, step, bound and kernel choice."""
     mode = kernel or sc.output.kernel
     return run_loop(plant, ctrl, sc.ref, sc.horizon, sc.dt, sinks, meta, progress,
-                    sc.output.divergence_bound, kernel_mode=mode, notify=notify)
+                    sc.output.divergence_bound, kernel_mode=mode, notify=notify,
+                    expressions=sc.output.expressions)
 
 
 def run_scenario(sc: Scenario, plant_kind: str | None = None,

@@ -211,9 +211,10 @@ def _check_distinct(args: tuple[Any, ...]) -> None:
             raise RuntimeError("two arrays of a noalias loop overlap in memory")
 
 
-#: What a cold compile of one loop takes on a 2-core machine (measured: 10-20 s for one
-#: input, 30-40 s for the two-link arm), for the notice before it.
-COMPILE_GUESS_S = {False: "10-20 s", True: "30-60 s"}
+#: What a cold compile of one loop takes on a 2-core machine (measured 2026-12-20: 30-37 s
+#: for example 1, 18 s of it numba's inlining pass; more for the two-link arm), for the
+#: notice before it.
+COMPILE_GUESS_S = {False: "20-40 s", True: "40-90 s"}
 
 
 class Loop:
@@ -228,7 +229,8 @@ class Loop:
     def __init__(self, plant: Plant, controller: Any, reference: Reference,
                  meta: dict[str, Any], divergence_bound: float, chunk_rows: int,
                  kernel_mode: str = "auto",
-                 notify: Callable[[str], None] | None = None) -> None:
+                 notify: Callable[[str], None] | None = None,
+                 expressions: str = "inlined") -> None:
         from . import kernel as K
         from .core.jit import NUMBA_MISSING, available
         from .expr_runtime import random_state
@@ -243,7 +245,8 @@ class Loop:
         system = part.system
         fns = K.Functions(plant.disturbances, reference.functions(), plant.noise)
         code = plant.loop_code()
-        self.lm = K.build(part.loop_code(), code, fns, system.n, system.m)
+        self.lm = K.build(part.loop_code(), code, fns, system.n, system.m,
+                          expressions=expressions)
         note = ""
         if kernel_mode == "python":
             note = "output.kernel = python"
@@ -276,8 +279,9 @@ class Loop:
             random_state(plant.noise_seed if _uses_random(plant.noise) else None),
             K.work_arrays(system.n, system.m),
         )
-        EX0, RS, W = self.args[5], self.args[9], self.args[10]
-        self.fn.before = lambda: self.lm.compile_expressions(W, EX0, RS)
+        if self.lm.apart:  # the functions compiled for the loop's types, inside its guard
+            EX0, RS, W = self.args[5], self.args[9], self.args[10]
+            self.fn.before = lambda: self.lm.compile_expressions(W, EX0, RS)
         self.info = np.zeros(INFO_SIZE)
         _check_sizes(self.lm.structure, system)
         _check_structure(self.lm.structure, part)
@@ -295,7 +299,7 @@ class Loop:
         t0 = time.perf_counter()
         self.fn.notify = notify
         self.fn.prepare(0, 0, *self.args, self.buf, self.O, self.info)
-        if not self.fn.compiled:  # fell back (a user's function): the functions' references
+        if self.lm.apart and not self.fn.compiled:  # fell back: the functions' references
             self.args = (*self.args[:6], *self.lm.expression_functions(pure=True),
                          *self.args[9:])
         #: Seconds the compile (or the load from the cache) took.
@@ -375,6 +379,7 @@ def run_loop(
     chunk_rows: int = CHUNK_ROWS,
     kernel_mode: str = "auto",
     notify: Callable[[str], None] | None = None,
+    expressions: str = "inlined",
 ) -> dict[str, Any]:
     """Run the closed loop, handing the samples to ``sinks`` in chunks of ``chunk_rows``.
 
@@ -383,7 +388,10 @@ def run_loop(
     ``kernel_note`` why not), ``"python"`` uncompiled (the same functions), ``"compiled"`` or
     raises ValueError there. Building the loop raises what it raises (nothing is opened then);
     an interrupt while it compiles ends the run before its first step. Memory is bounded by
-    the chunk, whatever the horizon. Returns the final meta, with ``status`` (``ok``,
+    the chunk, whatever the horizon. ``expressions`` (``output.expressions``): the
+    scenario's functions compiled into the loop (``inlined``) or apart from it, called
+    through their address (``apart``: a new expression shape reuses the compiled loop).
+    Returns the final meta, with ``status`` (``ok``,
     ``diverged``, ``interrupted`` or ``failed``: an exception inside the loop, a user's
     function raising, with ``traceback``), ``message`` and ``wall_time_s``.
     See :func:`simulate` for the parameters and the discretization.
@@ -394,7 +402,7 @@ def run_loop(
     wall0 = time.perf_counter()
     try:  # compiling (or loading) the loop may take seconds: an interrupt keeps an empty set
         loop = Loop(plant, controller, reference, meta, divergence_bound, chunk_rows,
-                    kernel_mode, notify)
+                    kernel_mode, notify, expressions)
         STOP.check()
     except KeyboardInterrupt:
         status, message = "interrupted", "interrupted before the first step (at t = 0 s)"

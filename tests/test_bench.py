@@ -19,7 +19,7 @@ def test_bench_prints_the_documented_json(cli):
                 "run_overhead_ratio", "python_over_compiled", "user_system_over_builtin",
                 "two_link_closed_loop_over_mj_step", "native_mj_step_us",
                 "closed_loop_over_native_mj_step", "writing_over_npsave",
-                "new_expression_start_s"):
+                "new_expression_start_s", "new_expression_inlined_start_s"):
         assert r[key] > 0, key
     assert r["closed_loop_over_native_mj_step"] == pytest.approx(
         r["mujoco_closed_loop_step_us"] / r["native_mj_step_us"])

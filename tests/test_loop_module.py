@@ -19,7 +19,8 @@ from fadi_mj.simulation import Loop, run_meta
 def _loop(name, sets=(), plant=None):
     sc = load(name, ["horizon=0.01", *sets])
     p, ctrl, meta = _prepare(sc, plant)
-    return Loop(p, ctrl, sc.ref, run_meta(p, ctrl, sc.horizon, sc.dt, meta), 1e6, 16, "python")
+    return Loop(p, ctrl, sc.ref, run_meta(p, ctrl, sc.horizon, sc.dt, meta), 1e6, 16, "python",
+                expressions=sc.output.expressions)
 
 
 @pytest.mark.parametrize("name,sets,plant", [
@@ -46,7 +47,9 @@ def test_a_module_holds_imports_constants_and_bindings_only(name, sets, plant):
         else:
             assert isinstance(node, (ast.Import, ast.ImportFrom, ast.Assign, ast.Expr)), \
                 ast.unparse(node)
-    assert not defs  # the scenario's functions are a module of their own
+    # the scenario's expressions (dist, reference, noise), compiled into the loop (the
+    # default: output.expressions = "inlined"); "apart" gives them a module of their own
+    assert defs <= {"dist", "reference", "noise"}
     assert bound["closed_loop"] == "fadi_mj.loops.closed_loop"
     # the controller's five slots, bound to the ADI part's templates (fadi_mj.parts)
     assert bound["ctrl_sample"] == "fadi_mj.controllers.adi.adi_sample"
@@ -87,12 +90,30 @@ def test_each_expression_stands_under_its_text_and_numbers_stay_arguments():
     # loop's module.
     from fadi_mj.runner import run_scenario
 
-    a = _loop("numerical", ["disturbance.d=['0.5*sin(3*t) + x1', '0']"]).lm
-    b = _loop("numerical", ["disturbance.d=['0.7*sin(2*t) + x1', '0']"]).lm
-    c = _loop("numerical", ["disturbance.d=['0.5*cos(3*t) * x2', 'x1']"]).lm
+    apart = "output.expressions=apart"
+    a = _loop("numerical", [apart, "disturbance.d=['0.5*sin(3*t) + x1', '0']"]).lm
+    b = _loop("numerical", [apart, "disturbance.d=['0.7*sin(2*t) + x1', '0']"]).lm
+    c = _loop("numerical", [apart, "disturbance.d=['0.5*cos(3*t) * x2', 'x1']"]).lm
     assert a.path == b.path == c.path and "def dist" not in a.path.read_text()
     assert a.expressions is b.expressions is not c.expressions
     text = open(a.expressions.__file__).read()
     assert "    # out[0] = (c[0] * sin(c[1] * t)) + x1\n" in text
     res = run_scenario(load("numerical", ["horizon=0.001"]), kernel="python")
     assert open(res.meta["loop_module"]).read() == _loop("numerical").lm.path.read_text()
+
+
+@pytest.mark.skipif(not jit.available(), reason="numba not installed")
+@pytest.mark.slow  # the apart loop of example 1 is a compile of its own (30 s on 2 cores)
+def test_apart_expressions_give_the_inlined_bits_and_a_new_shape_compiles_no_loop():
+    from fadi_mj.runner import run_scenario
+
+    inlined = run_scenario(load("numerical", ["horizon=0.02"]), kernel="compiled")
+    apart = run_scenario(load("numerical", ["horizon=0.02", "output.expressions=apart"]),
+                         kernel="compiled")
+    for name, arr in inlined.arrays().items():
+        assert arr.tobytes() == apart.arrays()[name].tobytes(), name
+    shape = "disturbance.d=['0.25*cos(7*t)*x2 + 1e-3*t', 'sin(t)**2']"
+    new = run_scenario(load("numerical", ["horizon=0.02", "output.expressions=apart", shape]),
+                       kernel="compiled")
+    assert new.meta["status"] == "ok" and new.meta["kernel"] == "compiled"
+    assert new.meta["compiled_now"] is False  # the loop loaded: its expressions alone compiled

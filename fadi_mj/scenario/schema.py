@@ -27,6 +27,7 @@ from ..core.ftdo import DISCRETIZATIONS
 from ..keys import (
     CONTROLLERS,
     DEFAULT_DIVERGENCE_BOUND,
+    EXPRESSIONS,
     KERNELS,
     REQUIRED,
     declared,
@@ -202,6 +203,14 @@ class OutputSection:
                       "`auto`: the compiled loop (numba) where it can run, else the same "
                       "functions uncompiled; `python`: always uncompiled; `compiled`: "
                       "compiled or an error.", choices=KERNELS)
+    expressions: str = key(
+        "str", "inlined", "-",
+        "`inlined`: the reference, disturbances and noise compiled into the loop (the "
+        "fastest steps; a new expression shape compiles a new loop, 30 s on 2 cores); "
+        "`apart`: compiled apart and called through their address, so a new shape starts "
+        "in about a second once this loop is compiled, for 1.2-2x the analytic loop's step "
+        "(measured; MuJoCo's unchanged; bench/README.md). The same numbers either way.",
+        choices=EXPRESSIONS)
     divergence_bound: float = key("float", DEFAULT_DIVERGENCE_BOUND, "SI",
                                   "A state, u or observer state beyond this magnitude stops "
                                   "the run as diverged.")

@@ -179,11 +179,16 @@ def _new_expression(seed: int) -> str:
     return f'disturbance.d=["{d1}", "0", "0"]'
 
 
-def _new_expression_start(folder: Path, seed: int) -> float:
+def _new_expression_start(folder: Path, seed: int) -> tuple[float, float]:
     """Wall time [s] from process start to the end of a one-step ``fadi-mj run`` of the
     default scenario with a disturbance expression of a new shape (:func:`_new_expression`):
-    what a user waits after editing an expression's text."""
-    return _process_time(folder / "e", folder, ("horizon=1e-4", _new_expression(seed)))
+    what a user waits after editing an expression's text; with ``output.expressions =
+    "apart"`` (after one process of another shape has compiled that loop), and with the
+    default ``inlined`` (the whole loop compiled again)."""
+    apart = ("horizon=1e-4", "output.expressions=apart")
+    _process_time(folder / "e", folder, (*apart, _new_expression(seed + 1)))  # its loop
+    fast = _process_time(folder / "e", folder, (*apart, _new_expression(seed)))
+    return fast, _process_time(folder / "e", folder, ("horizon=1e-4", _new_expression(seed)))
 
 
 def run_bench(steps: int = 20_000, repeats: int = 3, python_steps: int = 2_000,
@@ -263,8 +268,8 @@ def run_bench(steps: int = 20_000, repeats: int = 3, python_steps: int = 2_000,
             writes.append(_writing_times(whole_res, whole_meta, rec_dir))
             return writes[-1][0]
 
-        say("a disturbance of a new shape: compiling its loop", 2, total)
-        new_start = _new_expression_start(rec_dir, int(time.time()))
+        say("a disturbance of a new shape, apart and inlined", 2, total)
+        new_start, new_inlined = _new_expression_start(rec_dir, int(time.time()))
         done = 3
         for rep in range(repeats):
             for key, label, measure in cases:
@@ -312,6 +317,7 @@ def run_bench(steps: int = 20_000, repeats: int = 3, python_steps: int = 2_000,
         "deflate_over_stored_time": deflate / writing,
         "deflate_over_stored_size": writes[-1][3],
         "new_expression_start_s": new_start,
+        "new_expression_inlined_start_s": new_inlined,
         "python_mujoco_closed_loop_step_us": med["mujoco_py"],
         "python_analytic_step_us": med["analytic_py"],
         "python_over_compiled": med["mujoco_py"] / med["mujoco"],
@@ -383,8 +389,10 @@ def format_table(r: dict[str, Any]) -> str:
                  f"{r['npsave_s']:.3f} s; deflated (output.trajectory_compression) "
                  f"{r['deflate_writing_s']:.3f} s ({r['deflate_over_stored_time']:.2f}x the "
                  f"time) for {r['deflate_over_stored_size']:.2f}x the size")
-    lines.append(f"  a disturbance of a new shape (its loop compiled): first step "
-                 f"{r['new_expression_start_s']:.2f} s after process start")
+    lines.append(f"  a disturbance of a new shape: a one-step run ends "
+                 f"{r['new_expression_start_s']:.2f} s after process start with "
+                 f"output.expressions = apart (the loop loaded, the expressions compiled), "
+                 f"{r['new_expression_inlined_start_s']:.2f} s inlined (a new loop)")
     lines.append(f"  closed_loop_over_native_mj_step: "
                  f"{r['closed_loop_over_native_mj_step']:.3f}")
     for key, target in TARGETS.items():
