@@ -59,7 +59,7 @@ def test_a_run_that_compiles_says_so_and_keeps_it_out_of_the_step_time(tmp_path,
     captured = capsys.readouterr()
     err = captured.err.splitlines()
     assert err[0].startswith("fadi-mj: compiling the closed loop of this system and plant, "
-                             "once for this machine (about 10-20 s; later runs load it from ")
+                             "once for this machine (about 20-40 s; later runs load it from ")
     assert err[1].startswith("fadi-mj: compiled the closed loop in ") and err[1].endswith(" s")
     s = json.loads((out / "summary.json").read_text())
     assert 0 < s["setup_time_s"] < s["wall_time_s"]
