@@ -8,7 +8,9 @@ under these names:
 ``ctrl_sample(CP, CS, CW, W, EX, xm, dt, first, updated)``
     The controller at the sample ``xm`` (the reference in ``W.y_ref``, ``W.dy_ref``; ``first``
     at the run's first sample; ``dt`` [s] the step just ended). Sets ``W.u_applied``, the input
-    the plant holds over the step (unless ``updated``: then :func:`ctrl_advance` sets it).
+    the plant holds over the step, always: the row records it (with ``updated``,
+    ``ctrl_advance`` then replaces it, and the loop rewrites the row; the last row and a
+    diverged one keep the sample's).
 ``ctrl_advance(CP, CS, CW, W, EX, xm, dt, updated)``
     The controller's own states over the step of ``dt`` [s]; with ``updated`` it sets
     ``W.u_applied`` from them (``controller.applied = "updated"``).

@@ -105,7 +105,8 @@ class SimulationResult:
         rows = self.t.shape[0]
         t_end = float(self.t[-1, 0]) if rows else 0.0
         return [("scenario", str(m.get("scenario", "?"))), ("plant", str(m.get("plant", "?"))),
-                ("controller", f"{m.get('controller', '?')} ({m.get('reading', '?')})"),
+                ("controller", f"{m.get('controller', '?')}" + (f" ({m['reading']})" if
+                                                                 m.get("reading") else "")),
                 ("samples", f"{rows} samples over {t_end:g} s (dt {m.get('dt', '?')} s)"),
                 ("status", str(m.get("status", "?"))),
                 ("arrays", ", ".join(f"{k} {v.shape[1]}" for k, v in self.arrays().items()

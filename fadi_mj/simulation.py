@@ -141,6 +141,7 @@ def run_meta(plant: Plant, controller: Any, horizon: float, dt: float,
     """The metadata known before a run: sizes, labels, units, step, and the controller
     part's recorded blocks (``controller_blocks``: name -> labels, units, what)."""
     part = part_of(controller)
+    _check_blocks(part.blocks())
     system = part.system
     n = system.n
     out = dict(meta or {})
@@ -165,6 +166,24 @@ def run_meta(plant: Plant, controller: Any, horizon: float, dt: float,
     )
     out.update(part.meta())
     return out
+
+
+#: Names a controller part's block cannot take: the result's own arrays, attributes and
+#: fields, and the other members of ``trajectory.npz``.
+_TAKEN = {*BLOCKS, "d_hat", "meta", "labels", "units", "controller", "extras"}
+
+
+def _check_blocks(blocks: Sequence[Any]) -> None:
+    """ValueError for a controller part whose blocks' names clash (with the loop's arrays,
+    the result's attributes, ``extra_*``, or each other): their columns would overwrite
+    others'."""
+    seen: set[str] = set()
+    for b in blocks:
+        if (b.name in _TAKEN or b.name in seen or b.name.startswith("extra_")
+                or hasattr(SimulationResult, b.name)):
+            raise ValueError(f"controller block {b.name!r}: the name is taken (by the loop's "
+                             f"arrays, the result's attributes, extra_*, or another block)")
+        seen.add(b.name)
 
 
 def _uses_random(items: Any) -> bool:

@@ -20,6 +20,7 @@ def import_beside(mod_name: str, source: str) -> Any:
         if path.is_file():
             spec = importlib.util.spec_from_file_location(mod_name, path)
             module = importlib.util.module_from_spec(spec)
+            module.__fadi_beside__ = str(path)  # not importable by name elsewhere
             sys.modules[mod_name] = module
             spec.loader.exec_module(module)
             return module

@@ -194,3 +194,60 @@ def test_a_users_controller_runs_only_with_trust_code(tmp_path, cli):
     assert traj["u"][0, 0] == 20.0 and traj["integral"].shape == (201, 1)
     np.testing.assert_allclose(traj["integral"][1:, 0], np.cumsum(traj["error"][:-1, 0]) * 1e-3,
                                rtol=1e-12)
+
+
+def _user_folder(folder, factor=1.0):
+    """A folder with the user scenario and its my_pi.py (k_p scaled by ``factor``)."""
+    folder.mkdir()
+    text = open(toy.__file__).read()
+    if factor != 1.0:
+        text = text.replace("return PIController(nominal.system, c.kp, c.ki,",
+                            f"return PIController(nominal.system, {factor} * c.kp, c.ki,")
+    (folder / "my_pi.py").write_text(text)
+    (folder / "user.toml").write_text(textwrap.dedent(USER_SCENARIO))
+    return folder / "user.toml"
+
+
+def test_a_users_module_is_the_one_beside_its_own_file(tmp_path):
+    # Two scenarios naming my_pi:KIND in two folders: each keeps its own module's kind, built
+    # once from its own file (found by review: a later load replaced the earlier's).
+    from fadi_mj import controllers
+
+    a = load(str(_user_folder(tmp_path / "a")), trust_code=True)
+    b = load(str(_user_folder(tmp_path / "b", factor=100.0)), trust_code=True)
+    assert a.make_controller().params.kp == 4.0 and b.make_controller().params.kp == 400.0
+    # a module found beside a file is not shipped to sweep workers by name (they could not
+    # import it): a worker resolves it from the scenario, as this process did
+    assert "my_pi" not in controllers.modules()
+    with pytest.raises(ScenarioError, match="names Python code to run"):
+        load(str(tmp_path / "a" / "user.toml"))
+
+
+def test_a_users_controller_is_swept_with_trust(tmp_path):
+    from fadi_mj.studies.sweep import Sweep, parse_grid, run_sweep
+
+    f = _user_folder(tmp_path / "u")
+    res = run_sweep(Sweep(str(f), [parse_grid("controller.kp=2,4")], trust_code=True), jobs=1)
+    assert [r["status"] for r in res.rows] == ["ok", "ok"]
+
+
+def test_a_block_may_not_take_a_name_of_the_result(heater_pi):
+    from fadi_mj.parts import Block
+    from fadi_mj.simulation import MemorySink, run_loop
+
+    sc = load(str(heater_pi))
+
+    class Clash(toy.PIController):
+        def blocks(self):
+            return (Block("u", ("e",), ("K",)), Block("integral", ("I",), ("K s",)))
+
+    with pytest.raises(ValueError, match="controller block 'u': the name is taken"):
+        run_loop(sc.make_plant(), Clash(sc.nominal.system, 4.0, 8.0), sc.ref, 0.01, sc.dt,
+                 [MemorySink()], kernel_mode="python")
+
+
+def test_compare_says_why_it_does_not_switch_another_kind(heater_pi):
+    from fadi_mj.studies.compare import compare
+
+    with pytest.raises(ValueError, match="this scenario's is 'pi''s"):
+        compare(load(str(heater_pi)))

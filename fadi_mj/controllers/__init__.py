@@ -14,6 +14,7 @@ Python module beside the scenario file or on ``sys.path``, which runs only with
 
 from __future__ import annotations
 
+import sys
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -55,14 +56,17 @@ def register(kind: ControllerKind, module: str | None = None) -> ControllerKind:
     """Make ``kind`` a value of ``controller.kind`` (returns it), replacing one of its name.
 
     ``module`` is the importable module that registers it when imported; worker processes of
-    a sweep import it to know the kind too (default: the module of ``kind.build``).
+    a sweep import it to know the kind too (default: the module of ``kind.build``). A module
+    found beside a scenario file (``module:NAME``) is not importable by name elsewhere: a
+    worker resolves it from the scenario, with its trust, as this process did.
     """
     if kind.name in CONTROLLERS or ":" in kind.name or not kind.name:
         raise ValueError(f"controller kind {kind.name!r}: the names fadi and abb, and names "
                          f"with ':' (module:NAME), are taken")
     _KINDS[kind.name] = kind
     mod = module or getattr(kind.build, "__module__", None)
-    if mod and mod not in _MODULES and not mod.startswith("fadi_mj."):
+    beside = getattr(sys.modules.get(mod or ""), "__fadi_beside__", None)
+    if mod and not beside and mod not in _MODULES and not mod.startswith("fadi_mj."):
         _MODULES.append(mod)
     return kind
 
@@ -113,17 +117,17 @@ def part_of(controller: Any) -> Any:
     """The loop part of ``controller`` (raises TypeError for an object that is none)."""
     from ..core.adi import ADIController
 
-    if isinstance(controller, ADIController):
-        cached = getattr(controller, "_loop_part", None)
-        if cached is None:
-            from .adi import AdiPart
+    if isinstance(controller, ADIController):  # made afresh: it reads the controller's
+        from .adi import AdiPart  # options (applied, observers) as they are now
 
-            cached = controller._loop_part = AdiPart(controller)
-        return cached
-    if hasattr(controller, "loop_part"):
-        return controller.loop_part()
-    if all(hasattr(controller, a) for a in ("loop_code", "loop_args", "blocks", "system")):
-        return controller
-    raise TypeError(f"{type(controller).__name__} is not a controller of the closed loop: it "
-                    f"needs loop_part(), or loop_code(), loop_args(), blocks() and system "
-                    f"(fadi_mj.parts)")
+        return AdiPart(controller)
+    part = controller.loop_part() if hasattr(controller, "loop_part") else controller
+    missing = [a for a in _CONTRACT if not hasattr(part, a)]
+    if missing:
+        raise TypeError(f"{type(part).__name__} is not a controller of the closed loop: it "
+                        f"lacks {', '.join(missing)} (fadi_mj.parts.ControllerPart)")
+    return part
+
+
+#: What a controller part has (:class:`fadi_mj.parts.ControllerPart`).
+_CONTRACT = ("name", "system", "updated", "loop_code", "loop_args", "blocks", "meta")

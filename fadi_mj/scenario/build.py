@@ -96,7 +96,11 @@ def check(raw: Mapping[str, Any], source: str = "", trusted: bool = False
         opts = None
         if ckind is not None and name in ("controller", "observer"):
             if name == "controller":
-                sections[name] = fill(ckind.section, table, "controller.")
+                try:
+                    sections[name] = fill(ckind.section, table, "controller.")
+                except ScenarioError as exc:
+                    raise ScenarioError(f"{exc}; [controller] holds the keys of its kind, "
+                                        f"{ckind.name!r}") from None
             elif table:
                 raise ScenarioError(f"observer: the FTDOs are FADI's; controller.kind = "
                                     f"{ckind.name!r} has none (remove the [observer] table)")
@@ -113,7 +117,14 @@ def check(raw: Mapping[str, Any], source: str = "", trusted: bool = False
             sec = fill(cls, table, f"{name}.", _elsewhere(name, domain))
             sec = dataclasses.replace(sec, options=opts)
         else:
-            sec = fill(cls, table, f"{name}.")
+            try:
+                sec = fill(cls, table, f"{name}.")
+            except ScenarioError as exc:
+                if name != "controller" or "unknown key" not in str(exc):
+                    raise
+                kind = table.get("kind", "fadi")
+                raise ScenarioError(f"{exc}; [controller] holds the keys of its kind, "
+                                    f"{kind!r}") from None
         sections[name] = sec
     if sections["plant"].dt <= 0:
         raise ScenarioError(f"plant.dt: must be > 0 s, got {sections['plant'].dt:g}")
@@ -199,6 +210,9 @@ class Scenario:
         The file it came from (or the built-in name).
     trusted : bool
         Whether code named in it may run (``--trust-code``).
+    controller_kind : ControllerKind or None
+        The kind ``controller.kind`` names where it is not ADI's (:mod:`fadi_mj.controllers`),
+        resolved once, from this scenario's file.
     """
 
     spec: ScenarioSpec
@@ -211,6 +225,7 @@ class Scenario:
     reference_exprs: tuple[expr.Expression, expr.Expression]
     source: str = ""
     trusted: bool = False
+    controller_kind: Any = None
 
     # the sections
     @property
@@ -316,15 +331,16 @@ class Scenario:
     def make_controller(self) -> ADIController:
         """The controller (FADI or ABB) at its initial state (without ``initial.z`` the
         observers start from the first measurement, z^i_0 = x_i + n_i at t = 0)."""
-        return make_controller(self.spec, self.nominal)
+        return make_controller(self.spec, self.nominal, self.controller_kind)
 
 
-def make_controller(spec: ScenarioSpec, nominal: Model) -> ADIController:
+def make_controller(spec: ScenarioSpec, nominal: Model, kind: Any = None) -> ADIController:
     """The controller of ``spec`` on the nominal model; a bad value raises ValueError naming
     its key (the core's message with the scenario's prefix)."""
     c, ini, obs = spec.controller, spec.initial, spec.observer
     if c.kind not in CONTROLLERS:  # a kind of its own (fadi_mj.controllers): it builds it
-        kind = controllers.kind_of(c.kind, trusted=True)  # resolved by the check already
+        if kind is None:  # a registered kind (one named as module:NAME is resolved by build)
+            kind = controllers.kind_of(c.kind)
         return kind.build(spec, nominal)
     n, m = nominal.system.n, nominal.system.m
     try:
@@ -418,7 +434,9 @@ def build(raw: Mapping[str, Any], source: str = "", trusted: bool = False) -> Sc
         _need_len("initial.alpha", spec.initial.alpha, n - m,
                   "alpha_1..alpha_{n-1}" + (" of every chain" if m > 1 else ""))
     try:
-        make_controller(spec, nominal)
+        ckind = (controllers.kind_of(spec.controller.kind, source, trusted)
+                 if spec.controller.kind not in CONTROLLERS else None)
+        make_controller(spec, nominal, ckind)
     except ValueError as exc:
         raise ScenarioError(str(exc)) from None
     try:
@@ -438,13 +456,14 @@ def build(raw: Mapping[str, Any], source: str = "", trusted: bool = False) -> Sc
         yf, dyf = y.compile(), dy.compile()
         ref = Reference(lambda t: yf(t, ()), lambda t: dyf(t, ()), y.text, (y, dy))
         return Scenario(spec, domain, nominal, true, ref, dists, noise, (y, dy), source,
-                        trusted)
+                        trusted, ckind)
     yfs, dyfs = [e.compile() for e in ys], [e.compile() for e in dys]
     pairs = tuple(e for pair in zip(ys, dys, strict=True) for e in pair)
     ref = Reference(lambda t: tuple(f(t, ()) for f in yfs),
                     lambda t: tuple(f(t, ()) for f in dyfs),
                     "; ".join(e.text for e in ys), pairs)
-    return Scenario(spec, domain, nominal, true, ref, dists, noise, pairs, source, trusted)
+    return Scenario(spec, domain, nominal, true, ref, dists, noise, pairs, source, trusted,
+                    ckind)
 
 
 def _references(sec: Any, m: int) -> tuple[list[expr.Expression], list[expr.Expression]]:

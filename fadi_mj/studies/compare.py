@@ -136,6 +136,11 @@ def compare(scenario: Scenario, plants: Sequence[str] | None = None,
             raise ValueError(f"{name}: {', '.join(bad) or 'empty'} not in {', '.join(allowed)}"
                              + (f" (the plants of system {scenario.system.kind!r})"
                                 if name == "plants" else ""))
+    if scenario.controller.kind not in CONTROLLERS:  # its [controller] keys are another's
+        raise ValueError(f"controllers: compare switches controller.kind between "
+                         f"{', '.join(CONTROLLERS)} on one [controller] table; this "
+                         f"scenario's is {scenario.controller.kind!r}'s (compare it by "
+                         f"running each scenario: fadi-mj run)")
     cmp = Comparison(scenario)
     for ctrl in ctrls:
         sc = scenario.with_overrides({"controller.kind": ctrl})
