@@ -251,3 +251,18 @@ def test_compare_says_why_it_does_not_switch_another_kind(heater_pi):
 
     with pytest.raises(ValueError, match="this scenario's is 'pi''s"):
         compare(load(str(heater_pi)))
+
+
+def test_a_kind_that_builds_no_part_is_one_line(tmp_path, cli):
+    # A user's build that returns something else, or raises, ends before anything runs, in
+    # one line naming the kind (exit 2), not a traceback.
+    f = _user_folder(tmp_path / "bad")
+    mod = f.parent / "my_pi.py"
+    mod.write_text(mod.read_text().replace(
+        "return PIController(nominal.system, c.kp, c.ki, applied=c.applied)", "return 42"))
+    p = cli("run", str(f), "--trust-code", "--out", str(tmp_path / "o"))
+    assert p.returncode == 2
+    assert p.stderr.strip().splitlines() == [
+        "fadi-mj: controller.kind: 'my_pi:KIND' could not build its controller (TypeError: "
+        "int is not a controller of the closed loop: it lacks name, system, updated, "
+        "loop_code, loop_args, blocks, meta (fadi_mj.parts.ControllerPart))"]

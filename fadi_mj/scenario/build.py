@@ -341,7 +341,15 @@ def make_controller(spec: ScenarioSpec, nominal: Model, kind: Any = None) -> ADI
     if c.kind not in CONTROLLERS:  # a kind of its own (fadi_mj.controllers): it builds it
         if kind is None:  # a registered kind (one named as module:NAME is resolved by build)
             kind = controllers.kind_of(c.kind)
-        return kind.build(spec, nominal)
+        try:
+            ctrl = kind.build(spec, nominal)
+            controllers.part_of(ctrl)  # the contract, checked before anything runs
+        except ValueError:
+            raise
+        except Exception as exc:  # a user's code: one line, not a traceback
+            raise ValueError(f"controller.kind: {c.kind!r} could not build its controller "
+                             f"({type(exc).__name__}: {exc})") from None
+        return ctrl
     n, m = nominal.system.n, nominal.system.m
     try:
         gains = ControllerGains(tuple(c.k), c.eps, c.eps1, c.reading)
