@@ -11,6 +11,13 @@ from pathlib import Path
 from typing import Any
 
 
+def untrusted(key: str, value: str) -> str:
+    """The one line refusing code named in a scenario run without ``--trust-code``."""
+    return (f"{key}: {value!r} names Python code to run; a scenario file is data that may "
+            f"come from anyone, so fadi-mj runs code named in one only with --trust-code "
+            f"(Python API: trust_code=True)")
+
+
 def import_beside(mod_name: str, source: str) -> Any:
     """Module ``mod_name``: a file beside the scenario file ``source`` first (executed on
     each call, so that an edited file is read again), then an importable module."""

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from ..keys import CONTROLLERS
-from ..usercode import import_beside
+from ..usercode import import_beside, untrusted
 
 
 @dataclass(frozen=True)
@@ -98,9 +98,7 @@ def kind_of(name: str, source: str = "", trusted: bool = False) -> ControllerKin
                          f"{did_you_mean(name, names())}{others}; or module:NAME for a "
                          f"controller of your own, with --trust-code")
     if not trusted:
-        raise ValueError(f"controller.kind: {name!r} names Python code to run; a scenario "
-                         f"file is data that may come from anyone, so fadi-mj runs code named "
-                         f"in one only with --trust-code (Python API: trust_code=True)")
+        raise ValueError(untrusted("controller.kind", name))
     try:
         module = import_beside(mod_name, source)
     except Exception as exc:  # the user's code: report, don't crash

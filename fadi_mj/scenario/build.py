@@ -20,6 +20,7 @@ from ..core.ftdo import FTDOBank
 from ..core.reference import Reference
 from ..domains.base import Domain, Model
 from ..keys import CONTROLLERS, declared
+from ..usercode import untrusted
 from .schema import (
     EXTENDED,
     SECTIONS,
@@ -409,10 +410,7 @@ def build(raw: Mapping[str, Any], source: str = "", trusted: bool = False) -> Sc
     line naming the key."""
     spec, domain = check(raw, source, trusted)
     if domain.runs_code and not trusted:
-        raise ScenarioError(
-            f"system.kind: {spec.system.kind!r} names Python code to run; a scenario file is "
-            f"data that may come from anyone, so fadi-mj runs code named in one only with "
-            f"--trust-code (Python API: trust_code=True)")
+        raise ScenarioError(untrusted("system.kind", spec.system.kind))
     samples = spec.horizon / spec.plant.dt
     if not samples <= MAX_SAMPLES:  # inf too (horizon=1e308, plant.dt=5e-324)
         size = (f" (~{samples * 8 * 40 / 1e9:.3g} GB of results)" if math.isfinite(samples)
