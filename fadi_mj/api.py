@@ -353,6 +353,14 @@ def _axis_text(values: Any) -> str:
     return ",".join(toml_value(v) for v in values)
 
 
+def load_recording(path: str | os.PathLike[str]) -> Any:
+    """A run's ``recording.rrd`` read back as arrays, by entity path (the layout of
+    docs/recording.md): :func:`fadi_mj.recording.load_recording`, which says more."""
+    from .recording import load_recording as read  # lazy: only recording.py imports rerun
+
+    return read(path)
+
+
 def load_result(folder: str | os.PathLike[str]) -> SimulationResult:
     """The result a run wrote to ``folder`` (``trajectory.npz`` with its labels and meta,
     and ``summary.json``), as :func:`run` returns it.

@@ -102,6 +102,11 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--no-progress", action="store_true", help="no progress bar")
     r.add_argument("--no-record", action="store_true",
                    help="do not write DIR/recording.rrd (written by default)")
+    r.add_argument("--video", action="store_true",
+                   help="also film the MuJoCo scene offscreen into the recording and "
+                        "DIR/video.mp4 (sets output.video; output.video_fps, video_size and "
+                        "video_cameras tune it; needs pip install \"fadi-mj[video]\" and EGL "
+                        "or OSMesa)")
     _viewer(r, save=True)
     _trust(r)
 
@@ -453,7 +458,17 @@ def cmd_run(args: argparse.Namespace) -> int:
     sets = [*args.sets, *(f"{k}={v}" for k, v in shortcuts(args.controller, args.plant,
                                                                 args.inversion).items())]
     spawn, url = _live(args)
+    if args.video:
+        if args.no_record:
+            raise InputError("--video: the video goes into the recording: drop --no-record")
+        sets.append("output.video=true")
     sc = _load(args.scenario, sets, args.trust_code)
+    if sc.output.video:  # before the plant imports mujoco, which reads MUJOCO_GL once
+        from .runner import video_problem
+
+        problem = video_problem()
+        if problem:
+            raise InputError(problem)
     if args.save is not None:
         _check_save(args.save, args, sc.source)
     out = _run_folder(args.out, _folder_name(sc.name), args.overwrite)
@@ -491,6 +506,10 @@ def cmd_run(args: argparse.Namespace) -> int:
         rrd = args.save or out / "recording.rrd"
         print(f"  recording: {rrd} ({info['bytes'] / 1e6:.1f} MB, written in "
               f"{info['write_time_s']:.2f} s); view with: rerun {rrd}")
+        if "video" in info:
+            v = info["video"]
+            print(f"  video: {', '.join(v['files'])} ({v['frames']} frames at "
+                  f"{v['fps']:.4g} fps, rendered and encoded in {v['render_time_s']:.1f} s)")
     status = meta["status"]
     if status == "diverged":
         print(f"fadi-mj: diverged: {meta['message']}", file=sys.stderr)
@@ -688,11 +707,12 @@ def cmd_compare(args: argparse.Namespace) -> int:
             (out / "recording.rrd").unlink(missing_ok=True)  # an older comparison's
         else:
             from .recording import write_recording
+            from .runner import scene_of
 
             write_recording(cmp.runs, out / "recording.rrd", base.toml(),
                             diffs=differences(cmp), rate=base.output.record_rate, spawn=spawn,
                             connect=url, warn=_warn, name=f"{base.name} compare "
-                            f"{time.strftime('%Y-%m-%d %H:%M:%S')}")
+                            f"{time.strftime('%Y-%m-%d %H:%M:%S')}", scene=scene_of(base))
     keys = list(cmp.runs)
     w = max(len(k) for k in keys)
     system = base.nominal.system

@@ -96,28 +96,51 @@ def domain_view(meta: Mapping[str, Any]) -> View:
     return view or View()
 
 
+def _limits(meta: Mapping[str, Any], m: int) -> list[float]:
+    """The input limits M_c [unit of input c] (NaN: none)."""
+    Ms = [float(v) for v in np.atleast_1d(np.asarray(meta.get("M", math.nan), float))]
+    return [Ms[c] if c < len(Ms) else math.nan for c in range(m)]
+
+
+def input_names(meta: Mapping[str, Any]) -> tuple[list[str], list[str]]:
+    """Each input's label and unit (``V`` and ``V`` for the arm; ``u1``... where a system names
+    none)."""
+    m = int(meta.get("m", 1))
+    labels = list(meta.get("input_labels") or ([meta.get("input_label", "u")] if m == 1 else
+                                               [f"u{c + 1}" for c in range(m)]))
+    units = list(meta.get("input_units") or [meta.get("input_unit", "-")] * m)
+    return labels, units
+
+
 def streams(meta: Mapping[str, Any], root: str = "") -> list[_Stream]:
-    """Every scalar stream of a run with the given meta, under ``root``."""
+    """Every scalar stream of a run with the given meta, under ``root``: one layout for every
+    system, the single-input case m = 1 of it (the table of ``docs/recording.md``)."""
     pre = f"{root}/" if root else ""
     labels, units = _labels(meta)
     zl = list(meta.get("z_labels", []))
-    unit_u = meta.get("input_unit", "-")
     m = int(meta.get("m", 1))
-    if m > 1:  # several outputs and inputs: one of each stream per chain (docs/MIMO.md)
-        return _streams_multi(meta, pre, root, labels, units, zl)
-    out = [_Stream(f"{pre}output/y_ref", f"y_r [{units[0]}]", _col("y_ref", 0), (120, 120, 120)),
-           _Stream(f"{pre}output/dy_ref", f"dy_r/dt [{_per_s(units[0])}]", _col("dy_ref", 0),
-                   (180, 180, 180))]
+    starts = list(meta.get("chain_starts", [0]))
+    out = []
+    for c in range(m):
+        u0 = units[starts[c]] if c < len(starts) else units[0]
+        y = f"y{c + 1}"
+        out.append(_Stream(f"{pre}output/{y}/reference", f"{y}_r [{u0}]", _col("y_ref", c),
+                           (120, 120, 120)))
+        out.append(_Stream(f"{pre}output/{y}/reference_rate", f"d{y}_r/dt [{_per_s(u0)}]",
+                           _col("dy_ref", c), (180, 180, 180)))
     out += _state_streams(meta, pre, labels, units, zl)
-    out.append(_Stream(f"{pre}input/u_raw", f"u raw [{unit_u}]", _col("u", 0), (160, 60, 160)))
-    out.append(_Stream(f"{pre}input/u_applied", f"u applied [{unit_u}]", _col("u_applied", 0),
-                       (30, 150, 60)))
-    M = float(meta.get("M", math.nan))
-    if math.isfinite(M):
-        out.append(_Stream(f"{pre}input/limit_upper", f"+M [{unit_u}]",
-                           lambda r: np.full(r.t.shape[0], M), (200, 0, 0)))
-        out.append(_Stream(f"{pre}input/limit_lower", f"-M [{unit_u}]",
-                           lambda r: np.full(r.t.shape[0], -M), (200, 0, 0)))
+    ins, ius = input_names(meta)
+    for c, M in enumerate(_limits(meta, m)):
+        lab, unit = ins[c], ius[c]
+        out.append(_Stream(f"{pre}input/{lab}/raw", f"{lab} raw [{unit}]", _col("u", c),
+                           (160, 60, 160)))
+        out.append(_Stream(f"{pre}input/{lab}/applied", f"{lab} applied [{unit}]",
+                           _col("u_applied", c), (30, 150, 60)))
+        if math.isfinite(M):
+            out.append(_Stream(f"{pre}input/{lab}/limit_upper", f"+M [{unit}]",
+                               lambda r, M=M: np.full(r.t.shape[0], M), (200, 0, 0)))
+            out.append(_Stream(f"{pre}input/{lab}/limit_lower", f"-M [{unit}]",
+                               lambda r, M=M: np.full(r.t.shape[0], -M), (200, 0, 0)))
     out += _part_streams(meta, pre)
     extra_labels = meta.get("extra_labels", {})
     for st in domain_view(meta).streams:
@@ -147,8 +170,9 @@ def _part_streams(meta: Mapping[str, Any], pre: str) -> list[_Stream]:
 
 def _state_streams(meta: Mapping[str, Any], pre: str, labels: list[str], units: list[str],
                    zl: list[str]) -> list[_Stream]:
-    """States, their estimates, errors, disturbances and their estimates, channel by
-    channel."""
+    """States, their estimates, disturbances and their estimates, channel by channel:
+    ``states/x<i>/{true, measured, estimate}``, ``disturbances/d<i>/{true, estimate}`` and
+    ``disturbances/d<i>/derivative_<k>/estimate``."""
     blue, light, red = (30, 100, 200), (120, 170, 230), (220, 80, 40)
     out = []
     n = meta["n"]
@@ -159,7 +183,7 @@ def _state_streams(meta: Mapping[str, Any], pre: str, labels: list[str], units: 
         out.append(_Stream(f"{base}/measured", f"{lab} [{unit}] measured",
                            _col("x_meas", i), light))
         if f"z{i + 1}_0" in zl:
-            out.append(_Stream(f"{base}/estimate_z{i + 1}_0", f"z{i + 1}_0 [{unit}] estimate",
+            out.append(_Stream(f"{base}/estimate", f"z{i + 1}_0 [{unit}] estimate",
                                _col("z", zl.index(f"z{i + 1}_0")), red))
         dbase = f"{pre}disturbances/d{i + 1}"
         out.append(_Stream(f"{dbase}/true", f"d{i + 1} [{_per_s(unit)}] true", _col("d", i),
@@ -171,62 +195,27 @@ def _state_streams(meta: Mapping[str, Any], pre: str, labels: list[str], units: 
             order = j - 1
             what = f"d{i + 1}" if order == 0 else f"d{i + 1}^({order})"
             sub = "estimate" if order == 0 else f"derivative_{order}/estimate"
-            out.append(_Stream(f"{dbase}/{sub}_{name}",
-                               f"{name} ~ {what} [{_per_s(unit, order + 1)}]",
+            out.append(_Stream(f"{dbase}/{sub}", f"{name} ~ {what} [{_per_s(unit, order + 1)}]",
                                _col("z", zl.index(name)), red))
-    return out
-
-
-def _streams_multi(meta: Mapping[str, Any], pre: str, root: str, labels: list[str],
-                   units: list[str], zl: list[str]) -> list[_Stream]:
-    """:func:`streams` of a multi-input run: per chain c its output ``output/y{c}_ref``, its
-    input ``input/<label>/raw`` and ``applied`` with its limits, its alpha and omega."""
-    m = int(meta["m"])
-    starts = list(meta.get("chain_starts", [0]))
-    ins = list(meta.get("input_labels") or [f"u{c + 1}" for c in range(m)])
-    ius = list(meta.get("input_units") or ["1"] * m)
-    Ms = [float(v) for v in np.atleast_1d(np.asarray(meta.get("M", math.nan), float))]
-    out = []
-    for c in range(m):
-        u0 = units[starts[c]]
-        out.append(_Stream(f"{pre}output/y{c + 1}_ref", f"y{c + 1}_r [{u0}]", _col("y_ref", c),
-                           (120, 120, 120)))
-        out.append(_Stream(f"{pre}output/dy{c + 1}_ref", f"dy{c + 1}_r/dt [{_per_s(u0)}]",
-                           _col("dy_ref", c), (180, 180, 180)))
-    out += _state_streams(meta, pre, labels, units, zl)
-    for c in range(m):
-        lab, unit = ins[c], ius[c]
-        out.append(_Stream(f"{pre}input/{lab}/raw", f"{lab} raw [{unit}]", _col("u", c),
-                           (160, 60, 160)))
-        out.append(_Stream(f"{pre}input/{lab}/applied", f"{lab} applied [{unit}]",
-                           _col("u_applied", c), (30, 150, 60)))
-        Mc = Ms[c] if c < len(Ms) else math.nan
-        if math.isfinite(Mc):
-            out.append(_Stream(f"{pre}input/{lab}/limit_upper", f"+M [{unit}]",
-                               lambda r, M=Mc: np.full(r.t.shape[0], M), (200, 0, 0)))
-            out.append(_Stream(f"{pre}input/{lab}/limit_lower", f"-M [{unit}]",
-                               lambda r, M=Mc: np.full(r.t.shape[0], -M), (200, 0, 0)))
-    out += _part_streams(meta, pre)
-    extra_labels = meta.get("extra_labels", {})
-    for st in domain_view(meta).streams:
-        if st.extra in extra_labels:
-            out.append(_Stream(f"{pre}{st.path}", st.name, _extra(st.extra, st.column)))
-    if root:
-        tag = root.removeprefix("run/")
-        out = [dataclasses.replace(st, name=f"{tag}: {st.name}", color=None) for st in out]
     return out
 
 
 class RunLogger:
     """Sends one run's streams under ``root`` chunk by chunk (a runner sink).
 
-    Scalars are decimated to every ``every``-th sample (global index), the bodies are posed at
-    :data:`POSE_RATE`, and the payload trace is logged at :meth:`close`.
+    Scalars are decimated to every ``every``-th sample (global index). With a ``scene``
+    (:class:`fadi_mj.plants.scene.Scene`, the plant's compiled MuJoCo model) its geoms are
+    logged once and its bodies posed at :data:`POSE_RATE` from MuJoCo's ``xpos``/``xquat`` of
+    the run's configurations; the trace of the domain's ``trace_body`` is logged at
+    :meth:`close`. A ``video`` (:class:`Video`) gets the same configurations at its frame
+    rate.
     """
 
-    def __init__(self, rec: rr.RecordingStream, root: str = "", every: int = 1) -> None:
+    def __init__(self, rec: rr.RecordingStream, root: str = "", every: int = 1,
+                 scene: Any = None, video: Video | None = None) -> None:
         self.rec, self.root, self.every = rec, root, max(1, every)
         self.pre = f"{root}/" if root else ""
+        self.scene, self.video = scene, video
         self.paths: list[str] = []
         self._trace: list[np.ndarray] = []
 
@@ -236,17 +225,18 @@ class RunLogger:
         for st in self.streams:
             self.rec.log(st.path, rr.SeriesLines(names=st.name, colors=st.color), static=True)
         self.paths = [st.path for st in self.streams]
-        view = domain_view(meta)
-        extras = meta.get("extra_labels", {})
-        self.bodies = [b for b in view.bodies if b.extra in extras]
-        self.trace = view.trace if view.trace and view.trace[0] in extras else None
-        self.has_3d = bool(self.bodies)
+        self.view = domain_view(meta)
+        self.has_3d = self.scene is not None and self.view.configure is not None
         if self.has_3d:
             self.pose_every = max(1, int(round(1.0 / (POSE_RATE * float(meta["dt"])))))
-            self._log_geometry()
-            self.paths += [f"{self.pre}{b.path}" for b in self.bodies]
-            if self.trace:
-                self.paths.append(f"{self.pre}{self._trace_path()}")
+            self.paths += log_scene(self.rec, self.scene, f"{self.pre}scene")
+            names = self.scene.bodies
+            self.trace = names.index(self.view.trace_body) if self.view.trace_body in names \
+                else None
+            if self.trace is not None:
+                self.paths.append(f"{self.pre}{TRACE_PATH}")
+        if self.video is not None:
+            self.video.open(meta)
 
     def write(self, chunk: SimulationResult, start: int) -> None:
         m = chunk.t.shape[0]
@@ -260,63 +250,192 @@ class RunLogger:
             pidx = np.arange((-start) % self.pose_every, m, self.pose_every)
             if pidx.size:
                 self._pose(chunk, pidx)
+        if self.video is not None:
+            self.video.write(self.view, chunk, start)
 
     def close(self, meta: dict[str, Any]) -> None:
-        if self.has_3d and self.trace and self._trace:
+        if self.has_3d and self.trace is not None and self._trace:
             trace = np.concatenate(self._trace)
-            self.rec.log(f"{self.pre}{self._trace_path()}",
+            self.rec.log(f"{self.pre}{TRACE_PATH}",
                          rr.LineStrips3D([trace], radii=[0.002], colors=[[220, 90, 50, 120]]),
                          static=True)
-
-    def _trace_path(self) -> str:
-        return domain_view(self.meta).trace_path
-
-    def _log_geometry(self) -> None:
-        """Every body's shapes, once (static), in the body's frame."""
-        rec = self.rec
-        root = self.bodies[0].path.split("/")[0]
-        rec.log(f"{self.pre}{root}", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
-        for body in self.bodies:
-            for sh in body.shapes:
-                path = f"{self.pre}{body.path}/{sh.name}"
-                color = [list(sh.color)]
-                if sh.kind == "capsule":
-                    rec.log(path, rr.Capsules3D(lengths=[sh.length], radii=[sh.radius],
-                                                translations=[list(sh.translation)],
-                                                colors=color), static=True)
-                elif sh.kind == "sphere":
-                    r = sh.radius
-                    rec.log(path, rr.Ellipsoids3D(centers=[list(sh.translation)],
-                                                  half_sizes=[[r, r, r]], colors=color,
-                                                  fill_mode="solid"), static=True)
-                else:  # disc: a flat ellipsoid
-                    rec.log(path, rr.Ellipsoids3D(centers=[list(sh.translation)],
-                                                  half_sizes=[list(sh.half_sizes)],
-                                                  colors=color, fill_mode="solid"),
-                            static=True)
+        if self.video is not None:
+            self.paths += self.video.close(self.rec)
 
     def _pose(self, chunk: SimulationResult, idx: np.ndarray) -> None:
+        """Every moving body's world pose at rows ``idx``: MuJoCo's ``xpos`` and ``xquat`` of
+        the configurations the domain reads from the run (:attr:`View.configure`)."""
         times = [rr.TimeColumn(TIMELINE, duration=chunk.t[idx, 0])]
-        # bodies are siblings posed by their world orientations (MuJoCo's, w first),
-        # reordered to Rerun's x-first convention, and by their positions where they move
-        for body in self.bodies:
-            cols = list(body.quat_columns)
-            quats = chunk.extras[body.extra][idx][:, cols]
-            kwargs: dict[str, Any] = {"quaternion": mujoco_to_rerun_quat(quats)}
-            if body.position_columns is not None:
-                kwargs["translation"] = chunk.extras[body.position_extra or body.extra][
-                    idx][:, list(body.position_columns)]
-            self.rec.send_columns(f"{self.pre}{body.path}", indexes=times,
-                                  columns=rr.Transform3D.columns(**kwargs))
-        if self.trace:
-            extra, cols = self.trace
-            self._trace.append(np.array(chunk.extras[extra][idx][:, list(cols)]))
+        xpos, xquat = self.scene.poses(self.view.configure(self.scene, chunk, idx))
+        for b in range(1, len(self.scene.bodies)):
+            self.rec.send_columns(
+                f"{self.pre}scene/bodies/{_part(self.scene.bodies[b])}", indexes=times,
+                columns=rr.Transform3D.columns(translation=xpos[:, b],
+                                               quaternion=mujoco_to_rerun_quat(xquat[:, b])))
+        if self.trace is not None:
+            self._trace.append(np.array(xpos[:, self.trace]))
+
+
+#: Where the trail of the domain's ``trace_body`` (the payload) is drawn, under the run's root.
+TRACE_PATH = "scene/payload_trace"
+
+
+def _part(name: str) -> str:
+    """A MuJoCo name as one entity-path part (``/`` and spaces escaped)."""
+    return rr.escape_entity_path_part(name)
+
+
+def log_scene(rec: rr.RecordingStream, scene: Any, base: str) -> list[str]:
+    """Log a scene's static part under ``base``: z up, a world frame, a floor (the model's own
+    plane, else one under everything the model reaches), and every visual geom at
+    ``base/bodies/<body>/<geom>`` in its body's frame, with MuJoCo's sizes and colours.
+    Returns the entity paths written."""
+    rec.log(base, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+    ext = max(scene.extent, 1e-3)
+    paths = [f"{base}/world_frame"]
+    axes = 0.3 * ext * np.eye(3)
+    rec.log(paths[0], rr.Arrows3D(origins=np.zeros((3, 3)), vectors=axes,
+                                  colors=[[220, 40, 40], [40, 180, 40], [40, 80, 220]],
+                                  labels=["x", "y", "z"], radii=0.004 * ext), static=True)
+    if not any(g.kind == "plane" for g in scene.geoms):
+        c = scene.center
+        paths.append(f"{base}/floor")
+        rec.log(paths[-1], rr.Boxes3D(centers=[[c[0], c[1], scene.floor_height() - 1e-3]],
+                                      half_sizes=[[2 * ext, 2 * ext, 1e-3]],
+                                      colors=[[200, 200, 205, 255]], fill_mode="solid"),
+                static=True)
+    for g in scene.geoms:
+        path = f"{base}/bodies/{_part(g.body)}/{_part(g.name)}"
+        rec.log(path, rr.Transform3D(translation=g.pos, quaternion=mujoco_to_rerun_quat(g.quat)),
+                static=True)
+        rec.log(path, _shape(g, ext), static=True)
+        paths.append(path)
+    return paths
+
+
+def _shape(g: Any, ext: float) -> Any:
+    """The Rerun archetype of one MuJoCo geom, centred in the geom's frame."""
+    color = [list(g.rgba)]
+    size = g.size
+    if g.kind in ("sphere", "ellipsoid"):
+        half = [size[0]] * 3 if g.kind == "sphere" else list(size)
+        return rr.Ellipsoids3D(half_sizes=[half], colors=color, fill_mode="solid")
+    if g.kind == "capsule":  # Rerun's runs from the origin along +z: centre it
+        return rr.Capsules3D(lengths=[2 * size[1]], radii=[size[0]],
+                             translations=[[0.0, 0.0, -size[1]]], colors=color)
+    if g.kind == "cylinder":
+        return rr.Cylinders3D(lengths=[2 * size[1]], radii=[size[0]], colors=color,
+                              fill_mode="solid")
+    if g.kind == "box":
+        return rr.Boxes3D(half_sizes=[list(size)], colors=color, fill_mode="solid")
+    if g.kind == "plane":  # size 0: infinite, drawn over twice the model's extent
+        hx, hy = (size[0] or 2 * ext), (size[1] or 2 * ext)
+        return rr.Boxes3D(centers=[[0.0, 0.0, -1e-3]], half_sizes=[[hx, hy, 1e-3]],
+                          colors=color, fill_mode="solid")
+    return rr.Mesh3D(vertex_positions=g.vertices, triangle_indices=g.faces,
+                     albedo_factor=color[0])
+
+
+class Video:
+    """The run filmed offscreen (``output.video``): frames rendered as the run goes, encoded
+    to MP4 (one file per camera) and logged into the recording as Rerun video.
+
+    Parameters
+    ----------
+    scene : Scene
+        What is filmed (:class:`fadi_mj.plants.scene.Scene`).
+    cameras : list of str
+        The cameras (checked by :func:`fadi_mj.plants.scene.check_cameras`).
+    fps : float
+        Frame rate asked for [Hz]; frames are every k-th step, k = round(1/(fps dt)), so the
+        file's rate is 1/(k dt).
+    size : (int, int)
+        Frame width and height [px].
+    folder : Path
+        Where ``video.mp4`` (``video_<camera>.mp4`` for the cameras beyond the first) goes.
+    """
+
+    def __init__(self, scene: Any, cameras: Sequence[str], fps: float,
+                 size: Sequence[int], folder: Path) -> None:
+        self.scene, self.cameras, self.fps = scene, list(cameras), float(fps)
+        self.size, self.folder = (int(size[0]), int(size[1])), Path(folder)
+        self.files = {c: self.folder / ("video.mp4" if k == 0 else f"video_{_file(c)}.mp4")
+                      for k, c in enumerate(self.cameras)}
+        self._tmp: dict[str, str] = {}
+        self.times: list[np.ndarray] = []
+        self.render_s = 0.0
+
+    def open(self, meta: Mapping[str, Any]) -> None:
+        from .plants.scene import Mp4, VideoWriter  # lazy: imports mujoco
+
+        dt = float(meta["dt"])
+        self.every = max(1, int(round(1.0 / (self.fps * dt))))
+        self.rate = 1.0 / (self.every * dt)
+        self.writer = VideoWriter(self.scene, self.cameras, *self.size)
+        self.encoders = {}
+        for c, path in self.files.items():
+            fd, tmp = tempfile.mkstemp(dir=self.folder, prefix=f".{path.name}.", suffix=".mp4")
+            os.close(fd)
+            self._tmp[c] = tmp
+            self.encoders[c] = Mp4(tmp, self.rate)
+
+    def write(self, view: View, chunk: SimulationResult, start: int) -> None:
+        idx = np.arange((-start) % self.every, chunk.t.shape[0], self.every)
+        if not idx.size:
+            return
+        t0 = time.perf_counter()
+        frames = self.writer.frames(view.configure(self.scene, chunk, idx))
+        for c, imgs in frames.items():
+            for img in imgs:
+                self.encoders[c].add(img)
+        self.times.append(chunk.t[idx, 0])
+        self.render_s += time.perf_counter() - t0
+
+    def close(self, rec: rr.RecordingStream) -> list[str]:
+        """Finish the files, put them in place and log each as a video asset with one frame
+        reference per frame, on the run's time; returns the entity paths."""
+        t0 = time.perf_counter()
+        self.writer.close()
+        times = np.concatenate(self.times) if self.times else np.zeros(0)
+        paths = []
+        for c, enc in self.encoders.items():
+            enc.close()
+            os.chmod(self._tmp[c], FILE_MODE)
+            os.replace(self._tmp[c], self.files[c])
+            path = f"video/{_part(c)}"
+            asset = rr.AssetVideo(path=self.files[c])
+            rec.log(path, asset, static=True)
+            stamps = asset.read_frame_timestamps_nanos()
+            k = min(len(stamps), len(times))
+            rec.send_columns(path, indexes=[rr.TimeColumn(TIMELINE, duration=times[:k])],
+                             columns=rr.VideoFrameReference.columns_nanos(stamps[:k]))
+            paths.append(path)
+        self._tmp.clear()
+        self.render_s += time.perf_counter() - t0
+        return paths
+
+    def abort(self) -> None:
+        """Drop the unfinished files (a failed run leaves no half video)."""
+        for c, tmp in self._tmp.items():
+            try:
+                self.encoders[c].close()
+            except Exception:  # noqa: BLE001 - the file goes anyway
+                pass
+            if os.path.exists(tmp):
+                os.unlink(tmp)
+        self._tmp.clear()
+
+
+def _file(name: str) -> str:
+    """A camera name as part of a file name."""
+    return re.sub(r"[^A-Za-z0-9_.-]", "_", name)
 
 
 def log_result(rec: rr.RecordingStream, res: SimulationResult, root: str = "",
-               every: int = 1) -> list[str]:
-    """Send a whole in-memory run under ``root``; returns the entity paths written."""
-    logger = RunLogger(rec, root, every)
+               every: int = 1, scene: Any = None) -> list[str]:
+    """Send a whole in-memory run under ``root`` (posed in ``scene`` where given); returns the
+    entity paths written."""
+    logger = RunLogger(rec, root, every, scene)
     logger.open(res.meta)
     logger.write(res, 0)
     logger.close(res.meta)
@@ -324,13 +443,14 @@ def log_result(rec: rr.RecordingStream, res: SimulationResult, root: str = "",
 
 
 def blueprint(meta: Mapping[str, Any], roots: list[str] | None = None,
-              has_diff: bool = False) -> rrb.Blueprint:
-    """The default layout: the 3D view (where the system has one) beside time series grouped as
-    the paper's figures."""
+              has_diff: bool = False, has_scene: bool = False,
+              videos: Sequence[str] = ()) -> rrb.Blueprint:
+    """The default layout: the 3D scene (where the system has one) and the video (where the
+    run was filmed) beside time series grouped as the paper's figures."""
     roots = roots or [""]
     n = meta["n"]
+    m = int(meta.get("m", 1))
     labels, _ = _labels(meta)
-    extras = meta.get("extra_labels", {})
 
     def paths(sub: str) -> list[str]:
         return [f"/{r}/{sub}" if r else f"/{sub}" for r in roots]
@@ -351,9 +471,12 @@ def blueprint(meta: Mapping[str, Any], roots: list[str] | None = None,
         TIMELINE, start=rrb.TimeRangeBoundary.absolute(seconds=skip),
         end=rrb.TimeRangeBoundary.infinite())} if skip > 0 else {}
 
-    out = view(f"Output: {labels[0]} and y_r (Figs. 1, 10)", ["states/x1/**", "output/y_ref"])
+    starts = list(meta.get("chain_starts", [0]))[:m]
+    outs = [view(f"Output: {labels[s0]} and y{c + 1}_r (Figs. 1, 10)",
+                 [f"states/x{s0 + 1}/**", f"output/y{c + 1}/**"])
+            for c, s0 in enumerate(starts)]
     states = [view(f"{labels[i]} and its estimate (Figs. 2, 11, 12)",
-                   [f"states/x{i + 1}/**"]) for i in range(1, n)]
+                   [f"states/x{i + 1}/**"]) for i in range(n) if i not in starts]
     # d_i with its estimate z^i_1; the estimates of its derivatives are listed but hidden (their
     # units differ and they dwarf d_i): one click on their eye icon shows them.
     dists = [rrb.TimeSeriesView(
@@ -362,25 +485,38 @@ def blueprint(meta: Mapping[str, Any], roots: list[str] | None = None,
         overrides={p: rrb.EntityBehavior(visible=False) for k in range(1, n - i)
                    for p in paths(f"disturbances/d{i + 1}/derivative_{k}")})
         for i in range(n)]
-    inputs = view("Input: raw u, applied u, +-M (Figs. 5, 6, 9, 16)", ["input/**"])
+    inputs = view("Input: raw, applied, +-M (Figs. 5, 6, 9, 16)", ["input/**"])
     tail = f" (from t = {skip:g} s)" if skip > 0 else ""
-    ctrl = view(f"alpha_i, omega{tail}", ["controller/**"], **after)
-    errs = view(f"Tracking errors e_i{tail}", ["errors/**"], **after)
+    from .results import controller_blocks
+
+    folders: dict[str, list[str]] = {}
+    for name, block in controller_blocks(dict(meta)).items():
+        if block.get("stream", "controller") is not None:
+            what = block.get("what", "")
+            folders.setdefault(block.get("stream", "controller"), []).append(
+                f"{what} {name}" if what else name)
+    # the controller part's own streams, whatever part runs (FADI: alpha, omega; errors e_i)
+    ctrl = [view(f"{'Controller' if f == 'controller' else f.capitalize()}: "
+                 f"{', '.join(names)}{tail}", [f"{f}/**"], **after)
+            for f, names in folders.items()]
     dv = domain_view(meta)
     panels = [view(title, list(subs)) for title, subs in dv.panels]
     diff = ([rrb.TimeSeriesView(name="MuJoCo - analytic", origin="/diff")] if has_diff else [])
     # Every panel visible at once (no tabs): output, each state and each disturbance with its
     # estimates, the controller's states and the errors in a grid; the input beside the 3D.
-    grid = rrb.Grid(out, *states, *dists, ctrl, errs, *panels, *diff, grid_columns=3)
-    bodies = [b for b in dv.bodies if b.extra in extras]
-    if bodies:
-        root = bodies[0].path.split("/")[0]
+    grid = rrb.Grid(*outs, *states, *dists, *ctrl, *panels, *diff, grid_columns=3)
+    left = []
+    if has_scene:
         eye = rrb.EyeControls3D(position=list(dv.eye), look_target=list(dv.target),
                                 eye_up=[0.0, 0.0, 1.0])
-        arm = rrb.Spatial3DView(name=f"{root.capitalize()} (3D)", origin="/",
-                                contents=[f"{p}/**" for p in paths(root)], eye_controls=eye)
-        left = rrb.Vertical(arm, inputs, row_shares=[3, 2])
-        return rrb.Blueprint(rrb.Horizontal(left, grid, column_shares=[1, 2]),
+        left.append(rrb.Spatial3DView(name="Scene (3D, MuJoCo's model)", origin="/",
+                                      contents=[f"{p}/**" for p in paths("scene")],
+                                      eye_controls=eye))
+    left += [rrb.Spatial2DView(name=f"Video: {c}", origin=f"/video/{_part(c)}")
+             for c in videos]
+    if left:
+        col = rrb.Vertical(*left, inputs, row_shares=[3] * len(left) + [2])
+        return rrb.Blueprint(rrb.Horizontal(col, grid, column_shares=[1, 2]),
                              collapse_panels=True)
     return rrb.Blueprint(rrb.Horizontal(inputs, grid, column_shares=[1, 3]),
                          collapse_panels=True)
@@ -446,11 +582,16 @@ class Recording:
         Receives a one-line warning when live streaming is dropped (default: ignore).
     name : str, optional
         The recording's name (default: scenario, plant/controller, local time).
+    has_scene : bool
+        Whether ``scene/...`` follows (adds the 3D view).
+    videos : sequence of str
+        The cameras whose ``video/<camera>`` follows (adds a view each).
     """
 
     def __init__(self, path: Path, meta: Mapping[str, Any], roots: list[str],
                  has_diff: bool = False, spawn: bool = False, connect: str | None = None,
-                 warn: Callable[[str], None] | None = None, name: str | None = None) -> None:
+                 warn: Callable[[str], None] | None = None, name: str | None = None,
+                 has_scene: bool = False, videos: Sequence[str] = ()) -> None:
         from . import live
 
         self.t0 = time.perf_counter()
@@ -466,7 +607,7 @@ class Recording:
         self.recording_id = str(uuid.uuid4())
         self.title = name or (f"{self.name} {meta.get('plant', '')}/{meta.get('controller', '')}"
                               f" {time.strftime('%Y-%m-%d %H:%M:%S')}")
-        bp = blueprint(meta, roots, has_diff)
+        bp = blueprint(meta, roots, has_diff, has_scene, videos)
         self.file = rr.RecordingStream(application_id(self.name),
                                        recording_id=self.recording_id)
         self.file.set_sinks(rr.sinks.FileSink(self.tmp), default_blueprint=bp)
@@ -551,21 +692,28 @@ class RecordingSink:
     """Writes one run's recording while it goes (a runner sink): memory flat in the horizon.
 
     ``summary`` is the :class:`~fadi_mj.outputs.SummarySink` of the same run, closed before
-    this sink, whose metrics become a property.
+    this sink, whose metrics become a property. ``scene`` (the plant's compiled model, a
+    :class:`fadi_mj.plants.scene.Scene`) adds the 3D view; ``video`` (a :class:`Video`) films
+    it.
     """
 
     def __init__(self, path: Path, scenario_toml: str, summary: Any, rate: float = 1000.0,
                  spawn: bool = False, connect: str | None = None,
-                 warn: Callable[[str], None] | None = None) -> None:
+                 warn: Callable[[str], None] | None = None, scene: Any = None,
+                 video: Video | None = None) -> None:
         self.path, self.scenario_toml, self.summary = Path(path), scenario_toml, summary
         self.rate, self.spawn, self.connect, self.warn = rate, spawn, connect, warn
+        self.scene, self.video = scene, video
         self.info: dict[str, Any] = {}
 
     def open(self, meta: dict[str, Any]) -> None:
         t0 = time.perf_counter()
         self.recording = Recording(self.path, meta, [""], spawn=self.spawn,
-                                   connect=self.connect, warn=self.warn)
-        self.logger = RunLogger(self.recording.rec, "", decimation(float(meta["dt"]), self.rate))
+                                   connect=self.connect, warn=self.warn,
+                                   has_scene=self.scene is not None,
+                                   videos=self.video.cameras if self.video else ())
+        self.logger = RunLogger(self.recording.rec, "", decimation(float(meta["dt"]), self.rate),
+                                self.scene, self.video)
         self.logger.open(meta)
         self.busy_s = time.perf_counter() - t0
 
@@ -581,13 +729,19 @@ class RecordingSink:
             self.recording.paths = self.logger.paths
             self.info = self.recording.finish(self.scenario_toml, self.summary.summary)
         except BaseException:
-            self.recording.abort()
+            self.abort()
             raise
         # the time this sink took from the run, not the run's duration
         self.info["write_time_s"] = self.busy_s + time.perf_counter() - t0
+        if self.video is not None:
+            self.info["video"] = {"files": [str(f) for f in self.video.files.values()],
+                                  "frames": int(sum(len(t) for t in self.video.times)),
+                                  "fps": self.video.rate, "render_time_s": self.video.render_s}
 
     def abort(self) -> None:
-        """Drop the temporary recording (the run's files could not be finished)."""
+        """Drop the temporary recording and video (the run's files could not be finished)."""
+        if self.video is not None:
+            self.video.abort()
         if getattr(self, "recording", None) is not None:
             self.recording.abort()
 
@@ -596,7 +750,7 @@ def write_recording(runs: Mapping[str, SimulationResult], path: Path, scenario_t
                     spawn: bool = False, connect: str | None = None,
                     diffs: Mapping[str, np.ndarray] | None = None,
                     rate: float = 1000.0, warn: Callable[[str], None] | None = None,
-                    name: str | None = None) -> dict[str, Any]:
+                    name: str | None = None, scene: Any = None) -> dict[str, Any]:
     """Write ``path`` (.rrd) holding in-memory runs under their roots (``fadi-mj compare``).
 
     Parameters
@@ -613,8 +767,11 @@ def write_recording(runs: Mapping[str, SimulationResult], path: Path, scenario_t
         Differences between runs (``diff/<name>/x<i>``), e.g. MuJoCo minus analytic, sampled
         like the first run.
     rate : float
-        Sample rate [Hz] of the scalar streams (0: every step); the arm animates at
+        Sample rate [Hz] of the scalar streams (0: every step); the scene is posed at
         :data:`POSE_RATE` whatever the rate.
+    scene : Scene, optional
+        The system's compiled MuJoCo model (:class:`fadi_mj.plants.scene.Scene`): each run is
+        posed in it under ``<root>/scene``.
 
     Returns
     -------
@@ -624,10 +781,10 @@ def write_recording(runs: Mapping[str, SimulationResult], path: Path, scenario_t
     first = next(iter(runs.values()))
     every = decimation(float(first.meta.get("dt", 0.0)), rate)
     recording = Recording(path, first.meta, list(runs), has_diff=bool(diffs), spawn=spawn,
-                          connect=connect, warn=warn, name=name)
+                          connect=connect, warn=warn, name=name, has_scene=scene is not None)
     try:
         for root, res in runs.items():
-            recording.paths += log_result(recording.rec, res, root, every)
+            recording.paths += log_result(recording.rec, res, root, every, scene)
         for name, arr in (diffs or {}).items():
             recording.diff(name, first.t[: arr.shape[0]: every, 0], arr[::every])
         summary = {root: summary_metrics(r) for root, r in runs.items()}
@@ -690,3 +847,138 @@ def write_sweep_recording(path: Path, rows: Sequence[Mapping[str, Any]], keys: S
             os.unlink(tmp)
     return {"entity_paths": paths, "bytes": path.stat().st_size,
             "write_time_s": time.perf_counter() - t0}
+
+
+# ---------------------------------------------------------------- reading back -------------
+@dataclass(frozen=True)
+class RecordedStream:
+    """One scalar stream of a recording: its entity ``path`` (no leading ``/``), series
+    ``name`` (with its unit, as the viewer shows it), times ``t`` [s] on :data:`TIMELINE` and
+    ``values`` (float64; Rerun keeps what was logged)."""
+
+    path: str
+    name: str
+    t: np.ndarray
+    values: np.ndarray
+
+
+def _glob(pattern: str) -> re.Pattern[str]:
+    """An entity-path pattern: ``*`` is one path part, ``**`` any number of them."""
+    out = []
+    for part in pattern.strip("/").split("/"):
+        out.append(".*" if part == "**" else re.escape(part).replace(r"\*", "[^/]*"))
+    return re.compile("/".join(out).replace(".*/", "(?:.*/)?") + "$")
+
+
+class LoadedRecording(Mapping[str, RecordedStream]):
+    """A recording read back (:func:`load_recording`): a mapping entity path ->
+    :class:`RecordedStream` of its scalar streams, plus the recording's ``properties``
+    (``scenario``, ``versions``, ``summary``), ``entities`` (every entity path, scalar or
+    not) and ``application_id``/``recording_id``."""
+
+    def __init__(self, streams: dict[str, RecordedStream], properties: dict[str, Any],
+                 entities: list[str], application_id: str, recording_id: str) -> None:
+        self._streams, self.properties, self.entities = streams, properties, entities
+        self.application_id, self.recording_id = application_id, recording_id
+
+    def __getitem__(self, path: str) -> RecordedStream:
+        return self._streams[path.strip("/")]
+
+    def __iter__(self) -> Any:
+        return iter(self._streams)
+
+    def __len__(self) -> int:
+        return len(self._streams)
+
+    def select(self, pattern: str) -> dict[str, RecordedStream]:
+        """The streams whose path matches ``pattern`` (``input/*/applied``: each input's
+        applied value, whatever the system; ``states/**``: every state stream), in path
+        order."""
+        rx = _glob(pattern)
+        return {p: s for p, s in sorted(self._streams.items()) if rx.match(p)}
+
+    def to_pandas(self, pattern: str = "**") -> Any:
+        """The matching streams as one DataFrame indexed by time [s], a column per path
+        (needs pandas: ``pip install "fadi-mj[dataframes]"``)."""
+        try:
+            import pandas as pd
+        except ImportError:
+            raise ImportError('to_pandas needs pandas: pip install "fadi-mj[dataframes]"') \
+                from None
+        cols = {p: pd.Series(s.values, index=pd.Index(s.t, name="t [s]"))
+                for p, s in self.select(pattern).items()}
+        return pd.DataFrame(cols)
+
+
+def load_recording(path: str | os.PathLike[str]) -> LoadedRecording:
+    """Read a recording back from its ``.rrd`` (``rerun.chunk.RrdReader``, no viewer and no
+    ``rerun-sdk[catalog]`` needed).
+
+    Parameters
+    ----------
+    path : path-like
+        A ``recording.rrd`` written by ``fadi-mj run`` or ``compare``.
+
+    Returns
+    -------
+    LoadedRecording
+        Every scalar stream as arrays, in time order, by entity path (the layout of
+        ``docs/recording.md``), and the recording's properties.
+
+    Examples
+    --------
+    >>> rec = fadi_mj.load_recording("runs/x/recording.rrd")          # doctest: +SKIP
+    >>> [s.values.max() for s in rec.select("input/*/applied").values()]  # doctest: +SKIP
+    """
+    import pyarrow as pa
+    import rerun.chunk as rrc
+
+    p = Path(path)
+    if not p.is_file():
+        raise FileNotFoundError(f"no recording {str(p)!r}")
+    reader = rrc.RrdReader(str(p))
+    stores = reader.recordings()
+    if not stores:
+        raise ValueError(f"{p}: holds no recording")
+    times: dict[str, list[np.ndarray]] = {}
+    values: dict[str, list[np.ndarray]] = {}
+    names: dict[str, str] = {}
+    props: dict[str, Any] = {}
+    entities: set[str] = set()
+    for ch in reader.stream(store=stores[0]):
+        ep = ch.entity_path.strip("/")
+        rb = ch.to_record_batch()
+        cols = rb.schema.names
+        if ep.startswith("__properties"):
+            key = ep.removeprefix("__properties").strip("/")
+            if key:
+                props[key] = {c: rb.column(c).to_pylist()[0] for c in cols
+                              if not c.startswith("rerun.")}
+                if set(props[key]) == {"json"}:
+                    props[key] = json.loads(_scalar(props[key]["json"]))
+                else:
+                    props[key] = {k: _scalar(v) for k, v in props[key].items()}
+            continue
+        entities.add(ep)
+        if "SeriesLines:names" in cols:
+            names[ep] = _scalar(rb.column("SeriesLines:names").to_pylist()[0])
+        if "Scalars:scalars" in cols and TIMELINE in cols:
+            t = rb.column(TIMELINE).cast(pa.int64()).to_numpy(zero_copy_only=False) * 1e-9
+            v = pa.compute.list_flatten(rb.column("Scalars:scalars")).to_numpy(
+                zero_copy_only=False)
+            times.setdefault(ep, []).append(t)
+            values.setdefault(ep, []).append(np.asarray(v, dtype=float))
+    streams = {}
+    for ep in times:
+        t, v = np.concatenate(times[ep]), np.concatenate(values[ep])
+        order = np.argsort(t, kind="stable")
+        streams[ep] = RecordedStream(ep, names.get(ep, ep), t[order], v[order])
+    return LoadedRecording(streams, props, sorted(entities), stores[0].application_id,
+                           stores[0].recording_id)
+
+
+def _scalar(v: Any) -> Any:
+    """A property's or a name's value: the one element of a list Rerun stores."""
+    while isinstance(v, list) and len(v) == 1:
+        v = v[0]
+    return v

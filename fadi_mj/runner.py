@@ -273,9 +273,6 @@ def _prepare(sc: Scenario, plant_kind: str | None) -> tuple[Plant, Any, dict[str
         "fadi_mj_version": __version__,
         "divergence_bound": sc.output.divergence_bound,
     }
-    geometry = getattr(sc.domain, "geometry", None)
-    if geometry is not None:
-        meta["geometry"] = geometry(sc.true)
     return plant, ctrl, meta
 
 
@@ -317,6 +314,40 @@ def run_summary(sc: Scenario) -> tuple[dict[str, Any], dict[str, Any]]:
     return _loop(sc, plant, ctrl, [summary], meta), summary.summary
 
 
+def scene_of(sc: Scenario) -> Any:
+    """The 3D scene of a scenario's recording: its system's compiled MuJoCo model
+    (:meth:`fadi_mj.domains.base.Domain.scene_model`) as a
+    :class:`fadi_mj.plants.scene.Scene`, or None for a system without one."""
+    model_of = getattr(sc.domain, "scene_model", None)
+    model = model_of(sc) if model_of is not None else None
+    if model is None:
+        return None
+    from .plants.scene import Scene  # lazy: imports mujoco
+
+    return Scene(model)
+
+
+def video_problem() -> str:
+    """'' where ``output.video`` can run here, else one line saying what is missing: an H.264
+    encoder (the ``[video]`` extra) or an offscreen renderer (EGL, OSMesa)."""
+    from .plants import gl
+
+    return gl.encoder_problem() or gl.renderer_problem()
+
+
+def _video(sc: Scenario, scene: Any, out: Path) -> Any:
+    """The :class:`fadi_mj.recording.Video` of ``output.video``; a ValueError (one line) where
+    the system has no scene, nothing can render or encode, or a camera is not the model's."""
+    if scene is None:
+        raise ValueError(f"output.video: system {sc.system.kind!r} has no MuJoCo model to "
+                         f"film")
+    from .plants.scene import check_cameras
+    from .recording import Video
+
+    o = sc.output
+    return Video(scene, check_cameras(scene, o.video_cameras), o.video_fps, o.video_size, out)
+
+
 def run_to_files(sc: Scenario, out: Path, plant_kind: str | None = None, record: bool = True,
                  spawn: bool = False, connect: str | None = None,
                  progress: Callable[[int, int], None] | None = None,
@@ -340,6 +371,13 @@ def run_to_files(sc: Scenario, out: Path, plant_kind: str | None = None, record:
         empty without a recording) and ``result`` (the SimulationResult with ``keep``, else
         None).
     """
+    if sc.output.video:  # before the plant imports mujoco: it reads MUJOCO_GL once
+        if not record:
+            raise ValueError("output.video: the video goes into the recording: record the "
+                             "run (drop --no-record)")
+        problem = video_problem()
+        if problem:
+            raise ValueError(problem)
     plant, ctrl, meta = _prepare(sc, plant_kind)
     out = Path(out)
     # The trajectory closes before the summary, so the summary (then the recording, which
@@ -355,9 +393,13 @@ def run_to_files(sc: Scenario, out: Path, plant_kind: str | None = None, record:
     if record:
         from .recording import RecordingSink  # lazy: only recording.py imports rerun
 
+        scene = scene_of(sc)
+        video = None
+        if sc.output.video:
+            video = _video(sc, scene, out)
         rec = RecordingSink(Path(recording_path) if recording_path else out / "recording.rrd",
                             sc.toml(), summary, rate=sc.output.record_rate, spawn=spawn,
-                            connect=connect, warn=warn)
+                            connect=connect, warn=warn, scene=scene, video=video)
         sinks.append(rec)
     try:
         final = _loop(sc, plant, ctrl, sinks, meta, progress, kernel, notify)

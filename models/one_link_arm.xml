@@ -32,8 +32,24 @@
     </default>
   </default>
 
+  <!-- What the recording's scene and --video draw; none of it enters the dynamics: the floor
+       collides with nothing (contype = conaffinity = 0, and contacts are off). -->
+  <asset>
+    <texture name="sky" type="skybox" builtin="gradient" rgb1="0.96 0.97 0.99" rgb2="0.78 0.82 0.9"
+             width="64" height="64"/>
+    <texture name="grid" type="2d" builtin="checker" rgb1="0.84 0.84 0.87" rgb2="0.74 0.74 0.78"
+             width="256" height="256"/>
+    <material name="floor" texture="grid" texrepeat="8 8"/>
+  </asset>
+
   <worldbody>
     <light name="key" pos="0.3 -1.0 0.8" dir="-0.3 1 -0.8"/>
+    <!-- 0.45 m below the pivot: below the payload's lowest point (L0 + R0 = 0.328 m) -->
+    <geom name="floor" type="plane" size="1 1 0.05" pos="0 0 -0.45" material="floor"
+          contype="0" conaffinity="0"/>
+    <!-- face-on to the swing plane (x-z; the hinge axis is y) from 1.15 m, 0.3 m up, aimed at
+         (0, 0, -0.05): xyaxes = (camera right, camera up) -->
+    <camera name="side" mode="fixed" pos="0 -1.1 0.3" xyaxes="1 0 0 0 0.303 0.953"/>
     <!-- The mount turns about the joint axis at rate d_1 (the mismatched disturbance). As a mocap
          body it is kinematic: posed each step, invisible to the dynamics (the paper's structure). -->
     <body name="mount" mocap="true">

@@ -45,8 +45,23 @@
     </default>
   </default>
 
+  <!-- What the recording's scene and --video draw; none of it enters the dynamics: the floor
+       collides with nothing (contype = conaffinity = 0). -->
+  <asset>
+    <texture name="sky" type="skybox" builtin="gradient" rgb1="0.96 0.97 0.99" rgb2="0.78 0.82 0.9"
+             width="64" height="64"/>
+    <texture name="grid" type="2d" builtin="checker" rgb1="0.84 0.84 0.87" rgb2="0.74 0.74 0.78"
+             width="256" height="256"/>
+    <material name="floor" texture="grid" texrepeat="8 8"/>
+  </asset>
+
   <worldbody>
     <light name="key" pos="0.3 -1.0 0.8" dir="-0.3 1 -0.8"/>
+    <!-- 0.6 m below the shoulder: below the reach l1 + l2 + payload radius = 0.47 m -->
+    <geom name="floor" type="plane" size="1.2 1.2 0.05" pos="0 0 -0.6" material="floor"
+          contype="0" conaffinity="0"/>
+    <!-- face-on to the swing plane (x-z) from 1.65 m, 0.3 m up, aimed at (0, 0, -0.1) -->
+    <camera name="side" mode="fixed" pos="0 -1.6 0.3" xyaxes="1 0 0 0 0.2425 0.970"/>
     <!-- the base is welded to the world (no joint): its mass does not enter the dynamics -->
     <body name="base">
       <inertial pos="0 0 0" mass="1" diaginertia="1e-3 1e-3 1e-3"/>

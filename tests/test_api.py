@@ -101,7 +101,7 @@ def test_trajectory_npz_carries_labels_units_and_meta(tmp_path):
         shapes = {k: data[k].shape for k in data.files if k not in ("labels", "units", "meta")}
     for name, shape in shapes.items():
         assert len(labels[name]) == len(units[name]) == shape[1], name
-    assert labels["x"] == ["theta", "omega", "current"] and units["x"] == ["rad", "rad/s", "A"]
+    assert labels["x"] == ["theta", "theta_dot", "current"] and units["x"] == ["rad", "rad/s", "A"]
     # the 8 quaternion columns that had no names: now named, unit 1
     assert labels["extra_orientation"][:4] == ["mount_qw", "mount_qx", "mount_qy", "mount_qz"]
     assert units["d"] == ["rad/s", "rad/s^2", "A/s"]  # d_i is in the unit of dx_i/dt
@@ -124,7 +124,7 @@ def test_python_control_names_and_orientation():
     assert r.time.shape == (101,) and r.states.shape == (3, 101)
     assert np.shares_memory(r.states, r.x)  # a view, not a copy
     assert r.inputs.shape == (1, 101) and r.outputs.shape == (1, 101)
-    assert r.state_labels == ["theta", "omega", "current"] and r.output_labels == ["theta"]
+    assert r.state_labels == ["theta", "theta_dot", "current"] and r.output_labels == ["theta"]
 
 
 @pytest.mark.extras
@@ -138,14 +138,14 @@ def test_to_pandas_and_to_xarray_label_and_unit_every_column():
     assert np.array_equal(df["z.z1_1"].to_numpy(), r.z[:, 1])
     ds = r.to_xarray()
     assert isinstance(ds, xr.Dataset)
-    assert np.array_equal(ds["x"].sel(state="omega").to_numpy(), r.x[:, 1])
+    assert np.array_equal(ds["x"].sel(state="theta_dot").to_numpy(), r.x[:, 1])
     assert ds["x"].attrs["units"] == ["rad", "rad/s", "A"]
     # arrays of one kind share one coordinate (before, ds.x spanned the union of x's, x_meas's,
     # d's and e's column names and was 75 % NaN); each keeps its own column names
     assert ds.sizes["state"] == 3 and not any(np.isnan(ds[k]).any() for k in ("x", "x_meas"))
     assert np.array_equal((ds.x - ds.x_meas).sel(state="theta").to_numpy(),
                           r.x[:, 0] - r.x_meas[:, 0])
-    assert ds["x_meas"].attrs["columns"] == ["theta_meas", "omega_meas", "current_meas"]
+    assert ds["x_meas"].attrs["columns"] == ["theta_meas", "theta_dot_meas", "current_meas"]
     assert ds["u"].dims == ds["u_applied"].dims == ("t", "input")
     assert ds["z"].dims == ("t", "z_column")
 

@@ -44,15 +44,21 @@ def _scalars(batches):
 def test_expected_entity_paths(arm_run):
     _, data = _chunks(arm_run / "recording.rrd")
     paths = set(data)
-    expected = {"/output/y_ref", "/states/x1/true", "/states/x1/measured",
-                "/states/x1/estimate_z1_0", "/states/x3/estimate_z3_0", "/errors/e1",
-                "/disturbances/d1/true", "/disturbances/d1/estimate_z1_1",
-                "/disturbances/d1/derivative_1/estimate_z1_2",
-                "/disturbances/d1/derivative_2/estimate_z1_3", "/disturbances/d3/estimate_z3_1",
-                "/input/u_raw", "/input/u_applied", "/input/limit_upper", "/input/limit_lower",
-                "/controller/alpha1", "/controller/alpha2", "/controller/omega",
-                "/motor/voltage", "/motor/current", "/motor/torque", "/arm/mount",
-                "/arm/link", "/arm/link/payload", "/arm/link/rod", "/arm/payload_trace"}
+    expected = {"/output/y1/reference", "/output/y1/reference_rate", "/states/x1/true",
+                "/states/x1/measured", "/states/x1/estimate", "/states/x3/estimate",
+                "/errors/e1", "/disturbances/d1/true", "/disturbances/d1/estimate",
+                "/disturbances/d1/derivative_1/estimate",
+                "/disturbances/d1/derivative_2/estimate", "/disturbances/d3/estimate",
+                "/input/V/raw", "/input/V/applied", "/input/V/limit_upper",
+                "/input/V/limit_lower", "/controller/alpha1", "/controller/alpha2",
+                "/controller/omega", "/motors/m1/voltage", "/motors/m1/current",
+                "/motors/m1/torque",
+                # the scene as MuJoCo compiled the shipped MJCF: its bodies and named geoms
+                "/scene", "/scene/world_frame", "/scene/bodies/mount",
+                "/scene/bodies/mount/mount_disc", "/scene/bodies/link",
+                "/scene/bodies/link/link_rod", "/scene/bodies/payload",
+                "/scene/bodies/payload/payload_sphere", "/scene/bodies/world/floor",
+                "/scene/payload_trace"}
     assert expected <= paths, expected - paths
 
 
@@ -65,9 +71,9 @@ def test_a_stream_equals_the_result_arrays(arm_run):
     t, theta = _scalars(data["/states/x1/true"])
     np.testing.assert_array_equal(theta, traj["x"][::every, 0])
     np.testing.assert_allclose(t, traj["t"][::every, 0], atol=1e-9)  # ns time resolution
-    _, u = _scalars(data["/input/u_raw"])
+    _, u = _scalars(data["/input/V/raw"])
     np.testing.assert_array_equal(u, traj["u"][::every, 0])
-    _, d1hat = _scalars(data["/disturbances/d1/estimate_z1_1"])
+    _, d1hat = _scalars(data["/disturbances/d1/estimate"])
     np.testing.assert_array_equal(d1hat, traj["d_hat"][::every, 0])
 
 
@@ -94,11 +100,12 @@ def test_no_record_writes_no_rrd(cli, tmp_path):
 
 def test_arm_pose_uses_mujocos_quaternions_reordered(arm_run):
     # MuJoCo's xquat is (w, x, y, z); Rerun wants (x, y, z, w). With the kinematic mount the
-    # link's world orientation is a rotation by theta about the hinge axis -y, i.e. Rerun
-    # (0, -sin(theta/2), 0, cos(theta/2)); checked against theta from trajectory.npz to 1e-12.
+    # link's world orientation (mount turned by phi, hinge at theta - phi) is a rotation by
+    # theta about the hinge axis -y, i.e. Rerun (0, -sin(theta/2), 0, cos(theta/2)); checked
+    # against theta from trajectory.npz.
     _, data = _chunks(arm_run / "recording.rrd")
     traj = np.load(arm_run / "trajectory.npz")
-    for rb in data["/arm/link"]:
+    for rb in data["/scene/bodies/link"]:
         cols = [c for c in rb.schema.names if "quaternion" in c.lower()]
         if not cols:
             continue
@@ -135,9 +142,9 @@ def test_blueprint_shows_every_panel_at_once(arm_run):
     # estimates of the disturbances' derivatives (other units, larger) start hidden.
     rec = arm_run / "recording.rrd"
     names = [v for _, v in _blueprint_values(rec, "ViewBlueprint:display_name")]
-    for prefix in ("Arm (3D)", "Output: x1 theta", "x2 omega", "x3 current", "d1 and", "d2 and",
-                   "d3 and", "Input: raw u", "alpha_i, omega", "Tracking errors",
-                   "Motor: voltage"):
+    for prefix in ("Scene (3D", "Output: x1 theta", "x2 theta_dot", "x3 current", "d1 and",
+                   "d2 and", "d3 and", "Input: raw", "Controller: virtual control alpha, "
+                   "compensator omega", "Errors: tracking error e", "Motor: voltage"):
         assert sum(n.startswith(prefix) for n in names) == 1, prefix
     kinds = {v for _, v in _blueprint_values(rec, "ContainerBlueprint:container_kind")}
     assert 1 not in kinds and 4 in kinds  # rerun's ContainerKind: 1 Tabs, 4 Grid

@@ -51,7 +51,7 @@ def test_divergence_stops_at_once_and_keeps_every_step(cli, tmp_path):
     assert _rows(out) == s["steps"] + 1 == 74569
     t = np.load(out / "trajectory.npz")["t"]
     assert t[-1, 0] == pytest.approx(0.74568)
-    assert "/input/u_raw" in _rrd_paths(out)
+    assert "/input/u/raw" in _rrd_paths(out)
 
 
 def test_divergence_bound_is_settable(cli, tmp_path):
@@ -300,7 +300,7 @@ def test_long_run_keeps_memory_flat(tmp_path):
     assert traj["x"].shape == (3_000_001, 3)
     assert traj["t"][-1, 0] == pytest.approx(300.0)
     assert _summary(tmp_path / "long")["steps"] == 3_000_000
-    assert "/arm/link" in _rrd_paths(tmp_path / "long")
+    assert "/scene/bodies/link" in _rrd_paths(tmp_path / "long")
     assert resource.getrusage(resource.RUSAGE_SELF).ru_maxrss > 0
 
 

@@ -117,7 +117,7 @@ def test_the_recording_and_the_files_hold_its_streams(heater_pi, tmp_path):
     np.testing.assert_array_equal(back.integral, traj["integral"])
     assert back.units()["integral"] == ["K s"]
     paths = {ch.entity_path for ch in rrc.RrdReader(str(out / "recording.rrd")).stream()}
-    assert {"/controller/e", "/controller/I", "/states/x1/true", "/input/u_raw"} <= paths
+    assert {"/controller/e", "/controller/I", "/states/x1/true", "/input/P/raw"} <= paths
     assert not any(p.startswith("/controller/alpha") for p in paths)
 
 

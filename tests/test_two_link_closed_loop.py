@@ -224,11 +224,12 @@ def test_recording_has_a_stream_per_joint_and_both_links(tmp_path):
                 "--out", str(out))
     assert p.returncode == 0, p.stderr
     paths = {ch.entity_path for ch in rrc.RrdReader(str(out / "recording.rrd")).stream()}
-    expected = {"/output/y1_ref", "/output/y2_ref", "/input/V1/raw", "/input/V2/applied",
-                "/input/V2/limit_upper", "/controller/omega1", "/controller/omega2",
-                "/controller/alpha4", "/states/x6/true", "/disturbances/d5/estimate_z5_1",
-                "/motor1/voltage", "/motor2/torque", "/arm/link1", "/arm/link2",
-                "/arm/link2/payload", "/arm/payload_trace"}
+    expected = {"/output/y1/reference", "/output/y2/reference", "/input/V1/raw",
+                "/input/V2/applied", "/input/V2/limit_upper", "/controller/omega1",
+                "/controller/omega2", "/controller/alpha4", "/states/x6/true",
+                "/disturbances/d5/estimate", "/motors/m1/voltage", "/motors/m2/torque",
+                "/scene/bodies/link1", "/scene/bodies/link2",
+                "/scene/bodies/payload/payload_sphere", "/scene/payload_trace"}
     assert expected <= paths, expected - paths
     summary = json.loads((out / "summary.json").read_text())
     # the worst joint's RMS is the scalar; each joint's in per_output

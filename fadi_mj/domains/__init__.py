@@ -13,9 +13,9 @@ from __future__ import annotations
 import importlib
 import importlib.metadata
 
-from .base import Body, Domain, Model, Shape, Stream, View
+from .base import Domain, Model, Stream, View
 
-__all__ = ["Body", "Domain", "Model", "Shape", "Stream", "View", "all_domains", "get",
+__all__ = ["Domain", "Model", "Stream", "View", "all_domains", "get",
            "modules", "names", "register"]
 
 _BUILTIN = ("numerical", "arm", "two_link", "expressions", "python")

@@ -9,7 +9,7 @@ test for a particular system.
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -53,50 +53,22 @@ class Stream:
 
 
 @dataclass(frozen=True)
-class Shape:
-    """A 3D primitive of a body, in the body's frame [m]: ``kind`` is ``capsule`` (``length``,
-    ``radius``, from ``translation`` along -z), ``sphere`` (``radius``) or ``disc`` (a flat
-    ellipsoid of half sizes ``half_sizes``)."""
-
-    name: str
-    kind: str
-    radius: float = 0.0
-    length: float = 0.0
-    translation: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    half_sizes: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    color: tuple[int, int, int] = (190, 190, 205)
-
-
-@dataclass(frozen=True)
-class Body:
-    """A rigid body posed at every frame by its world quaternion (w first, MuJoCo's order) in
-    columns ``quat_columns`` of the plant's extra ``extra``; its origin stays at the world
-    origin, or moves with ``position_columns`` of the extra ``position_extra`` (default
-    ``extra``): the elbow of a two-link arm."""
-
-    path: str
-    shapes: tuple[Shape, ...]
-    extra: str
-    quat_columns: tuple[int, int, int, int]
-    position_columns: tuple[int, int, int] | None = None
-    position_extra: str = ""  # the extra of position_columns (default: ``extra``)
-
-
-@dataclass(frozen=True)
 class View:
     """What the recording draws of a domain beyond the general streams.
 
     ``streams`` are extra scalar series with their panel titles (``panels``: title -> entity
-    sub-paths); ``bodies`` are posed in 3D at :data:`fadi_mj.recording.POSE_RATE`; ``trace``
-    names the extra and the three columns of a point drawn as a trail at ``trace_path``;
-    ``eye`` and ``target`` place the 3D camera [m].
+    sub-paths). The 3D scene is the plant's compiled MuJoCo model
+    (:meth:`Domain.scene_model`, drawn by :mod:`fadi_mj.plants.scene`), posed at
+    :data:`fadi_mj.recording.POSE_RATE` by ``configure(scene, result, rows)``, which returns
+    the :class:`~fadi_mj.plants.scene.Configuration` (qpos, mocap poses) of the result's
+    ``rows``; ``trace_body`` names the body whose path is drawn as a trail; ``eye`` and
+    ``target`` place the 3D camera [m].
     """
 
     streams: tuple[Stream, ...] = ()
     panels: tuple[tuple[str, tuple[str, ...]], ...] = ()
-    bodies: tuple[Body, ...] = ()
-    trace: tuple[str, tuple[int, int, int]] | None = None
-    trace_path: str = "trace"
+    configure: Callable[[Any, Any, Any], Any] | None = None
+    trace_body: str = ""
     eye: tuple[float, float, float] = (0.35, -1.05, 0.2)
     target: tuple[float, float, float] = (0.0, 0.0, -0.05)
 
@@ -148,6 +120,12 @@ class Domain:
 
     def view(self, meta: Mapping[str, Any]) -> View | None:
         """What the recording draws beyond the general streams, for a run with ``meta``."""
+        return None
+
+    def scene_model(self, scenario: Any) -> Any:
+        """The compiled ``mujoco.MjModel`` the recording's 3D scene draws (the MuJoCo plant's
+        model with the true constants; the analytic plant's runs are posed in it from their
+        own state), or None for a system without one."""
         return None
 
     def analysis(self, scenario: Any) -> dict[str, Any] | None:

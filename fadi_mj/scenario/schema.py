@@ -211,6 +211,20 @@ class OutputSection:
         "in about a second once this loop is compiled, for 1.2-2x the analytic loop's step "
         "(measured; MuJoCo's unchanged; bench/README.md). The same numbers either way.",
         choices=EXPRESSIONS)
+    video: bool = key("bool", False, "-",
+                      "Also film the run's scene offscreen (mujoco.Renderer; EGL, else OSMesa) "
+                      "into the recording as video and to video.mp4 (needs the `[video]` "
+                      "extra, PyAV); `fadi-mj run --video` sets it. Systems with a MuJoCo "
+                      "model only.")
+    video_fps: float = key("float", 30.0, "Hz",
+                           "Frame rate of the video: every k-th step, k = round(1/(fps dt)).")
+    video_size: tuple[int, ...] = key("list[int]", [640, 480], "px",
+                                      "Frame [width, height] (even numbers: H.264's chroma).")
+    video_cameras: tuple[str, ...] = key(
+        "list[str]", [], "-",
+        "Cameras of the model to film, each its own stream and file (video_<name>.mp4 beyond "
+        "the first); empty: the model's own cameras, or `tracking` (MuJoCo's tracking "
+        "camera on the model's centre of mass) for a model with none.")
     divergence_bound: float = key("float", DEFAULT_DIVERGENCE_BOUND, "SI",
                                   "A state, u or observer state beyond this magnitude stops "
                                   "the run as diverged.")
@@ -219,6 +233,14 @@ class OutputSection:
         "Tolerance on the RMS output error y - y_r over [2 s, end] (`rms_error`): a sweep "
         "row's `tracking` is `held` at or below it, `lost` above it (`-` for a row that is "
         "not ok or ends before 2 s). 0.1 rad is 10 % of the arm's reference amplitude.")
+
+    def __post_init__(self) -> None:
+        if not self.video_fps > 0:
+            raise ValueError(f"video_fps: must be > 0 Hz, got {self.video_fps:g}")
+        size = tuple(self.video_size)
+        if len(size) != 2 or any(v <= 0 or v % 2 for v in size):
+            raise ValueError(f"video_size: expected [width, height], each an even number of "
+                             f"pixels > 0, got {list(size)!r}")
 
 
 @dataclass(frozen=True, kw_only=True)

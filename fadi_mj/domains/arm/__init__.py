@@ -14,7 +14,7 @@ from typing import Any
 
 from ...keys import key
 from .. import register
-from ..base import Body, Domain, Model, Shape, Stream, View
+from ..base import Domain, Model, Stream, View
 from ..params import parameters_from, units_of
 from .model import (
     ARM_CONSTANT_SETS,
@@ -120,46 +120,35 @@ class ArmDomain(Domain):
     def make_plant(self, kind: str, sc: Any) -> Any:
         if kind != "mujoco":
             return super().make_plant(kind, sc)
-        from .mujoco_plant import IN_MODEL, ExtraPhysics, MujocoArmPlant  # lazy: mujoco
+        from .mujoco_plant import MujocoArmPlant  # lazy: imports mujoco
 
-        pk = sc.plant
-        physics = ExtraPhysics(friction=pk.friction,
-                               joint_range=tuple(pk.joint_range) if pk.joint_range else None)
-        path = model_path(sc.spec)
         D = sc.true.system.kernel.params[0]
         return MujocoArmPlant(
             sc.true.params, sc.disturbance_exprs, sc.initial.x, sc.noise_exprs,
-            integrator=pk.integrator, mount=pk.mount, dt=sc.dt, model_path=path,
-            physics=physics, noise_seed=sc.noise.seed,
-            apply=None if path is None else tuple(k for k in sc.plant.constants
-                                                  if k in IN_MODEL),
-            joint_inertia=D * sc.true.params.K_tau)
+            integrator=sc.plant.integrator, dt=sc.dt, noise_seed=sc.noise.seed,
+            joint_inertia=D * sc.true.params.K_tau, **_model_arguments(sc))
 
     def analytic_extras(self, true: Model) -> Any:
         p = true.params
         return ARM_EXTRA_LABELS, arm_analytic_extras, (p.L_a, p.K_tau, p.L0)
 
     def view(self, meta: Mapping[str, Any]) -> View:
-        geometry = meta.get("geometry", {})
-        L0 = float(geometry.get("L0", 0.305))  # link length [m]
-        R0 = float(geometry.get("R0", 0.023))  # payload radius [m]
         labels = ARM_EXTRA_LABELS["motor"]
-        streams = tuple(Stream(f"motor/{k}", labels[j], "motor", j)
+        streams = tuple(Stream(f"motors/m1/{k}", labels[j], "motor", j)
                         for j, k in enumerate(("voltage", "current", "torque")))
-        mount = Body("arm/mount", (Shape("disc", "disc", half_sizes=(0.04, 0.01, 0.04),
-                                         color=(80, 80, 90)),), "orientation", (0, 1, 2, 3))
-        link = Body("arm/link", (Shape("rod", "capsule", radius=0.008, length=L0,
-                                       translation=(0.0, 0.0, -L0)),
-                                 Shape("payload", "sphere", radius=R0,
-                                       translation=(0.0, 0.0, -L0), color=(220, 90, 50))),
-                    "orientation", (4, 5, 6, 7))
         # Face-on to the swing plane (the hinge axis is world y), a little from above and the
         # side so the mount and the payload read as 3D; 1.1 m away frames the 0.3 m link.
         return View(streams=streams,
-                    panels=(("Motor: voltage, current, torque", ("motor/**",)),),
-                    bodies=(mount, link), trace=("pose", (1, 2, 3)),
-                    trace_path="arm/payload_trace",
+                    panels=(("Motor: voltage, current, torque", ("motors/**",)),),
+                    configure=configure, trace_body="payload",
                     eye=(0.35, -1.05, 0.2), target=(0.0, 0.0, -0.05))
+
+    def scene_model(self, sc: Any) -> Any:
+        from .mujoco_plant import compile_model  # lazy: imports mujoco
+
+        a = _model_arguments(sc)
+        return compile_model(sc.true.params, mount=a["mount"], path=a["model_path"],
+                             physics=a["physics"], apply=a["apply"])
 
     def analysis(self, sc: Any) -> dict[str, Any] | None:
         from .analysis import voltage_summary
@@ -174,9 +163,39 @@ class ArmDomain(Domain):
                             f"{v['max_abs_V']:.3g} V, RMS {v['rms_V']:.3g} V; above M = "
                             f"{v['M']:g} V {100 * v['fraction_above_M']:.0f} % of the time")}
 
-    def geometry(self, true: Model) -> dict[str, float]:
-        """What the recording's 3D needs: link length and payload radius [m]."""
-        return {"L0": true.params.L0, "R0": true.params.R0}
+
+def _model_arguments(sc: Any) -> dict[str, Any]:
+    """What builds the MuJoCo model of a scenario (plant and scene alike): the mount, the
+    user's MJCF, friction and joint limit, and which constants are written into a user's
+    model."""
+    from .mujoco_plant import IN_MODEL, ExtraPhysics  # lazy: imports mujoco
+
+    pk = sc.plant
+    path = model_path(sc.spec)
+    return {"mount": pk.mount, "model_path": path,
+            "physics": ExtraPhysics(friction=pk.friction, joint_range=tuple(pk.joint_range)
+                                    if pk.joint_range else None),
+            "apply": None if path is None else tuple(k for k in pk.constants
+                                                     if k in IN_MODEL)}
+
+
+def configure(scene: Any, res: Any, rows: Any) -> Any:
+    """The arm's configuration at ``rows`` of a result: the hinge at theta less the mount
+    angle phi, the mount turned by phi about the hinge axis -y (a mocap body, or its own hinge
+    on the dynamic mount). The analytic plant has no mount (its phi is NaN): phi = 0."""
+    import numpy as np
+
+    c = scene.configuration(len(rows))
+    theta = res.x[rows, 0]
+    phi = res.extras["pose"][rows, 0] if "pose" in res.extras else np.zeros(len(rows))
+    phi = np.where(np.isfinite(phi), phi, 0.0)
+    c.qpos[:, scene.qpos_address("hinge")] = theta - phi
+    if scene.has_joint("mount_hinge"):
+        c.qpos[:, scene.qpos_address("mount_hinge")] = phi
+    elif scene.mocap_index("mount") >= 0:
+        c.mocap_quat[:, scene.mocap_index("mount")] = np.stack(
+            [np.cos(phi / 2), 0 * phi, -np.sin(phi / 2), 0 * phi], axis=1)
+    return c
 
 
 def model_path(spec: Any) -> Path | None:

@@ -13,7 +13,8 @@ from ..params import constant
 #: Names of the constant sets: the physically consistent one and the paper's printed D, N.
 ARM_CONSTANT_SETS = ("dawson1994", "as_printed")
 
-STATE_LABELS = ("theta", "omega", "current")
+#: x2 is the joint rate dtheta/dt (the paper's x2); "omega" is the compensator's name alone.
+STATE_LABELS = ("theta", "theta_dot", "current")
 STATE_UNITS = ("rad", "rad/s", "A")
 #: Columns of the arm's extra streams, produced by both plants.
 ARM_EXTRA_LABELS: dict[str, tuple[str, ...]] = {

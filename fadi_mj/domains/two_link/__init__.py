@@ -17,7 +17,7 @@ from typing import Any
 
 from ...keys import key
 from .. import register
-from ..base import Body, Domain, Model, Shape, Stream, View
+from ..base import Domain, Model, Stream, View
 from ..params import parameters_from, units_of
 from .model import (
     NOMINALS,
@@ -101,31 +101,28 @@ class TwoLinkDomain(Domain):
                 two_link_extras_constants(true.params))
 
     def view(self, meta: Mapping[str, Any]) -> View:
-        g = meta.get("geometry", {})
-        l1, l2 = float(g.get("l1", 0.25)), float(g.get("l2", 0.20))  # link lengths [m]
-        rp = float(g.get("rp", 0.02))  # payload radius [m]
         labels = TWO_LINK_EXTRA_LABELS["motor"]
-        streams = tuple(Stream(f"motor{j + 1}/{k}", labels[3 * j + q], "motor", 3 * j + q)
+        streams = tuple(Stream(f"motors/m{j + 1}/{k}", labels[3 * j + q], "motor", 3 * j + q)
                         for j in range(2) for q, k in enumerate(("voltage", "current",
                                                                  "torque")))
-        link1 = Body("arm/link1", (Shape("rod1", "capsule", radius=0.01, length=l1,
-                                         translation=(0.0, 0.0, -l1)),),
-                     "orientation", (0, 1, 2, 3))
-        link2 = Body("arm/link2", (Shape("rod2", "capsule", radius=0.008, length=l2,
-                                         translation=(0.0, 0.0, -l2)),
-                                   Shape("payload", "sphere", radius=rp,
-                                         translation=(0.0, 0.0, -l2), color=(220, 90, 50))),
-                     "orientation", (4, 5, 6, 7), position_columns=(0, 1, 2),
-                     position_extra="pose")
         return View(streams=streams,
-                    panels=(("Motors: voltage, current, torque", ("motor1/**", "motor2/**")),),
-                    bodies=(link1, link2), trace=("pose", (3, 4, 5)),
-                    trace_path="arm/payload_trace",
+                    panels=(("Motors: voltage, current, torque", ("motors/**",)),),
+                    configure=configure, trace_body="payload",
                     eye=(0.3, -1.6, 0.1), target=(0.0, 0.0, -0.15))
 
-    def geometry(self, true: Model) -> dict[str, float]:
-        """What the recording's 3D needs: link lengths and payload radius [m]."""
-        return {"l1": true.params.l1, "l2": true.params.l2, "rp": true.params.rp}
+    def scene_model(self, sc: Any) -> Any:
+        from .mujoco_plant import compile_model  # lazy: imports mujoco
+
+        return compile_model(params=sc.true.params)
+
+
+def configure(scene: Any, res: Any, rows: Any) -> Any:
+    """The two-link arm's configuration at ``rows`` of a result: the shoulder at q1 and the
+    elbow at q2 (relative to link 1, as the plant's state)."""
+    c = scene.configuration(len(rows))
+    c.qpos[:, scene.qpos_address("shoulder")] = res.x[rows, 0]
+    c.qpos[:, scene.qpos_address("elbow")] = res.x[rows, 3]
+    return c
 
 
 register(TwoLinkDomain())
