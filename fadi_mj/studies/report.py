@@ -377,24 +377,56 @@ def mathtext(text: str) -> str:
     return text.replace("$$", "")
 
 
-def figures(traces: dict[str, dict[str, Any]], folder: Path, fmt: str = "png",
-            dpi: int = 100, numbers: dict[str, Any] | None = None) -> list[Path]:
-    """Figures mirroring the paper's figures 1-16, as ``fig01.<fmt>`` ... in ``folder``.
+#: Fig. 15: the window [s] of the envelope of d3 = 0.5 cos 35t (over one period, 0.18 s, so
+#: that each window holds a crest and a trough), and the span of its zoom [s].
+D3_WINDOW = 0.25
+D3_ZOOM = (10.0, 10.5)
+#: Fig. 16: the range of its voltage axis [V] (ABB's input stays within; FADI's raw u leaves
+#: it at start-up, marked).
+VOLTAGE_AXIS = (-60.0, 60.0)
 
-    Labels are mathtext; legends sit beside the axes, clear of the data and its start-up
-    transients; fig. 15 (d3 = 0.5 cos 35t, 5.6 Hz, over 20 s: a solid band at this scale) has
-    an inset of one half second."""
+
+def figures(traces: dict[str, dict[str, Any]], folder: Path, fmt: str = "png",
+            dpi: int = 300, numbers: dict[str, Any] | None = None) -> list[Path]:
+    """Figures mirroring the paper's figures 1-16 (and 17-18 with ``numbers``), as
+    ``fig01.<fmt>`` ... in ``folder``.
+
+    Each is one journal column wide (:mod:`fadi_mj.plotting`: 3.5 in, 8 pt text, TrueType
+    fonts, PNG at ``dpi``). Labels are mathtext with units; a legend sits inside the axes
+    where it hides no data, else below them; a signal that leaves its axis range is marked at
+    the edge (▲ above, ▼ below, said in its legend entry). Fig. 15 (d3 = 0.5 cos 35t over
+    20 s, which no column can draw stroke by stroke) shows its envelope over the run and,
+    below, a zoom of half a second.
+
+    Parameters
+    ----------
+    traces : dict
+        :func:`measure`'s decimated traces.
+    folder : Path
+        Where the figures go (made if missing).
+    fmt : {"png", "svg", "pdf"}
+    dpi : int
+        Resolution of a PNG [dots per inch].
+    numbers : dict, optional
+        :func:`measure`'s numbers: with its ``mimo`` part, figures 17 and 18 too.
+
+    Returns
+    -------
+    list of Path
+        The files written.
+    """
+    from .. import plotting as P
+
+    plt = P.pyplot()
     import matplotlib
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     from . import report_mimo
 
     if fmt not in FIGURE_FORMATS:
         raise ValueError(f"format: expected one of {', '.join(FIGURE_FORMATS)}, got {fmt!r}")
     folder.mkdir(parents=True, exist_ok=True)
-    paths = []
+    paths: list[Path] = []
     F, A = traces["ex1_fadi"], traces["ex1_abb"]
     FN, AN = traces["ex1_noise_fadi"], traces["ex1_noise_abb"]
     F2, A2 = traces["ex2_fadi"], traces["ex2_abb"]
@@ -403,38 +435,33 @@ def figures(traces: dict[str, dict[str, Any]], folder: Path, fmt: str = "png",
         return tr["t"][:, 0]
 
     def save(fig: Any, num: int) -> Path:
-        """Lay out, write (no timestamps or versions in the file: figures are reproducible)
-        and close figure ``num``."""
-        fig.tight_layout()
-        path = folder / f"fig{num:02d}.{fmt}"
-        meta = {"Software": None} if fmt == "png" else ({"Creator": None} if fmt == "pdf"
-                                                        else {"Date": None})
-        fig.savefig(path, metadata=meta)
+        """Write (no timestamps or versions in the file: figures are reproducible) and close
+        figure ``num``."""
+        path = P.save(fig, folder / f"fig{num:02d}.{fmt}", fmt=fmt, dpi=dpi)
         plt.close(fig)
         return path
 
-    def plot(num: int, series: list[tuple[np.ndarray, np.ndarray, str, str]], ylabel: str,
-             ylim: tuple[float, float] | None = None,
-             inset: tuple[float, float] | None = None) -> None:
-        fig, ax = plt.subplots(figsize=(7.6, 3.2), dpi=dpi)
+    def draw(ax: Any, series: list[tuple[np.ndarray, np.ndarray, str, str]],
+             ylim: tuple[float, float] | None) -> None:
+        """The series into ``ax``, each marked where it leaves ``ylim``."""
         for x, y, label, style in series:
-            ax.plot(x, y, style, label=mathtext(label), linewidth=1.2)
-        ax.set_xlabel("$t$ [s]")
-        ax.set_ylabel(mathtext(ylabel))
-        ax.set_title(mathtext(FIGURES[num][0]), fontsize=10)
+            line, = ax.plot(x, y, style)
+            marks = P.mark_beyond(ax, x, y, *ylim, line.get_color()) if ylim else ""
+            line.set_label(P.beyond_label(mathtext(label), marks))
         if ylim:
             ax.set_ylim(*ylim)
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0)
-        if inset is not None:
-            sub = ax.inset_axes((0.55, 0.08, 0.42, 0.4))
-            for x, y, _, style in series:
-                w = (x >= inset[0]) & (x <= inset[1])
-                sub.plot(x[w], y[w], style, linewidth=1.0)
-            sub.set_xlim(*inset)
-            sub.tick_params(labelsize=7)
-            sub.set_title(f"{inset[0]:g}-{inset[1]:g} s", fontsize=7)
-            ax.indicate_inset_zoom(sub, edgecolor="0.4")
+        ax.grid(True)
+
+    def plot(num: int, series: list[tuple[np.ndarray, np.ndarray, str, str]], ylabel: str,
+             ylim: tuple[float, float] | None = None) -> None:
+        with P.style():
+            fig, axes = P.subplots()
+            ax = axes[0, 0]
+            draw(ax, series, ylim)
+            ax.set_xlabel("$t$ [s]")
+            ax.set_ylabel(mathtext(ylabel))
+            ax.set_title(mathtext(FIGURES[num][0]))
+            P.place_legend(ax)
         paths.append(save(fig, num))
 
     plot(1, [(t(F), F["x"][:, 0], "x1 (FADI)", "-"), (t(F), _z(F, "z1_0"), "z^1_0", "--"),
@@ -446,42 +473,80 @@ def figures(traces: dict[str, dict[str, Any]], folder: Path, fmt: str = "png",
     plot(5, [(t(A), A["u"][:, 0], "u (ABB)", "-")], "u")
     plot(6, [(t(F), F["u"][:, 0], "raw u (FADI)", "-"),
              (t(F), F["u_applied"][:, 0], "sat(u)", "-")], "u", (-30, 30))
-    plot(7, [(t(F), F["x"][:, 0], "FADI", "-"), (t(FN), FN["x"][:, 0], "FADI with MN", "--"),
-             (t(A), A["x"][:, 0], "ABB", ":"), (t(AN), AN["x"][:, 0], "ABB with MN", "-.")],
-         "x1")
-    plot(8, [(t(F), F["x"][:, 1], "FADI", "-"), (t(FN), FN["x"][:, 1], "FADI with MN", "--"),
-             (t(A), A["x"][:, 1], "ABB", ":"), (t(AN), AN["x"][:, 1], "ABB with MN", "-.")],
-         "x2")
+    noise = "with measurement noise"
+    for num, i in ((7, 0), (8, 1)):
+        plot(num, [(t(F), F["x"][:, i], "FADI", "-"), (t(FN), FN["x"][:, i], f"FADI {noise}", "--"),
+                   (t(A), A["x"][:, i], "ABB", ":"), (t(AN), AN["x"][:, i], f"ABB {noise}", "-.")],
+             f"x{i + 1}")
     plot(9, [(t(FN), FN["u"][:, 0], "raw u", "-"), (t(FN), FN["u_applied"][:, 0], "sat(u)", "-")],
          "u", (-30, 30))
     plot(10, [(t(F2), F2["y_ref"][:, 0], "y_r", "k-"), (t(F2), F2["x"][:, 0], "x1 (FADI)", "-"),
-              (t(F2), _z(F2, "z1_0"), "z^1_0", "--"),
-              (t(A2), A2["x"][:, 0], "x1 (ABB, leaves the axis)", ":")],
-         "theta [rad]", (-1, 4))
+              (t(F2), _z(F2, "z1_0"), "z^1_0", "--"), (t(A2), A2["x"][:, 0], "x1 (ABB)", ":")],
+         "angle theta [rad]", (-1, 4))
     plot(11, [(t(F2), F2["x"][:, 1], "x2 (FADI)", "-"), (t(F2), _z(F2, "z2_0"), "z^2_0", "--")],
-         "dtheta/dt [rad/s]")
+         "rate dtheta/dt [rad/s]")
     plot(12, [(t(F2), F2["x"][:, 2], "x3 (FADI)", "-"), (t(F2), _z(F2, "z3_0"), "z^3_0", "--")],
-         "I [A]")
-    for num, i, unit in ((13, 0, "rad/s"), (14, 1, "rad/s$^2$"), (15, 2, "A/s")):
+         "current $I$ [A]")
+    for num, i, unit in ((13, 0, "rad/s"), (14, 1, "rad/s$^2$")):
         plot(num, [(t(F2), F2["d"][:, i], f"d{i + 1}", "-"),
-                   (t(F2), _z(F2, f"z{i + 1}_1"), f"z^{i + 1}_1", "--")], f"d{i + 1} [{unit}]",
-             inset=(10.0, 10.5) if num == 15 else None)
+                   (t(F2), _z(F2, f"z{i + 1}_1"), f"z^{i + 1}_1", "--")], f"d{i + 1} [{unit}]")
+    paths.append(_fig15(F2, t(F2), P, plt, folder, fmt, dpi))
     plot(16, [(t(F2), F2["u_applied"][:, 0], "FADI sat(u)", "-"),
-              (t(F2), np.clip(F2["u"][:, 0], -60, 60), "FADI raw u (clipped to +-60)", "--"),
-              (t(A2), A2["u"][:, 0], "ABB u", ":")], "V [V]")
+              (t(F2), F2["u"][:, 0], "FADI raw u", "--"), (t(A2), A2["u"][:, 0], "ABB u", ":")],
+         "terminal voltage $V$ [V]", VOLTAGE_AXIS)
 
-    def plot_axes(num: int, draw: Callable[[Any], None]) -> Path:
-        """One figure of the multi-input section, in the style of the others."""
-        fig, ax = plt.subplots(figsize=(7.6, 3.2), dpi=dpi)
-        draw(ax)
-        ax.set_title(report_mimo.FIGURES[num], fontsize=10)
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0)
+    def plot_axes(num: int, fill: Callable[[Any], None], rows: int = 1) -> Path:
+        """One figure of the multi-input section, in the style of the others: ``fill(axes)``
+        draws into its ``rows`` axes (a 1D array) and places their legends."""
+        with P.style():
+            fig, axes = P.subplots(rows, 1, sharex=True,
+                                   height=P.HEIGHTS["column"] + 1.2 * (rows - 1))
+            for ax in axes[:, 0]:
+                ax.grid(True)
+            fill(axes[:, 0])
+            axes[0, 0].set_title(report_mimo.FIGURES[num])
         return save(fig, num)
 
     if numbers and "mimo" in numbers and "mimo" in traces:
         paths += report_mimo.figures(numbers["mimo"], traces["mimo"], plot_axes, folder, fmt)
-    return paths
+    return sorted(paths)
+
+
+def _fig15(tr: dict[str, Any], t: np.ndarray, P: Any, plt: Any, folder: Path, fmt: str,
+           dpi: int) -> Path:
+    """Fig. 15: d3 = 0.5 cos 35t and its estimate z^3_1 over the run as their envelopes (the
+    range of each window of :data:`D3_WINDOW` s: every sample lies inside its band) and
+    the estimate's error likewise; below, a zoom of :data:`D3_ZOOM` that draws both
+    stroke by stroke. Nothing is inset over data."""
+    d3, z3 = tr["d"][:, 2], _z(tr, "z3_1")
+    with P.style():
+        fig, axes = P.subplots(2, 1, height=3.4)
+        top, zoom = axes[:, 0]
+        for y, label, color, alpha in ((d3, "$d_3$", "C0", 0.35),
+                                       (z3 - d3, "error $z^{3}_{1} - d_3$", "C3", 0.6)):
+            edges, lo, hi = P.envelope(t, y, D3_WINDOW)
+            top.fill_between(edges, np.r_[lo, lo[-1]], np.r_[hi, hi[-1]], step="post",
+                             color=color, alpha=alpha, linewidth=0, label=label)
+        edges, lo, hi = P.envelope(t, z3, D3_WINDOW)
+        for k, side in enumerate((lo, hi)):
+            top.step(edges, np.r_[side, side[-1]], where="post", color="C1", linestyle="--",
+                     linewidth=0.8, label="$z^{3}_{1}$" if k == 0 else "_range")
+        top.axvspan(*D3_ZOOM, color="0.5", alpha=0.25, linewidth=0)
+        top.set_title(mathtext(FIGURES[15][0]))
+        top.set_xlabel(f"$t$ [s] (each band: the range over {D3_WINDOW:g} s)")
+        top.set_ylabel("$d_3$ [A/s]")
+        w = (t >= D3_ZOOM[0]) & (t <= D3_ZOOM[1])
+        zoom.plot(t[w], d3[w], "-", color="C0", label="$d_3$")
+        zoom.plot(t[w], z3[w], "--", color="C1", label="$z^{3}_{1}$")
+        zoom.set_xlim(*D3_ZOOM)
+        zoom.set_xlabel(f"$t$ [s] (zoom: the shaded {D3_ZOOM[1] - D3_ZOOM[0]:g} s above)")
+        zoom.set_ylabel("$d_3$ [A/s]")
+        for ax in (top, zoom):
+            ax.grid(True)
+            P.place_legend(ax, ncols=3)
+    path = P.save(fig, folder / f"fig15.{fmt}", fmt=fmt, dpi=dpi)
+    plt.close(fig)
+    return path
 
 
 DATA_START = "<!-- report-data"
@@ -540,7 +605,7 @@ def read_numbers(path: Path) -> dict[str, Any]:
     return json.loads(text.split(DATA_START, 1)[1].split(DATA_END, 1)[0])
 
 
-def write_report(out: Path, with_figures: bool = True, fmt: str = "png", dpi: int = 100,
+def write_report(out: Path, with_figures: bool = True, fmt: str = "png", dpi: int = 300,
                  progress: Callable[[str, int, int], None] | None = None) -> dict[str, Any]:
     """Measure, draw (``fmt``: png, svg or pdf at ``dpi``) and write ``out``; returns the
     numbers. ``progress(label, done, total)`` is called before each run."""

@@ -318,39 +318,62 @@ def claims(n: dict[str, Any]) -> list[tuple[str, str, str]]:
     return out
 
 
-#: The section's figures: number -> title.
+#: The section's figures: number -> title (short enough for a column at 8 pt).
 FIGURES = {
-    17: "Fig. 17 (beyond the paper): two-link joint errors, coupled and decentralized FADI, ABB",
-    18: "Fig. 18 (beyond the paper): worst-joint RMS error against the payload",
+    17: "Fig. 17 (beyond the paper): two-link joint errors",
+    18: "Fig. 18 (beyond the paper): payload sweep",
 }
+#: Fig. 17: each design's line, its own colour and style in both joints' panels.
+ERROR_LINES = (("track_coupled", "coupled FADI", "C0", "-"),
+               ("track_decentralized", "decentralized FADI", "C1", "--"),
+               ("track_abb", "coupled ABB", "C2", ":"))
+#: Fig. 17's error axis [rad]; a start-up beyond it is marked at the edge.
+ERROR_AXIS = (-0.1, 0.1)
 
 
 def figures(n: dict[str, Any], traces: dict[str, Any], plot_axes: Callable[..., Any],
             folder: Path, fmt: str) -> list[Path]:
-    """Figures 17 and 18; ``plot_axes(num, draw)`` makes, labels and saves one figure of the
-    report's style, ``draw(ax)`` filling it."""
-    paths = []
+    """Figures 17 and 18; ``plot_axes(num, fill, rows)`` makes, titles and saves one figure
+    of the report's style, ``fill(axes)`` drawing into its ``rows`` axes."""
+    from .. import plotting as P
 
-    def errors(ax: Any) -> None:
-        for key, label, style in (("track_coupled", "coupled FADI", "-"),
-                                  ("track_decentralized", "decentralized FADI", "--"),
-                                  ("track_abb", "coupled ABB", ":")):
-            tr = traces[key]
-            for j in range(2):
-                ax.plot(tr["t"], tr["e"][:, j], style, linewidth=1.0,
-                        label=f"$q_{j + 1} - q_{{{j + 1},r}}$ ({label})")
-        ax.set_ylim(-0.1, 0.1)
-        ax.set_xlabel("$t$ [s]")
-        ax.set_ylabel("error [rad]")
+    def errors(axes: Any) -> None:
+        marks: dict[str, str] = {}
+        drawn = []
+        for j, ax in enumerate(axes):
+            for key, label, color, style in ERROR_LINES:
+                tr = traces[key]
+                line, = ax.plot(tr["t"], tr["e"][:, j], style, color=color,
+                                linewidth=1.3 if style == ":" else 1.0)
+                marks[label] = marks.get(label, "") + P.mark_beyond(
+                    ax, tr["t"], tr["e"][:, j], *ERROR_AXIS, color)
+                drawn.append((line, label))
+            ax.set_ylim(*ERROR_AXIS)
+            ax.set_ylabel(f"$q_{j + 1} - q_{{{j + 1},r}}$ [rad]")
+        for line, label in drawn:  # one legend (the top panel's) for both joints' panels
+            m = "".join(c for c in P.BEYOND.values() if c in marks[label])
+            line.set_label(P.beyond_label(label, m))
+        axes[-1].set_xlabel("$t$ [s]")
+        P.place_legend(axes[0])
 
-    def sweep(ax: Any) -> None:
-        for design, rows in n["payload_sweep"].items():
-            ax.semilogy([r["mp"] for r in rows],
-                        [min(r["worst_rms_error"], 1e3) for r in rows], "o-", label=design)
-        ax.axhline(LOST, color="0.5", linestyle="--", linewidth=0.8, label="0.1 rad (lost)")
+    def sweep(axes: Any) -> None:
+        ax = axes[0]
+        lost = False
+        for k, (design, rows) in enumerate(n["payload_sweep"].items()):
+            mp = np.array([r["mp"] for r in rows], dtype=float)
+            worst = np.array([r["worst_rms_error"] for r in rows], dtype=float)
+            ok = np.isfinite(worst)
+            ax.semilogy(mp[ok], worst[ok], "o-", color=f"C{k}", label=design)
+            if not ok.all():  # diverged: a mark on the top edge, not a made-up value
+                ax.plot(mp[~ok], np.ones(int((~ok).sum())), "^", color=f"C{k}",
+                        transform=ax.get_xaxis_transform(), clip_on=False, label="_diverged")
+                lost = True
+        ax.axhline(LOST, color="0.5", linestyle="--", linewidth=0.8,
+                   label=f"{LOST:g} rad (tracking lost above)")
+        if lost:
+            ax.plot([], [], "^", color="0.3", label="diverged (on the top edge)")
         ax.set_xlabel("true payload $m_p$ [kg] (model: 0.1 kg)")
         ax.set_ylabel("worst-joint RMS error [rad]")
+        P.place_legend(ax)
 
-    paths.append(plot_axes(17, errors))
-    paths.append(plot_axes(18, sweep))
-    return paths
+    return [plot_axes(17, errors, 2), plot_axes(18, sweep)]

@@ -1,0 +1,131 @@
+"""The figures' look (fadi_mj/plotting.py): the column preset, TrueType fonts, 300 dpi PNGs,
+the report's figures drawn from synthetic traces, and the plot methods' ``ax=`` and returned
+artists."""
+
+from __future__ import annotations
+
+import re
+import struct
+import zlib
+
+import numpy as np
+import pytest
+
+from fadi_mj import plotting
+
+pytestmark = pytest.mark.extras
+
+
+@pytest.fixture(autouse=True)
+def _agg():
+    pytest.importorskip("matplotlib")
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    yield
+    plt.close("all")
+
+
+def _trace(t: np.ndarray, n: int, u_peak: float) -> dict:
+    """A run's decimated trace with the arrays the report's figures read: states that
+    settle, a fast d_n (35 rad/s, as the arm's d3), a raw u that starts at ``u_peak``."""
+    x = np.column_stack([np.exp(-t) * (k + 1) for k in range(n)])
+    d = np.column_stack([np.sin(t * (k + 1)) for k in range(n - 1)] + [0.5 * np.cos(35 * t)])
+    u = u_peak * np.exp(-t / 0.05) + np.sin(t)
+    z_labels = [f"z{i + 1}_{k}" for i in range(n) for k in range(2)]
+    z = np.column_stack([(x if k == 0 else d)[:, i] * 1.01 for i in range(n) for k in range(2)])
+    return {"t": t[:, None], "x": x, "u": u[:, None], "u_applied": np.clip(u, -10, 10)[:, None],
+            "d": d, "y_ref": (1 + np.sin(np.pi * t / 2))[:, None], "z": z,
+            "z_labels": np.array(z_labels)}
+
+
+def synthetic(points: int = 1500) -> tuple[dict, dict]:
+    """Traces and numbers enough for every report figure (1-18)."""
+    t1, t2 = np.linspace(0, 10, points), np.linspace(0, 20, points * 2)
+    traces = {k: _trace(t1, 2, 300.0) for k in ("ex1_fadi", "ex1_abb", "ex1_noise_fadi",
+                                               "ex1_noise_abb")}
+    traces["ex2_fadi"], traces["ex2_abb"] = _trace(t2, 3, 100.0), _trace(t2, 3, 20.0)
+    tm = np.linspace(0, 10, points)
+    traces["mimo"] = {key: {"t": tm, "e": np.column_stack([g * np.exp(-tm) * np.cos(tm),
+                                                           g * 0.02 * np.sin(3 * tm)])}
+                      for key, g in (("track_coupled", 0.05), ("track_decentralized", 0.3),
+                                     ("track_abb", 0.06))}
+    sweep = {d: [{"mp": mp, "status": "ok", "worst_rms_error": e * mp}
+                 for mp in (0.1, 0.5, 1.0)] for d, e in (("coupled FADI", 0.01),
+                                                         ("decentralized FADI", 0.05))}
+    sweep["coupled ABB"] = [{"mp": 0.1, "status": "ok", "worst_rms_error": 0.02},
+                            {"mp": 0.5, "status": "diverged", "worst_rms_error": float("inf")}]
+    return traces, {"mimo": {"payload_sweep": sweep}}
+
+
+def _png_dpi(path) -> float:
+    """The resolution a PNG declares (its pHYs chunk, pixels per metre) [dots per inch]."""
+    data = path.read_bytes()
+    pos = 8
+    while pos < len(data):
+        size, kind = struct.unpack(">I4s", data[pos:pos + 8])
+        body = data[pos + 8:pos + 8 + size]
+        assert zlib.crc32(kind + body) == struct.unpack(">I", data[pos + 8 + size:][:4])[0]
+        if kind == b"pHYs":
+            x, y, unit = struct.unpack(">IIB", body)
+            assert unit == 1 and x == y  # metres, square pixels
+            return x * 0.0254
+        pos += 12 + size
+    raise AssertionError("no pHYs chunk")
+
+
+def test_the_report_figures_are_a_column_wide_with_truetype_fonts_only(tmp_path, monkeypatch):
+    import matplotlib.pyplot as plt
+
+    from fadi_mj.studies.report import figures
+
+    drawn = []
+    monkeypatch.setattr(plt, "close", drawn.append)
+    traces, numbers = synthetic()
+    paths = figures(traces, tmp_path, "pdf", numbers=numbers)
+    assert len(drawn) == 18
+    for fig in drawn:
+        renderer = fig.canvas.get_renderer()
+        page = fig.bbox.padded(1.0)  # a pixel of rounding
+        boxes = [ax.get_window_extent() for ax in fig.axes]
+        for k, ax in enumerate(fig.axes):
+            # titles, labels, ticks and legends inside the 3.5 in page, none over another axes
+            assert page.contains(*ax.get_tightbbox(renderer).p0), ax.get_title()
+            assert page.contains(*ax.get_tightbbox(renderer).p1), ax.get_title()
+            leg = ax.get_legend()
+            if leg is None:
+                continue
+            box = leg.get_window_extent(renderer)
+            assert not any(box.overlaps(b) for j, b in enumerate(boxes) if j != k)
+            if box.overlaps(boxes[k]):  # inside its axes: where it hides no data
+                assert not plotting._hides_data(ax, box), ax.get_title()
+    assert [p.name for p in paths] == [f"fig{k:02d}.pdf" for k in range(1, 19)]
+    for p in paths:
+        pdf = p.read_bytes()
+        # mathtext included (every figure has some): no Type 3 font, and TrueType embedded
+        assert b"/Subtype /Type3" not in pdf, p.name
+        assert b"/FontFile2" in pdf, p.name
+        # 3.5 in x 72 pt: the MediaBox's width, to the point
+        box = re.search(rb"/MediaBox \[\s*0 0 ([\d.]+) ([\d.]+)\s*\]", pdf)
+        assert box and abs(float(box.group(1)) - 252.0) < 0.5, p.name
+        assert b"Matplotlib" not in pdf  # no version: a figure drawn twice is the same file
+
+
+def test_a_png_is_written_at_300_dpi_by_default(tmp_path):
+    import inspect
+
+    from fadi_mj.studies import report
+
+    fig, axes = plotting.subplots()
+    axes[0, 0].plot([0, 1], [0, 1])
+    path = plotting.save(fig, tmp_path / "f.png")
+    # 300 dpi is 11811 pixels per metre, which reads back as 299.9994 dpi
+    assert _png_dpi(path) == pytest.approx(300.0, abs=0.01)
+    import matplotlib.image as mpimg
+
+    assert mpimg.imread(path).shape[1] == 1050  # 3.5 in x 300 dpi, to the pixel
+    # and the report's default
+    for f in (report.figures, report.write_report):
+        assert inspect.signature(f).parameters["dpi"].default == plotting.DPI
