@@ -169,8 +169,10 @@ def _parser() -> argparse.ArgumentParser:
     rp.add_argument("--no-figures", action="store_true", help="tables only, no matplotlib")
     rp.add_argument("--format", choices=("png", "svg", "pdf"), default="png",
                     help="figure format (default: %(default)s)")
-    rp.add_argument("--dpi", type=int, default=100,
-                    help="figure resolution in dots per inch (default: %(default)s)")
+    rp.add_argument("--dpi", type=int, default=300,
+                    help="resolution of PNG figures in dots per inch (default: %(default)s, "
+                         "print quality at a 3.5 in column; SVG and PDF are vector, with "
+                         "TrueType fonts)")
     rp.add_argument("--no-progress", action="store_true", help="no progress bar")
 
     sw = sub.add_parser(

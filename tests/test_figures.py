@@ -116,6 +116,7 @@ def test_the_report_figures_are_a_column_wide_with_truetype_fonts_only(tmp_path,
 def test_a_png_is_written_at_300_dpi_by_default(tmp_path):
     import inspect
 
+    from fadi_mj.cli import _parser
     from fadi_mj.studies import report
 
     fig, axes = plotting.subplots()
@@ -126,6 +127,8 @@ def test_a_png_is_written_at_300_dpi_by_default(tmp_path):
     import matplotlib.image as mpimg
 
     assert mpimg.imread(path).shape[1] == 1050  # 3.5 in x 300 dpi, to the pixel
-    # and the report's default
+    # and the report's default, from the command line down
     for f in (report.figures, report.write_report):
         assert inspect.signature(f).parameters["dpi"].default == plotting.DPI
+    rp = next(a for a in _parser()._actions if a.choices and "report" in a.choices)
+    assert rp.choices["report"].parse_args([]).dpi == plotting.DPI
