@@ -16,6 +16,7 @@ saying what to install.
 from __future__ import annotations
 
 import contextlib
+import os
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -31,6 +32,8 @@ HEIGHTS = {"column": 2.4, "two-column": 2.8}
 FONT_SIZE = 8.0
 #: Resolution of a saved PNG [dots per inch].
 DPI = 300
+#: Line styles, one per run where runs are overlaid (with a colour each).
+LINESTYLES = ("-", "--", "-.", ":")
 #: What a figure's markers of data beyond the axis look like (▲ above, ▼ below).
 BEYOND = {"above": "▲", "below": "▼"}
 
@@ -94,11 +97,12 @@ def rc_params(preset: str = "column") -> dict[str, Any]:
     }
 
 
-def pyplot() -> Any:
-    """``matplotlib.pyplot``, or an ImportError of one line saying what to install."""
+def pyplot(what: str = "the figure") -> Any:
+    """``matplotlib.pyplot``, or an ImportError of one line saying what to install (``what``
+    needs matplotlib, which is not installed: ``pip install "fadi-mj[plots]"``)."""
     from .results import _optional
 
-    _optional("matplotlib", "the figures", '"fadi-mj[plots]"')
+    _optional("matplotlib", what, '"fadi-mj[plots]"')
     import matplotlib.pyplot as plt
 
     return plt
@@ -116,7 +120,8 @@ def style(preset: str = "column") -> Iterator[None]:
 
 
 def subplots(nrows: int = 1, ncols: int = 1, *, preset: str = "column",
-             height: float | None = None, **kw: Any) -> tuple[Any, np.ndarray]:
+             height: float | None = None, figsize: tuple[float, float] | None = None,
+             **kw: Any) -> tuple[Any, np.ndarray]:
     """A new figure at ``preset``'s width, laid out by matplotlib's constrained layout.
 
     Parameters
@@ -124,9 +129,11 @@ def subplots(nrows: int = 1, ncols: int = 1, *, preset: str = "column",
     nrows, ncols : int
         The grid of axes.
     preset : {"column", "two-column"}
-        The width.
+        The width, fonts and line widths.
     height : float, optional
         The height [in] (default :data:`HEIGHTS` of the preset).
+    figsize : (float, float), optional
+        Width and height [in] instead of the preset's.
     **kw
         Passed to :func:`matplotlib.pyplot.subplots` (``sharex=True``).
 
@@ -136,11 +143,28 @@ def subplots(nrows: int = 1, ncols: int = 1, *, preset: str = "column",
         The axes always as a 2D array (nrows, ncols).
     """
     plt = pyplot()
-    size = (WIDTHS[_preset(preset)], height or HEIGHTS[preset])
+    size = figsize or (WIDTHS[_preset(preset)], height or HEIGHTS[preset])
     with style(preset):
         fig, axes = plt.subplots(nrows, ncols, figsize=size, squeeze=False,
                                  layout="constrained", **kw)
     return fig, axes
+
+
+def axes_or_new(ax: Any, shape: tuple[int, int], what: str, **kw: Any
+                ) -> tuple[np.ndarray, bool]:
+    """The axes a ``plot(ax=...)`` draws into: the caller's (:func:`given_axes`), or, for
+    ``ax=None``, those of a new figure (:func:`subplots` with ``**kw``).
+
+    Returns
+    -------
+    (ndarray of Axes, bool)
+        The axes shaped ``shape``, and whether the figure is new (drawn at its preset).
+    """
+    pyplot(what)
+    if ax is None:
+        return subplots(*shape, **kw)[1], True
+    _preset(kw.get("preset", "column"))
+    return given_axes(ax, shape, what), False
 
 
 def given_axes(ax: Any, shape: tuple[int, int], what: str) -> np.ndarray:
@@ -226,6 +250,10 @@ def _hides_data(ax: Any, box: Any) -> bool:
         for path in coll.get_paths():
             if coll.get_transform().transform_path(path).intersects_bbox(box, filled=True):
                 return True
+    for container in ax.containers:  # bars (a shaded span is no data: not among them)
+        for patch in container:
+            if hasattr(patch, "get_window_extent") and patch.get_window_extent().overlaps(box):
+                return True
     return False
 
 
@@ -268,8 +296,8 @@ def place_legend(ax: Any, ncols: int | None = None, **kw: Any) -> Any:
                      **kw)
 
 
-def save(fig: Any, path: Path | str, *, fmt: str | None = None, dpi: float | None = None,
-         preset: str = "column", **kw: Any) -> Path:
+def save(fig: Any, path: Any, *, fmt: str | None = None, dpi: float | None = None,
+         preset: str = "column", **kw: Any) -> Any:
     """Write ``fig`` with the preset's fonts and resolution: TrueType fonts in PDF and PS,
     text kept as text in SVG, PNG at :data:`DPI` unless ``dpi`` is given. No timestamp or
     version goes into the file, so a figure drawn twice is the same file.
@@ -277,9 +305,10 @@ def save(fig: Any, path: Path | str, *, fmt: str | None = None, dpi: float | Non
     Parameters
     ----------
     fig : Figure
-    path : path
+    path : path or binary file
+        Where to write; ``path`` is returned.
     fmt : str, optional
-        png, svg, pdf or ps (default: from ``path``'s suffix).
+        png, svg, pdf or ps (default: from the path's suffix; needed for a file).
     dpi : float, optional
         Resolution of raster output (default :data:`DPI`).
     preset : str
@@ -287,8 +316,11 @@ def save(fig: Any, path: Path | str, *, fmt: str | None = None, dpi: float | Non
     **kw
         Passed to :meth:`~matplotlib.figure.Figure.savefig`.
     """
-    path = Path(path)
-    fmt = fmt or path.suffix.lstrip(".").lower() or "png"
+    if isinstance(path, (str, os.PathLike)):
+        path = Path(path)
+        fmt = fmt or path.suffix.lstrip(".").lower() or "png"
+    elif fmt is None:
+        raise ValueError("save: fmt is needed to write to a file object")
     meta = {"png": {"Software": None}, "pdf": {"Creator": None, "Producer": None},
             "svg": {"Date": None}}.get(fmt)
     if meta is not None:
@@ -328,7 +360,7 @@ class FigurePlot:
     legend: np.ndarray
     preset: str = "column"
 
-    def savefig(self, fname: Path | str, **kw: Any) -> Path:
+    def savefig(self, fname: Any, **kw: Any) -> Any:
         """Write the figure as :func:`save` does (TrueType fonts; PNG at 300 dpi unless
         ``dpi=`` says otherwise)."""
         return save(self.figure, fname, preset=self.preset, **kw)

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import contextlib
 import math
+import re
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -246,16 +248,47 @@ class SimulationResult:
                           attrs={"scenario": str(self.meta.get("scenario", "")),
                                  "status": str(self.meta.get("status", ""))})
 
-    def plot(self, *, figsize: tuple[float, float] = (9.0, 7.0)) -> Any:
-        """A matplotlib figure of the run: output and reference, the states with their
-        estimates z^i_0, the disturbances with their estimates z^i_1, the input (raw and
-        applied, with the limits). Needs matplotlib (``pip install "fadi-mj[plots]"``)."""
-        _optional("matplotlib", "plot()", '"fadi-mj[plots]"')
-        import matplotlib.pyplot as plt
+    def plot(self, ax: Any = None, *, preset: str = "column",
+             figsize: tuple[float, float] | None = None) -> Any:
+        """Draw the run: output and reference, the disturbances with their estimates z^i_1,
+        the input (raw and applied, with the limits), one axes each.
 
+        Parameters
+        ----------
+        ax : Axes or sequence of 3 Axes, optional
+            Where to draw (output, disturbances, input), in the caller's figure and style.
+            None: a new figure at ``preset`` (:mod:`fadi_mj.plotting`).
+        preset : {"column", "two-column"}
+            The new figure's width (3.5 in or 7.16 in), fonts and resolution.
+        figsize : (float, float), optional
+            The new figure's size [in] instead (default: the preset's width, 4.8 in high).
+
+        Returns
+        -------
+        fadi_mj.plotting.FigurePlot
+            ``lines`` (per axes, the Line2D drawn), ``axes`` (3 x 1), ``figure``, ``legend``;
+            ``savefig`` writes with TrueType fonts and PNG at 300 dpi.
+
+        Raises
+        ------
+        ImportError
+            Without matplotlib, in one line: ``pip install "fadi-mj[plots]"``.
+        ValueError
+            ``ax`` is not 3 Axes.
+        """
+        from . import plotting as P
+
+        axes, made = P.axes_or_new(ax, (3, 1), "SimulationResult.plot", preset=preset,
+                                   height=4.8, figsize=figsize, sharex=True)
+        with P.style(preset) if made else contextlib.nullcontext():
+            before = P.lines_before(axes)
+            self._draw(axes[:, 0], made)
+            legends = np.array([[P.place_legend(a)] for a in axes[:, 0]], dtype=object)
+        return P.collect(axes, before, legends, preset)
+
+    def _draw(self, axes: Any, titled: bool) -> None:
+        """:meth:`plot`'s three panels into ``axes``."""
         units = self.units()
-        n = self.n
-        fig, axes = plt.subplots(3, 1, figsize=figsize, sharex=True, layout="constrained")
         t = self.time
         ax = axes[0]
         for j, c in enumerate(self.output_columns):
@@ -264,16 +297,16 @@ class SimulationResult:
                     label=r"$y_r$" if len(self.output_columns) == 1 else
                     rf"$y_{{r,{j + 1}}}$")
         ax.set_ylabel(f"output [{units['x'][self.output_columns[0]]}]")
-        ax.legend(loc="best", fontsize="small")
         ax = axes[1]
         dh = self.d_hat
-        for i in range(n):
-            line, = ax.plot(t, self.d[:, i], label=f"$d_{{{i + 1}}}$")
+        for i in range(self.n):  # the channels' own units, in the legend
+            unit = re.sub(r"\^(-?\d+)", r"$^{\1}$", units["d"][i])
+            line, = ax.plot(t, self.d[:, i], label=f"$d_{{{i + 1}}}$ [{unit}]")
             if not np.all(np.isnan(dh[:, i])):
                 ax.plot(t, dh[:, i], ":", color=line.get_color(),
                         label=rf"$\hat d_{{{i + 1}}} = z^{{{i + 1}}}_1$")
-        ax.set_ylabel("disturbances")
-        ax.legend(loc="best", fontsize="small", ncol=2)
+        ax.set_ylabel("disturbances (units: legend)" if len(set(units["d"])) > 1
+                      else f"disturbances [{units['d'][0]}]")
         ax = axes[2]
         limits = np.atleast_1d(np.asarray(self.meta.get("M", math.inf), dtype=float))
         m = self.u.shape[1]
@@ -288,10 +321,12 @@ class SimulationResult:
             ax.axhline(-M, color="0.5", lw=0.8, ls="--")
         ax.set_ylabel(f"input [{'/'.join(dict.fromkeys(units['u']))}]")
         ax.set_xlabel("$t$ [s]")
-        ax.legend(loc="best", fontsize="small")
-        fig.suptitle(f"{self.meta.get('scenario', '')} ({self.meta.get('plant', '')}, "
-                     f"{self.meta.get('controller', '')}): {self.meta.get('status', '')}")
-        return fig
+        for ax in axes:
+            ax.grid(True)
+        if titled:
+            ax.figure.suptitle(f"{self.meta.get('scenario', '')} ({self.meta.get('plant', '')}, "
+                               f"{self.meta.get('controller', '')}): "
+                               f"{self.meta.get('status', '')}")
 
     def arrays(self) -> dict[str, np.ndarray]:
         """The arrays of ``trajectory.npz`` (plus the plant's extras)."""
@@ -344,8 +379,6 @@ def _optional(module: str, what: str, extra: str) -> Any:
 
 def _tex(label: str) -> str:
     """A label as mathtext: ``z1_0`` -> ``z^{1}_{0}``, ``alpha2`` -> ``\\alpha_{2}``."""
-    import re
-
     m = re.fullmatch(r"z(\d+)_(\d+)", label)
     if m:
         return f"z^{{{m.group(1)}}}_{{{m.group(2)}}}"

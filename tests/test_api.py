@@ -180,7 +180,9 @@ def test_plot_draws_the_output_disturbances_and_input():
     axes = fig.get_axes()
     assert len(axes) == 3
     labels = [ln.get_label() for ln in axes[1].get_lines()]
-    assert "$d_{1}$" in labels and r"$\hat d_{1} = z^{1}_1$" in labels  # mathtext, not z^1_0
+    # mathtext, not z^1_0; each disturbance with its channel's unit
+    assert "$d_{1}$ [rad/s]" in labels and r"$\hat d_{1} = z^{1}_1$" in labels
+    assert "$d_{2}$ [rad/s$^{2}$]" in labels
     assert axes[2].get_ylabel() == "input [V]"
 
 

@@ -132,3 +132,108 @@ def test_a_png_is_written_at_300_dpi_by_default(tmp_path):
         assert inspect.signature(f).parameters["dpi"].default == plotting.DPI
     rp = next(a for a in _parser()._actions if a.choices and "report" in a.choices)
     assert rp.choices["report"].parse_args([]).dpi == plotting.DPI
+
+
+def _run(horizon: float = 0.05):
+    import fadi_mj
+
+    # the analytic arm, short: the quick run's own compiled loop (tests/conftest.py)
+    return fadi_mj.run("arm_as_printed", {"horizon": horizon, "plant.kind": "analytic"})
+
+
+def test_a_result_plot_draws_into_the_axes_it_is_given():
+    import matplotlib.pyplot as plt
+
+    r = _run()
+    fig, axes = plt.subplots(3, 1)
+    p = r.plot(ax=axes)
+    assert p.figure is fig and p.axes.shape == (3, 1) and p.lines.shape == (3, 1)
+    assert [a for a in p.axes.flat] == list(axes)
+    out, dist, inp = (p.lines[k, 0] for k in range(3))
+    assert all(ln.axes is axes[k] for k in range(3) for ln in p.lines[k, 0])
+    # the lines hold the run's own arrays, unchanged
+    assert np.array_equal(out[0].get_ydata(), r.x[:, 0])
+    assert np.array_equal(out[1].get_ydata(), r.y_ref[:, 0])
+    assert np.array_equal(dist[0].get_ydata(), r.d[:, 0])
+    assert np.array_equal(inp[0].get_ydata(), r.u[:, 0])
+    assert np.array_equal(inp[1].get_ydata(), r.u_applied[:, 0])
+    assert np.array_equal(out[0].get_xdata(), r.time)
+    assert dist[0].get_label() == "$d_{1}$ [rad/s]"  # each channel's unit
+    assert fig.get_suptitle() == ""  # the caller's figure is not retitled
+    assert all(isinstance(g, type(p.legend[0, 0])) for g in p.legend.flat)
+
+
+def test_a_result_plot_makes_a_column_wide_figure_without_ax(tmp_path):
+    r = _run()
+    p = r.plot()
+    assert tuple(p.figure.get_size_inches()) == (3.5, 4.8)
+    assert p.axes[2, 0].get_ylabel() == "input [V]"
+    # the Figure's own methods still answer (plot() returned the Figure before)
+    assert p.get_axes() == list(p.axes.flat)
+    path = p.savefig(tmp_path / "r.pdf")
+    assert b"/Subtype /Type3" not in path.read_bytes()
+
+
+@pytest.mark.parametrize("bad, message", [
+    ("two", r"SimulationResult.plot: ax must be 3 Axes \(3 x 1\) for this figure, got 2"),
+    ("text", "SimulationResult.plot: ax must be matplotlib Axes, got str"),
+    ("preset", "preset: expected one of column, two-column, got 'a4'"),
+])
+def test_a_result_plot_refuses_axes_it_cannot_draw_into(bad, message):
+    import matplotlib.pyplot as plt
+
+    r = _run(0.001)
+    _, axes = plt.subplots(2, 1)
+    kw = {"two": {"ax": axes}, "text": {"ax": ["a", "b", "c"]},
+          "preset": {"ax": None, "preset": "a4"}}[bad]
+    with pytest.raises(ValueError, match=message):
+        r.plot(**kw)
+
+
+def test_a_comparison_plot_overlays_every_run_in_the_axes_given():
+    import matplotlib.pyplot as plt
+
+    import fadi_mj
+
+    cmp = fadi_mj.compare("numerical", {"horizon": 0.01, "plant.kind": "analytic"},
+                          plants=["analytic"])
+    fig, axes = plt.subplots(2, 1)
+    p = cmp.plot(ax=axes)
+    assert p.figure is fig
+    runs = list(cmp.runs.values())
+    top, bottom = p.lines[0, 0], p.lines[1, 0]
+    assert len(top) == len(runs) + 1 and len(bottom) == len(runs)  # + the reference
+    for k, r in enumerate(runs):
+        assert np.array_equal(top[k].get_ydata(), r.x[:, 0])
+        assert np.array_equal(bottom[k].get_ydata(), r.x[:, 0] - r.y_ref[:, 0])
+        assert top[k].get_label() == list(cmp.runs)[k].removeprefix("run/")
+    # each run its own colour and line style
+    assert len({(ln.get_color(), ln.get_linestyle()) for ln in top[:-1]}) == len(runs)
+    with pytest.raises(ValueError, match=r"Comparison.plot: ax must be 2 Axes"):
+        cmp.plot(ax=axes[0])
+
+
+def test_a_sweep_plot_draws_into_the_axes_given_and_keeps_writing_sweep_png(tmp_path):
+    import matplotlib.pyplot as plt
+
+    from fadi_mj.studies.sweep import Sweep, SweepResult, columns, parse_grid, plot
+
+    sw = Sweep("arm_as_printed", [parse_grid("plant.constants.M0=0.3,0.4,0.5")],
+               metrics=["rms_error", "max_abs_u"])
+    rows = [{"point": i, "sample": None, "plant.constants.M0": m, "status": "ok",
+             "rms_error": 0.01 * (i + 1), "max_abs_u": 5.0 + i, "saturated_fraction": 0.0}
+            for i, m in enumerate((0.3, 0.4, 0.5))]
+    res = SweepResult(rows, columns(rows, sw.keys()), 1, 0.1, sweep=sw)
+    fig, axes = plt.subplots(2, 1)
+    p = res.plot(ax=axes)
+    assert p.figure is fig and p.axes.shape == (2, 1)
+    assert list(p.lines[0, 0][0].get_xdata()) == [0.3, 0.4, 0.5]
+    assert list(p.lines[0, 0][0].get_ydata()) == [0.01, 0.02, 0.03]
+    assert list(p.lines[1, 0][0].get_ydata()) == [5.0, 6.0, 7.0]
+    assert axes[1].get_ylabel() == "max_abs_u [V]"
+    with pytest.raises(ValueError, match=r"SweepResult.plot: ax must be 2 Axes \(2 x 1\)"):
+        res.plot(ax=axes[:1])
+    with pytest.raises(ValueError, match="pass sweep="):
+        SweepResult(rows, res.columns, 1, 0.1).plot()
+    png = plot(res, sw, tmp_path / "sweep.png")
+    assert _png_dpi(png) == pytest.approx(300.0, abs=0.01)

@@ -3,6 +3,7 @@ against ABB (``fadi-mj compare`` and :func:`fadi_mj.compare`)."""
 
 from __future__ import annotations
 
+import contextlib
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -64,6 +65,73 @@ class Comparison:
                                "pairs": self.pairs}
         out.update({k: v for k, v in self.analysis.items() if k != "summary"})
         return out
+
+    def plot(self, ax: Any = None, *, preset: str | None = None,
+             figsize: tuple[float, float] | None = None) -> Any:
+        """Draw the runs overlaid: each output with the reference (top row) and its tracking
+        error y - y_r (bottom row), one column of axes per output; each run its own colour
+        and line style, named in the legend (``mujoco/fadi``).
+
+        Parameters
+        ----------
+        ax : Axes or sequence of Axes, optional
+            Where to draw: 2 x (outputs) Axes, in the caller's figure and style. None: a new
+            figure at ``preset``.
+        preset : {"column", "two-column"}, optional
+            The new figure's width (default: a column for one output, else both).
+        figsize : (float, float), optional
+            The new figure's size [in] instead.
+
+        Returns
+        -------
+        fadi_mj.plotting.FigurePlot
+            ``lines`` (per axes, one Line2D per run, then the reference), ``axes`` (2 x
+            outputs), ``figure``, ``legend``.
+
+        Raises
+        ------
+        ImportError
+            Without matplotlib, in one line: ``pip install "fadi-mj[plots]"``.
+        ValueError
+            No runs, or ``ax`` of another number of axes.
+        """
+        from .. import plotting as P
+        from ..results import _tex
+
+        if not self.runs:
+            raise ValueError("Comparison.plot: no runs to draw")
+        runs = list(self.runs.items())
+        first = runs[0][1]
+        p = len(first.output_columns)
+        preset = preset or ("column" if p == 1 else "two-column")
+        axes, made = P.axes_or_new(ax, (2, p), "Comparison.plot", preset=preset, height=3.6,
+                                   figsize=figsize, sharex=True)
+        with P.style(preset) if made else contextlib.nullcontext():
+            before = P.lines_before(axes)
+            for k, (key, r) in enumerate(runs):
+                style = dict(color=f"C{k % 10}", linestyle=P.LINESTYLES[k % len(P.LINESTYLES)])
+                err = r.x[:, r.output_columns] - r.y_ref
+                for j, c in enumerate(r.output_columns):
+                    name = key.removeprefix("run/")
+                    axes[0, j].plot(r.time, r.x[:, c], label=name, **style)
+                    axes[1, j].plot(r.time, err[:, j], label=name, **style)
+            longest = max((r for _, r in runs), key=lambda r: r.time.size)
+            units = longest.units()["x"]
+            for j, c in enumerate(longest.output_columns):
+                ref = "y_r" if p == 1 else f"y_{{r,{j + 1}}}"
+                axes[0, j].plot(longest.time, longest.y_ref[:, j], color="k", linewidth=0.7,
+                                linestyle=(0, (1, 1)), label=f"${ref}$")
+                y = _tex(longest.output_labels[j])
+                axes[0, j].set_ylabel(f"${y}$ [{units[c]}]")
+                axes[1, j].set_ylabel(f"${y} - {ref}$ [{units[c]}]")
+                axes[1, j].set_xlabel("$t$ [s]")
+            for a in axes.flat:
+                a.grid(True)
+            legends = np.full(axes.shape, None, dtype=object)
+            legends[0, 0] = P.place_legend(axes[0, 0])
+            if made:
+                axes[0, 0].figure.suptitle(f"{self.scenario.name}: {len(runs)} runs")
+        return P.collect(axes, before, legends, preset)
 
     def to_pandas(self) -> Any:
         """The summaries as a ``pandas.DataFrame``, one row per run (needs pandas)."""

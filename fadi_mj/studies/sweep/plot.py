@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
+import contextlib
 import math
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from .result import SweepResult
 from .spec import Sweep, _show
@@ -18,32 +21,106 @@ def _label(name: str, unit: str) -> str:
 
 
 def plot(res: SweepResult, sweep: Sweep, path: Path) -> Path | None:
-    """A PNG of the metrics over the sweep; one row of panels per metric, the axes labelled
-    with their units (:func:`units`). Needs matplotlib: without it an ImportError says what
-    to install (``pip install "fadi-mj[plots]"``).
+    """``sweep.png``: :func:`draw`'s figure, written as a 300 dpi PNG. Needs matplotlib:
+    without it an ImportError says what to install (``pip install "fadi-mj[plots]"``). None
+    for a sweep without rows (interrupted before its first)."""
+    if not res.rows:
+        return None
+    from ... import plotting as P
+    from ...results import _optional
+
+    matplotlib = _optional("matplotlib", "sweep.png", '"fadi-mj[plots]"')
+    matplotlib.use("Agg")
+    drawn = draw(res, sweep)
+    from ...outputs import atomic_write
+
+    atomic_write(path, lambda fh: P.save(drawn.figure, fh, fmt="png", preset=drawn.preset))
+    P.pyplot().close(drawn.figure)
+    return path
+
+
+def shape(res: SweepResult, sweep: Sweep) -> tuple[int, int]:
+    """The axes :func:`draw` needs: (metrics, panels per metric)."""
+    return len(sweep.metrics), len(_facets(res, sweep)[1])
+
+
+def _x_axis(sweep: Sweep) -> tuple[str, list[Any]]:
+    """The key on the panels' x axis ("": bars), and the numeric grid axes of more than two
+    values."""
+    numeric = [a for a in sweep.grid if len(a.values) > 2 and all(map(_is_number, a.values))]
+    return (sweep.ranges[0].key if sweep.ranges else (numeric[0].key if numeric else ""),
+            numeric)
+
+
+def _facets(res: SweepResult, sweep: Sweep) -> tuple[str, list[str]]:
+    """The grid axis whose values get a panel each ("": none), and those values."""
+    xk = _x_axis(sweep)[0]
+    facet = "" if xk or len(sweep.grid) < 2 else sweep.grid[0].key
+    return facet, (list(dict.fromkeys(_show(r.get(facet)) for r in res.rows)) if facet
+                   else [""])
+
+
+def draw(res: SweepResult, sweep: Sweep, ax: Any = None, preset: str | None = None) -> Any:
+    """Draw the metrics over the sweep; one row of panels per metric, the axes labelled with
+    their units (:func:`units`).
 
     Random axes: each metric against the first random axis, a scatter per grid point. A
     numeric grid axis with more than two values: each metric against it, one line per
     combination of the other grid axes. Otherwise bars, one panel per value of the first grid
     axis (so scenarios of different scales each get their own y axis). Points that are not ok
-    are marked with their status. None for a sweep without rows (interrupted before its first).
+    are marked with their status.
+
+    Parameters
+    ----------
+    res : SweepResult
+        With rows.
+    sweep : Sweep
+        What was swept.
+    ax : Axes or sequence of Axes, optional
+        Where to draw: :func:`shape` of them (metrics x panels), in the caller's figure and
+        style. None: a new figure at ``preset``.
+    preset : {"column", "two-column"}, optional
+        The new figure's width (default: a column for one panel per metric, else both).
+
+    Returns
+    -------
+    fadi_mj.plotting.FigurePlot
+
+    Raises
+    ------
+    ValueError
+        A sweep without rows, or ``ax`` of another number of axes than :func:`shape`.
     """
     if not res.rows:
-        return None
-    from ...results import _optional
-
-    matplotlib = _optional("matplotlib", "sweep.png", '"fadi-mj[plots]"')
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+        raise ValueError("SweepResult.plot: the sweep has no rows (interrupted before its "
+                         "first point)")
+    from ... import plotting as P
 
     unit = res.units() if res.sweep is sweep else units(sweep)
-    numeric = [a for a in sweep.grid if len(a.values) > 2 and all(map(_is_number, a.values))]
-    xk = sweep.ranges[0].key if sweep.ranges else (numeric[0].key if numeric else "")
-    facet = "" if xk or len(sweep.grid) < 2 else sweep.grid[0].key
-    facets = list(dict.fromkeys(_show(r.get(facet)) for r in res.rows)) if facet else [""]
+    facet, facets = _facets(res, sweep)
     mets = sweep.metrics
-    fig, axes = plt.subplots(len(mets), len(facets), squeeze=False, layout="constrained",
-                             figsize=(max(6.5, 3.6 * len(facets)), 1.2 + 2.6 * len(mets)))
+    preset = preset or ("column" if len(facets) == 1 else "two-column")
+    axes, made = P.axes_or_new(ax, (len(mets), len(facets)), "SweepResult.plot",
+                               preset=preset, height=0.9 + 1.9 * len(mets))
+    with P.style(preset) if made else contextlib.nullcontext():
+        before = P.lines_before(axes)
+        wants = _panels(res, sweep, axes, unit, facet, facets)
+        legends = np.full(axes.shape, None, dtype=object)
+        for k, ax in enumerate(axes.flat):  # once each panel is complete
+            if wants.flat[k]:
+                legends.flat[k] = P.place_legend(ax)
+        if made:
+            axes.flat[0].figure.suptitle(f"sweep {sweep.name or sweep.scenario}: "
+                                         f"{len(res.rows)} runs ({res.counts_text()})")
+    return P.collect(axes, before, legends, preset)
+
+
+def _panels(res: SweepResult, sweep: Sweep, axes: np.ndarray, unit: dict[str, str],
+            facet: str, facets: list[str]) -> np.ndarray:
+    """:func:`draw`'s panels into ``axes``; returns which of them want a legend."""
+    xk, numeric = _x_axis(sweep)
+    mets = sweep.metrics
+    wants = np.zeros(axes.shape, dtype=bool)
     for mi, metric in enumerate(mets):
         for fi, fv in enumerate(facets):
             ax = axes[mi][fi]
@@ -72,8 +149,7 @@ def plot(res: SweepResult, sweep: Sweep, path: Path) -> Path | None:
                         marked = True
                 if marked:
                     ax.scatter([], [], marker="x", color="k", label="not ok (x on the axis)")
-                if (others or marked) and ax.get_legend_handles_labels()[0]:
-                    ax.legend(fontsize=7)
+                wants[mi, fi] = bool(others or marked)
                 allx = [float(r[xk]) for r in rows if _is_number(r.get(xk))]
                 logx = bool(numeric) and xk == numeric[0].key and _log_spaced(numeric[0].values)
                 if logx:
@@ -98,29 +174,22 @@ def plot(res: SweepResult, sweep: Sweep, path: Path) -> Path | None:
                     if not math.isfinite(vals[i]):
                         ax.text(i, 0.02, r["status"] if r["status"] != "ok" else "-",
                                 transform=ax.get_xaxis_transform(), rotation=90, ha="center",
-                                va="bottom", color="r", fontsize=8)
+                                va="bottom", color="r", fontsize="small")
                 ax.set_xticks(range(len(vals)), labels if mi == len(mets) - 1 else [],
-                              rotation=60, ha="right", fontsize=7)
+                              rotation=60, ha="right", fontsize="small")
             tols = {r.get("tracking_tolerance") for r in ok} - {None}
             if metric == "rms_error" and len(tols) == 1:  # where tracking is held or lost
-                ax.axhline(tols.pop(), color="0.4", lw=0.8, ls="--")
-                ax.text(0.99, 0.98, "-- output.tracking_tolerance", transform=ax.transAxes,
-                        ha="right", va="top", fontsize=7, color="0.3")
+                ax.axhline(tols.pop(), color="0.4", lw=0.8, ls="--",
+                           label="output.tracking_tolerance")
+                wants[mi, fi] = True
             pos = [r[metric] for r in ok if r[metric] > 0]
             if pos and max(pos) / min(pos) > 100:
                 ax.set_yscale("log")
             ax.set_ylabel(_label(metric, unit.get(metric, "")))
             if facet and mi == 0:
-                ax.set_title(f"{facet} = {fv}", fontsize=9)
-            ax.grid(alpha=0.3)
-    counts = res.counts_text()
-    fig.suptitle(f"sweep {sweep.name or sweep.scenario}: {len(res.rows)} runs ({counts})",
-                 fontsize=10)
-    from ...outputs import atomic_write
-
-    atomic_write(path, lambda fh: fig.savefig(fh, format="png", dpi=110))
-    plt.close(fig)
-    return path
+                ax.set_title(f"{facet} = {fv}")
+            ax.grid(True)
+    return wants
 
 
 def _log_spaced(values: Sequence[Any]) -> bool:

@@ -56,6 +56,42 @@ class SweepResult:
         df.attrs["tracking"] = self.tracking_counts()
         return df
 
+    def plot(self, ax: Any = None, *, sweep: Sweep | None = None,
+             preset: str | None = None) -> Any:
+        """Draw the metrics over the sweep (what ``sweep.png`` shows; :func:`~fadi_mj.studies.
+        sweep.plot.draw`): a row of panels per metric, the axes with their units.
+
+        Parameters
+        ----------
+        ax : Axes or sequence of Axes, optional
+            Where to draw: one per metric and panel (``plot.shape(res, sweep)``: a grid of
+            scenarios gets a panel each), in the caller's figure and style. None: a new
+            figure at ``preset``.
+        sweep : Sweep, optional
+            What was swept (default: the result's own ``sweep``).
+        preset : {"column", "two-column"}, optional
+            The new figure's width (default: a column for one panel per metric, else both).
+
+        Returns
+        -------
+        fadi_mj.plotting.FigurePlot
+            ``lines``, ``axes``, ``figure``, ``legend``.
+
+        Raises
+        ------
+        ImportError
+            Without matplotlib, in one line: ``pip install "fadi-mj[plots]"``.
+        ValueError
+            No sweep to plot against, no rows, or ``ax`` of another number of axes.
+        """
+        from .plot import draw
+
+        sweep = sweep or self.sweep
+        if sweep is None:
+            raise ValueError("SweepResult.plot: this result does not hold its Sweep: pass "
+                             "sweep=")
+        return draw(self, sweep, ax, preset)
+
     def counts(self) -> dict[str, int]:
         """Rows per status."""
         return _status_counts(self.rows)
