@@ -34,6 +34,8 @@ FONT_SIZE = 8.0
 DPI = 300
 #: Line styles, one per run where runs are overlaid (with a colour each).
 LINESTYLES = ("-", "--", "-.", ":")
+#: Marks of data beyond an axis across the x range, at most (:func:`mark_beyond`).
+MARKS = 60
 #: What a figure's markers of data beyond the axis look like (▲ above, ▼ below).
 BEYOND = {"above": "▲", "below": "▼"}
 
@@ -207,6 +209,9 @@ def mark_beyond(ax: Any, x: np.ndarray, y: np.ndarray, low: float, high: float,
     above it, a ▼ on the bottom edge at each sample below, in the line's colour, so that no
     data leaves the figure unmarked.
 
+    At most :data:`MARKS` marks span the x range: one in each stretch of it where some
+    sample is beyond.
+
     Returns
     -------
     str
@@ -214,10 +219,16 @@ def mark_beyond(ax: Any, x: np.ndarray, y: np.ndarray, low: float, high: float,
     """
     x, y = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
     drawn = ""
+    span = float(np.nanmax(x) - np.nanmin(x)) if x.size else 0.0
     for edge, where, marker, name in ((high, y > high, "^", "above"),
                                       (low, y < low, "v", "below")):
         if np.any(where):
-            ax.plot(x[where], np.full(int(where.sum()), edge), linestyle="none",
+            xs = x[where]
+            if span > 0:  # one mark per 1/MARKS of the x range that has any: not a solid bar
+                bins = np.minimum(np.floor((xs - np.nanmin(x)) / span * MARKS), MARKS - 1)
+                _, first = np.unique(bins, return_index=True)
+                xs = xs[first]
+            ax.plot(xs, np.full(xs.size, edge), linestyle="none",
                     marker=marker, markersize=3.5, color=color, clip_on=False,
                     label="_beyond")
             drawn += BEYOND[name]
@@ -403,7 +414,10 @@ def envelope(t: np.ndarray, y: np.ndarray, window: float
     t, y = np.asarray(t, dtype=float), np.asarray(y, dtype=float)
     if window <= 0:
         raise ValueError(f"window: expected > 0, got {window}")
-    k = np.floor((t - t[0]) / window).astype(int)
+    span = (t[-1] - t[0]) / window
+    # the last window is closed: a run of 20 s in 0.25 s windows is 80, the end in the 80th
+    k = np.minimum(np.floor((t - t[0]) / window), max(1.0, np.ceil(span - 1e-9)) - 1)
+    k = k.astype(int)
     starts = np.flatnonzero(np.r_[True, k[1:] != k[:-1]])
     low = np.minimum.reduceat(y, starts)
     high = np.maximum.reduceat(y, starts)

@@ -237,3 +237,34 @@ def test_a_sweep_plot_draws_into_the_axes_given_and_keeps_writing_sweep_png(tmp_
         SweepResult(rows, res.columns, 1, 0.1).plot()
     png = plot(res, sw, tmp_path / "sweep.png")
     assert _png_dpi(png) == pytest.approx(300.0, abs=0.01)
+
+
+def test_labels_become_mathtext_with_one_theta_each():
+    from fadi_mj.studies.report import mathtext
+
+    assert mathtext("rate dtheta/dt [rad/s]") == r"rate $\dot\theta$ [rad/s]"
+    assert mathtext("angle theta [rad]") == r"angle $\theta$ [rad]"
+    assert mathtext("raw u (FADI)") == "raw $u$ (FADI)"
+
+
+def test_the_envelope_holds_every_sample_and_the_marks_say_where_data_leaves():
+    import matplotlib.pyplot as plt
+
+    t = np.linspace(0.0, 20.0, 4001)
+    y = 0.5 * np.cos(35.0 * t)
+    edges, lo, hi = plotting.envelope(t, y, 0.25)
+    assert edges.size == lo.size + 1 == 81 and edges[-1] == t[-1]  # 80 windows of 0.25 s
+    k = np.minimum(np.searchsorted(edges, t, side="right") - 1, lo.size - 1)
+    assert np.all((lo[k] <= y) & (y <= hi[k]))  # no sample outside its band
+    # a window of 0.25 s holds a whole period (0.18 s): the band reaches the crests, to the
+    # sampling's 1 - cos(pi * 35 * 0.005) = 0.015 (relative)
+    assert np.all(hi > 0.5 * 0.98) and np.all(lo < -0.5 * 0.98)
+    _, ax = plt.subplots()
+    x = np.linspace(0.0, 10.0, 4000)
+    marks = plotting.mark_beyond(ax, x, np.where(x > 1.0, 5.0, 0.0), -1.0, 1.0, "C0")
+    assert marks == "▲"
+    top, = ax.get_lines()
+    # one mark per sixtieth of the range that has data beyond: 54 of the 60, from t = 1 s
+    assert top.get_xdata().size == plotting.MARKS * 9 // 10
+    assert top.get_xdata().min() > 1.0 and np.all(top.get_ydata() == 1.0)
+    assert plotting.beyond_label("raw u (FADI)", "▲▼") == "raw u (FADI; beyond the axis: ▲▼)"

@@ -373,7 +373,8 @@ def mathtext(text: str) -> str:
     text = re.sub(r"\b([xd])(\d+)\b", r"$\1_{\2}$", text)
     text = re.sub(r"\by_r\b", r"$y_r$", text)
     text = re.sub(r"(?<![\w$])u(?![\w$])", r"$u$", text)
-    text = text.replace("dtheta/dt", r"$\dot\theta$").replace("theta", r"$\theta$")
+    text = text.replace("dtheta/dt", r"$\dot\theta$")
+    text = re.sub(r"(?<!\\)theta", r"$\\theta$", text)  # not the one inside \dot\theta
     return text.replace("$$", "")
 
 
