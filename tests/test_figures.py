@@ -172,6 +172,8 @@ def test_a_result_plot_makes_a_column_wide_figure_without_ax(tmp_path):
     assert p.get_axes() == list(p.axes.flat)
     path = p.savefig(tmp_path / "r.pdf")
     assert b"/Subtype /Type3" not in path.read_bytes()
+    svg = p.savefig(tmp_path / "r.svg").read_text()
+    assert "<text" in svg and "input [V]" in svg  # text kept as text (svg.fonttype "none")
 
 
 @pytest.mark.parametrize("bad, message", [
