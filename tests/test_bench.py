@@ -41,6 +41,14 @@ def test_bench_prints_the_documented_json(cli):
         r["user_system_step_us"] / r["analytic_arm_step_us"])
     assert r["two_link_closed_loop_over_mj_step"] == pytest.approx(
         r["two_link_closed_loop_step_us"] / r["two_link_bare_mj_step_us"])
+    # the film of the whole run is timed where this machine can film (the [video] extra and
+    # EGL or OSMesa), else the bench says why not
+    if r["video_overhead_ratio"] is not None:
+        assert r["video_overhead_ratio"] == pytest.approx(
+            r["mujoco_whole_run_video_step_us"] / r["mujoco_whole_run_recording_step_us"])
+        assert r["video_overhead_ratio"] > 1  # rendering and encoding are never free
+    else:
+        assert r["video"].startswith("not measured: --video:")
     # stderr is a pipe here, not a terminal: no bar and no control characters in it (the bar
     # on a terminal: tests/test_progress.py)
     assert "\r" not in p.stderr and "cases" not in p.stderr

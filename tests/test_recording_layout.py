@@ -125,3 +125,33 @@ def test_load_recording_to_pandas(recordings):
     assert isinstance(df.index, pd.Index) and df.index.name == "t [s]"
     np.testing.assert_array_equal(df["input/V2/applied"].to_numpy(),
                                   rec["input/V2/applied"].values)
+
+
+def test_a_users_mjcf_shows_its_own_geometry(tmp_path):
+    # A copy of the shipped arm whose payload is a box: the recording draws the box (its
+    # half sizes and colour as the file says), not the shipped sphere, on either plant.
+    import rerun.chunk as rrc
+
+    text = (ROOT / "models" / "one_link_arm.xml").read_text()
+    sphere = '<geom name="payload_sphere" type="sphere" size="0.023" rgba="0.85 0.35 0.2 1"/>'
+    assert sphere in text
+    model = tmp_path / "box_arm.xml"
+    model.write_text(text.replace(sphere, '<geom name="payload_box" type="box" '
+                                          'size="0.02 0.03 0.01" rgba="0.2 0.4 0.8 1"/>'))
+    for plant in ("mujoco", "analytic"):
+        out = tmp_path / plant
+        p = run_cli("run", "arm_as_printed", "--plant", plant, "--set", f"plant.model={model}",
+                    "--set", "horizon=0.02", "--set", "output.kernel=python", "--no-progress",
+                    "--out", str(out))
+        assert p.returncode == 0, p.stderr
+        ents = set(load_recording(out / "recording.rrd").entities)
+        assert "scene/bodies/payload/payload_box" in ents
+        assert "scene/bodies/payload/payload_sphere" not in ents
+        for ch in rrc.RrdReader(str(out / "recording.rrd")).stream():
+            if ch.entity_path == "/scene/bodies/payload/payload_box":
+                rb = ch.to_record_batch()
+                if "Boxes3D:half_sizes" in rb.schema.names:
+                    half = rb.column("Boxes3D:half_sizes").to_pylist()[0][0]
+                    color = rb.column("Boxes3D:colors").to_pylist()[0][0]
+        np.testing.assert_allclose(half, [0.02, 0.03, 0.01], rtol=1e-6)  # float32
+        assert color == (51 << 24) | (102 << 16) | (204 << 8) | 255  # 0.2 0.4 0.8 1 as RGBA

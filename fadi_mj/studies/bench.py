@@ -43,9 +43,11 @@ def _kernel_time(sc: Any, plant_kind: str | None, mode: str = "auto") -> float:
     return (time.perf_counter() - t0) / loop.N
 
 
-def _run_time(sc: Any, plant_kind: str | None, record_dir: Path | None = None) -> float:
+def _run_time(sc: Any, plant_kind: str | None, record_dir: Path | None = None,
+              video: bool = False) -> float:
     """Wall time per step [s] of a whole in-process run: loop and sinks (memory, summary,
-    and the recording where ``record_dir`` is given)."""
+    and the recording, with its 3D scene, where ``record_dir`` is given; filmed as
+    ``output.video`` does with ``video``)."""
     from ..outputs import SummarySink
 
     plant, ctrl, meta = _prepare(sc, plant_kind)
@@ -53,9 +55,12 @@ def _run_time(sc: Any, plant_kind: str | None, record_dir: Path | None = None) -
     sinks: list[Any] = [MemorySink(), summary]
     if record_dir is not None:
         from ..recording import RecordingSink
+        from ..runner import _video, scene_of
 
+        scene = scene_of(sc)
         sinks.append(RecordingSink(record_dir / "bench.rrd", sc.toml(), summary,
-                                   rate=sc.output.record_rate))
+                                   rate=sc.output.record_rate, scene=scene,
+                                   video=_video(sc, scene, record_dir) if video else None))
     t0 = time.perf_counter()
     final = run_loop(plant, ctrl, sc.ref, sc.horizon, sc.dt, sinks, meta)
     wall = time.perf_counter() - t0
@@ -197,7 +202,8 @@ def run_bench(steps: int = 20_000, repeats: int = 3, python_steps: int = 2_000,
     """Measure every case; returns the figures (seconds converted to microseconds).
 
     ``progress(label, done, total)`` is called before each case of each repeat (and before
-    the warm-ups), ``total`` being ``3 + 18 * repeats``.
+    the warm-ups), ``total`` being ``4 + 18 * repeats`` (the film of a whole run last, where
+    this machine can film).
 
     ``analytic_step_us`` and ``analytic_arm_step_us`` time the first ``steps`` steps (the
     start-up, where the numerical example's implicit observers never slide: their costliest
@@ -208,6 +214,10 @@ def run_bench(steps: int = 20_000, repeats: int = 3, python_steps: int = 2_000,
     recording, and starting a process, cost fixed times that a short run would inflate into
     per-step figures they do not have.
     """
+    from ..runner import video_problem
+
+    # before mujoco is imported (it reads MUJOCO_GL once): can this machine film a run?
+    no_video = video_problem()
     from ..domains.arm.mujoco_plant import bare_step_time
     from ..domains.two_link.mujoco_plant import compile_model as two_link_model
     from ..plants.mujoco_common import bare_step_time as timed
@@ -219,6 +229,7 @@ def run_bench(steps: int = 20_000, repeats: int = 3, python_steps: int = 2_000,
     arm_py = load("arm_as_printed", [f"horizon={python_steps * 1e-4:g}"])
     user = load("arm_expressions", [f"horizon={steps * 1e-4:g}"])
     whole = load("arm_as_printed", [f"horizon={record_horizon:g}"])
+    whole_video = load("arm_as_printed", [f"horizon={record_horizon:g}", "output.video=true"])
     two = load("two_link_track", [f"horizon={steps * 1e-4:g}"])
     num_whole, arm_whole = load("numerical"), load("arm_as_printed")
     from ..domains.arm.mujoco_plant import compile_model as arm_compile
@@ -250,7 +261,7 @@ def run_bench(steps: int = 20_000, repeats: int = 3, python_steps: int = 2_000,
          lambda: timed(two_link_model(None, 1e-4, "rk4", two.true.params), steps) / steps),
         ("two_link", "MuJoCo closed loop, two-link", lambda: _kernel_time(two, "mujoco")),
     ]
-    total = 3 + len(cases) * repeats
+    total = 4 + len(cases) * repeats
     say("loading the compiled loops", 0, total)
     for sc, plant in ((arm, "mujoco"), (arm, "analytic"), (num, None), (user, None),
                       (two, "mujoco")):
@@ -276,6 +287,13 @@ def run_bench(steps: int = 20_000, repeats: int = 3, python_steps: int = 2_000,
                 say(f"repeat {rep + 1}/{repeats}: {label}", done, total)
                 samples[key].append(measure())
                 done += 1
+        # filming costs a minute or more of a 20 s run on 2 cores: timed once, after the
+        # repeats, against their median recorded run
+        video_us = None
+        if not no_video:
+            say(f"whole run + recording + video ({whole_video.output.video_fps:g} fps)", done,
+                total)
+            video_us = _run_time(whole_video, "mujoco", rec_dir, video=True) * 1e6
     say("done", total, total)
     us = {k: [v * 1e6 for v in vals] for k, vals in samples.items()
           if k not in ("process", "start", "floor", "writing")}
@@ -302,6 +320,11 @@ def run_bench(steps: int = 20_000, repeats: int = 3, python_steps: int = 2_000,
         "mujoco_whole_run_step_us": med["whole_norec"],
         "mujoco_whole_run_recording_step_us": med["whole_rec"],
         "recording_overhead_ratio": med["whole_rec"] / med["whole_norec"],
+        "mujoco_whole_run_video_step_us": video_us,
+        "video_overhead_ratio": None if video_us is None else video_us / med["whole_rec"],
+        "video": (f"{whole_video.output.video_fps:g} fps, "
+                  f"{'x'.join(str(v) for v in whole_video.output.video_size)} px, camera "
+                  f"'side', H.264" if video_us is not None else f"not measured: {no_video}"),
         "run_process_s": process,
         "run_loop_s": loop_s,
         "run_overhead_ratio": process / loop_s,
@@ -393,6 +416,13 @@ def format_table(r: dict[str, Any]) -> str:
                  f"{r['new_expression_start_s']:.2f} s after process start with "
                  f"output.expressions = apart (the loop loaded, the expressions compiled), "
                  f"{r['new_expression_inlined_start_s']:.2f} s inlined (a new loop)")
+    if r.get("video_overhead_ratio") is not None:
+        lines.append(f"  whole {r['record_horizon_s']:g} s run + recording + video "
+                     f"({r['video']}): {r['mujoco_whole_run_video_step_us']:.3f} us/step, "
+                     f"video_overhead_ratio {r['video_overhead_ratio']:.3f} (over the "
+                     f"recorded run)")
+    else:
+        lines.append(f"  video: {r.get('video', 'not measured')}")
     lines.append(f"  closed_loop_over_native_mj_step: "
                  f"{r['closed_loop_over_native_mj_step']:.3f}")
     for key, target in TARGETS.items():
