@@ -32,8 +32,8 @@
     </default>
   </default>
 
-  <!-- What the recording's scene and --video draw; none of it enters the dynamics: the floor
-       collides with nothing (contype = conaffinity = 0, and contacts are off). -->
+  <!-- What the recording's scene and the video (output.video) draw; none of it enters the
+       dynamics: the floor collides with nothing (contype = conaffinity = 0, and contacts are off). -->
   <asset>
     <texture name="sky" type="skybox" builtin="gradient" rgb1="0.96 0.97 0.99" rgb2="0.78 0.82 0.9"
              width="64" height="64"/>

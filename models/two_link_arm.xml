@@ -45,8 +45,8 @@
     </default>
   </default>
 
-  <!-- What the recording's scene and --video draw; none of it enters the dynamics: the floor
-       collides with nothing (contype = conaffinity = 0). -->
+  <!-- What the recording's scene and the video (output.video) draw; none of it enters the
+       dynamics: the floor collides with nothing (contype = conaffinity = 0). -->
   <asset>
     <texture name="sky" type="skybox" builtin="gradient" rgb1="0.96 0.97 0.99" rgb2="0.78 0.82 0.9"
              width="64" height="64"/>

@@ -127,3 +127,18 @@ def test_the_scenario_sets_the_step_and_integrator_whatever_the_file_says(tmp_pa
                                                  "plant.model": str(p)}), kernel="python")
             for p in (tmp_path / "o.xml", MODEL_PATH)]
     assert np.array_equal(runs[0].x, runs[1].x)
+
+
+@pytest.mark.parametrize("name", ["one_link_arm.xml", "two_link_arm.xml"])
+def test_the_shipped_models_are_well_formed_xml(name):
+    # MuJoCo's own parser forgives what XML does not ("--" inside a comment), but the check
+    # that refuses a FIFO named by a model (mujoco_common.check_files) reads the file with
+    # ElementTree first, and a model it cannot parse would skip that check and hang MuJoCo.
+    import xml.etree.ElementTree as ET
+
+    root = ET.parse(MODEL_PATH.parent / name).getroot()
+    # every element the scene draws is named (not the classes of <default>)
+    for part in ("worldbody", "asset"):
+        for el in root.find(part).iter():
+            if el.tag in ("body", "geom", "camera", "texture", "material", "joint", "light"):
+                assert el.get("name"), (name, el.tag, el.attrib)
