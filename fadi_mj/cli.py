@@ -17,7 +17,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from .keys import CONTROLLERS, shortcuts
+from .keys import shortcuts
 from .progress import Progress, SweepProgress
 from .signals import STOP, exit_status, held_until_written, interrupting
 
@@ -87,7 +87,10 @@ def _parser() -> argparse.ArgumentParser:
                                    "DIR/summary.json and prints a summary table.")
     r.add_argument("scenario", nargs="?", default=DEFAULT_SCENARIO,
                    help=f"built-in name or TOML file (default: {DEFAULT_SCENARIO})")
-    r.add_argument("--controller", choices=CONTROLLERS, help="override controller.kind")
+    r.add_argument("--controller", metavar="KIND",
+                   help="override controller.kind: fadi, abb, the baselines ladrc and pid "
+                        "(docs/BASELINES.md), or a registered kind; a FADI scenario's own "
+                        "controller keys stay FADI's")
     r.add_argument("--plant", choices=("analytic", "mujoco"), help="override plant.kind")
     r.add_argument("--inversion", choices=("measured", "virtual"),
                    help="override controller.reading (what fills fh_i's last slot in Q_i)")

@@ -41,10 +41,10 @@ def test_the_scenario_section_is_the_controllers_own(heater_pi):
         load(str(heater_pi), {"controller.ki": -1.0})
     with pytest.raises(ScenarioError, match="observer: the FTDOs are FADI's"):
         load(str(heater_pi), {"observer.L": [1.0]})
-    with pytest.raises(ScenarioError, match=r"controller\.kind: 'pid' is not one of fadi, "
+    with pytest.raises(ScenarioError, match=r"controller\.kind: 'pii' is not one of fadi, "
                                             r"abb \(did you mean 'pi'\?\), nor a registered "
-                                            r"kind \(pi\)"):
-        load(str(heater_pi), {"controller.kind": "pid"})
+                                            r"kind \([a-z, ]*\bpi\b"):  # with the baselines, in import order
+        load(str(heater_pi), {"controller.kind": "pii"})
 
 
 def _load_without(path, name):

@@ -40,12 +40,18 @@ class ControllerKind:
         ``build(spec, nominal)``: the controller (a part, :mod:`fadi_mj.parts`) of the
         checked scenario ``spec`` on the nominal model (``nominal.system``), at its initial
         state; a ValueError names the key at fault.
+    adopt : callable, optional
+        ``adopt(adi_keys)``: where an override switches a scenario written for FADI or ABB
+        to this kind (``--controller``), the keys of this kind's section that its written
+        rule derives from the ADI controller's keys (``{"omega_c": ...}`` from the gains
+        k_i), each unless given (:func:`fadi_mj.scenario.files.switch_controller`).
     """
 
     name: str
     description: str
     section: type
     build: Callable[[Any, Any], Any]
+    adopt: Callable[[dict[str, Any]], dict[str, Any]] | None = None
 
 
 _KINDS: dict[str, ControllerKind] = {}
@@ -71,6 +77,32 @@ def register(kind: ControllerKind, module: str | None = None) -> ControllerKind:
     return kind
 
 
+#: The baseline controllers shipped with the package: modules that register their kind.
+BUILTIN = ("fadi_mj.controllers.ladrc", "fadi_mj.controllers.pid", "fadi_mj.controllers.sta")
+
+
+def _builtin() -> None:
+    """Register the shipped baselines (on first use: they import numpy and the loop's
+    templates only)."""
+    import importlib
+
+    for mod in BUILTIN:
+        importlib.import_module(mod)
+
+
+def registered(name: str) -> ControllerKind | None:
+    """The registered kind of that name (the shipped baselines included), or None."""
+    _builtin()
+    return _KINDS.get(name)
+
+
+def shipped() -> list[str]:
+    """The kinds the package ships beyond fadi and abb (the baselines), by name."""
+    _builtin()
+    return [k for k, v in _KINDS.items()
+            if getattr(v.build, "__module__", "").startswith("fadi_mj.")]
+
+
 def modules() -> list[str]:
     """The modules outside the package that registered kinds (a worker imports them)."""
     return list(_MODULES)
@@ -78,6 +110,7 @@ def modules() -> list[str]:
 
 def names() -> list[str]:
     """Every value ``controller.kind`` takes without code named in the scenario."""
+    _builtin()
     return [*CONTROLLERS, *_KINDS]
 
 
@@ -87,6 +120,7 @@ def kind_of(name: str, source: str = "", trusted: bool = False) -> ControllerKin
     without ``trusted``."""
     if name in CONTROLLERS:
         return None
+    _builtin()
     if name in _KINDS:
         return _KINDS[name]
     mod_name, sep, attr = name.partition(":")

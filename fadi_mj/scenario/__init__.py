@@ -104,6 +104,13 @@ def keys() -> list[tuple[str, Any, str]]:
                 ocls = getattr(d, EXTENDED[section])
                 for f in declared(ocls) if ocls is not None else ():
                     out.append((f"{section}.{f.name}", f, f"system.kind = {d.name}"))
+        if section == "controller":  # the shipped baselines' own sections (docs/BASELINES.md)
+            from .. import controllers
+
+            for name in controllers.shipped():
+                for f in declared(controllers.registered(name).section):
+                    if f.name != "kind":
+                        out.append((f"controller.{f.name}", f, f"controller.kind = {name}"))
     return out
 
 

@@ -279,6 +279,47 @@ def apply_overrides(raw: dict[str, Any], overrides: Mapping[str, Any] | Sequence
                 raise ScenarioError(f"{flag} {path}: {p} is not a table")
             node = nxt
         node[parts[-1]] = _plain(value)
+    given = {path for path, _ in items}
+    if "controller.kind" in given:
+        out = switch_controller(raw, out, given)
+    return out
+
+
+#: The controller kinds whose ``[controller]`` keys are one section (the ADI controller's).
+_ADI = ("fadi", "abb")
+
+
+def switch_controller(raw: dict[str, Any], out: dict[str, Any], given: set[str]
+                      ) -> dict[str, Any]:
+    """``out`` where an override moved ``controller.kind`` to another family (ADI's fadi and
+    abb share their keys): the file's ``[controller]`` keys the new kind does not declare,
+    and the file's ``[observer]`` (FADI's FTDOs), stay the old kind's and are dropped, so
+    that ``--controller ladrc`` runs a scenario written for FADI; keys given in the
+    overrides are kept (and checked). A registered kind's ``adopt(old)`` (its written rule of
+    gains, docs/BASELINES.md) fills the keys it derives from the old kind's, unless given."""
+    old = raw.get("controller", {}).get("kind", "fadi") if isinstance(
+        raw.get("controller"), dict) else "fadi"
+    new = out.get("controller", {}).get("kind")
+    if not isinstance(new, str) or new == old or (old in _ADI and new in _ADI):
+        return out
+    from .. import controllers
+
+    kind = controllers.registered(new)
+    if kind is None and new not in _ADI:
+        return out  # a module:NAME kind or an unknown one: check() says what it is
+    table = out.get("controller", {})
+    keep = {k: v for k, v in table.items() if f"controller.{k}" in given}
+    keep["kind"] = new
+    adopt = getattr(kind, "adopt", None)
+    if adopt is not None and old in _ADI:
+        for k, v in adopt({k: v for k, v in raw.get("controller", {}).items()
+                           if k != "kind"}).items():
+            if f"controller.{k}" not in given:
+                keep[k] = v
+    out = dict(out)
+    out["controller"] = keep
+    if "observer" in out and not any(g.startswith("observer.") for g in given):
+        out.pop("observer")
     return out
 
 

@@ -127,7 +127,9 @@ class InitialSection:
 
 @dataclass(frozen=True, kw_only=True)
 class ControllerSection:
-    kind: str = key("str", "fadi", "-", "`fadi` (FTDOs + modified ADI + omega) or `abb`.",
+    kind: str = key("str", "fadi", "-", "`fadi` (FTDOs + modified ADI + omega) or `abb`, "
+                    "whose keys follow; or a baseline, `ladrc`, `pid` or `sta` "
+                    "(docs/BASELINES.md), whose own keys are listed with it.",
                     choices=CONTROLLERS)
     k: tuple[float, ...] = key("list[float]", REQUIRED, "1/s", "Feedback gains k_1..k_n.")
     eps: float = key("float", REQUIRED, "s (normalized)", "Fast time scale eps (eq. 16).")

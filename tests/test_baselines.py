@@ -1,0 +1,273 @@
+"""The baseline controllers (LADRC, PID): each equal to a well-kept peer on the same sampled
+signal, their design rules, and their runs on the shipped systems (docs/BASELINES.md)."""
+
+from __future__ import annotations
+
+import math
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+import fadi_mj
+from fadi_mj.controllers import ladrc, pid
+from fadi_mj.scenario import ScenarioError
+
+H = 1e-3  # the peers' sample time [s]
+
+
+def _signal(k: int) -> float:
+    """A sampled measurement that moves, with a step in it: y_k."""
+    t = k * H
+    return 0.3 * math.sin(7.0 * t) + 0.05 * t + (0.2 if k > 150 else 0.0)
+
+
+def _drive(part, steps: int, r: float) -> np.ndarray:
+    """Step a part's own templates from Python with y_k = :func:`_signal` in x_1: the
+    applied inputs."""
+    CP, CS, CW = part.loop_args()
+    code = part.loop_code()
+    sample, advance = code.templates[0], code.templates[1]
+    W = SimpleNamespace(y_ref=np.array([r]), dy_ref=np.zeros(1), u_applied=np.zeros(1))
+    out = []
+    for k in range(steps):
+        xm = np.array([_signal(k), 0.0])
+        sample(CP, CS, CW, W, None, xm, H, k == 0, False)
+        out.append(W.u_applied[0])
+        advance(CP, CS, CW, W, None, xm, H, False)
+    return np.array(out)
+
+
+@pytest.fixture(scope="module")
+def numerical():
+    return fadi_mj.load("numerical").nominal.system  # one input, |u| <= M = 10
+
+
+@pytest.mark.parametrize("order", [1, 2])
+def test_ladrc_equals_pyadrc_statespace(numerical, order):
+    # pyadrc's StateSpace (Herbst's current-observer ESO, the same bandwidth
+    # parameterization): fed the same y_k, its u_{k-1} our applied input, r = 1, limits +-10,
+    # the ESO started at (y_0, 0, ...): every input equal to 1e-12 over 400 samples, through
+    # the saturation (u reaches the limit) and the step at k = 150.
+    pyadrc = pytest.importorskip("pyadrc")
+    b0, w_cl, k_eso = 3.0, 8.0, 6.0
+    part = ladrc.LadrcController(numerical, order, w_cl, k_eso, H, [0.0, 0.0], b0=[b0],
+                                 feedforward=False)
+    ours = _drive(part, 400, 1.0)
+    peer = pyadrc.StateSpace(order, H, b0, w_cl, k_eso, m_lim=(-10.0, 10.0),
+                             eso_init=(_signal(0),) + (0.0,) * order)
+    u, theirs = 0.0, []
+    for k in range(400):
+        u = peer(_signal(k), u, 1.0)
+        theirs.append(u)
+    assert np.abs(ours).max() == pytest.approx(10.0)  # saturated at some samples
+    np.testing.assert_allclose(ours, theirs, rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("order", [1, 2, 3, 4])
+def test_the_eso_poles_sit_where_asked(order):
+    # Every pole of A_d - L C A_d at z = exp(-w_o h), at a loop's step (1e-5 s) too: its
+    # characteristic polynomial is (s - z)^q, so (M - z I)^q = 0 (Cayley-Hamilton), checked
+    # in the scaled coordinates x_i h^(i-1) where M's entries are O(1); eigenvalues of a
+    # q-fold pole are too sensitive to check (eps^(1/q)).
+    for h in (1e-3, 1e-5):
+        z = math.exp(-50.0 * h)
+        As, _, C = ladrc.chain_matrices(order, 1.0, 1.0)
+        Ls = ladrc.observer_gain(order, h, z) * np.array([h ** i for i in range(order + 1)])
+        Ms = As - np.outer(Ls, C @ As)
+        R = np.linalg.matrix_power(Ms - z * np.eye(order + 1), order + 1)
+        assert np.abs(R).max() < 1e-12
+    # and Ackermann's formula (used beyond n = 2) gives Herbst's closed forms (used for
+    # n = 1, 2) to rounding
+    z, h = 0.9, 1e-3
+    for n in (1, 2):
+        np.testing.assert_allclose(ladrc.observer_gain(n, h, z), ladrc.ackermann_gain(n, h, z),
+                                   rtol=1e-10)
+
+
+def test_pid_clamped_equals_simple_pid(numerical):
+    # simple-pid: P on the error, I += K_i e dt clamped to the output limits, D on the
+    # measurement without a filter, output clamped. Ours with antiwindup = clamping, N = inf,
+    # b = 1, c = 0 and no bumpless start: every input equal to 1e-12 over 400 samples.
+    simple_pid = pytest.importorskip("simple_pid")
+    kp, ki, kd = 12.0, 40.0, 0.3
+    part = pid.PidController(numerical, kp, ki, kd, math.inf, 1.0, 0.0, "clamping", 1.0, H,
+                             bumpless=False)
+    ours = _drive(part, 400, 1.0)
+    peer = simple_pid.PID(kp, ki, kd, setpoint=1.0, output_limits=(-10.0, 10.0),
+                          sample_time=None)
+    theirs = [peer(_signal(k), dt=H) for k in range(400)]
+    assert np.abs(ours).max() == pytest.approx(10.0)
+    np.testing.assert_allclose(ours, theirs, rtol=0, atol=1e-12)
+
+
+def test_pid_starts_bumpless_and_back_calculation_bleeds_the_integral(numerical):
+    # bumpless: the first input is the one held before (initial.u = 2); back-calculation:
+    # with the output saturated the integral settles where v exceeds M by no more than the
+    # error's push over 1/T_t (I + P -> M + K_i e T_t), not growing without end like "none".
+    part = pid.PidController(numerical, 5.0, 20.0, 0.0, 10.0, 1.0, 0.0, "back_calculation",
+                             0.05, H, bumpless=True, u0=2.0)
+    CP, CS, CW = part.loop_args()
+    W = SimpleNamespace(y_ref=np.array([10.0]), dy_ref=np.zeros(1), u_applied=np.zeros(1))
+    xm = np.zeros(2)
+    pid.pid_sample(CP, CS, CW, W, None, xm, H, True, False)
+    assert W.u_applied[0] == pytest.approx(2.0)
+    for _ in range(5000):  # 5 s of a constant error of 10: P = 50 alone is beyond M = 10
+        pid.pid_advance(CP, CS, CW, W, None, xm, H, False)
+        pid.pid_sample(CP, CS, CW, W, None, xm, H, False, False)
+    # the fixed point of I' = K_i e + (M - P - I)/T_t: I = M - P + K_i e T_t = 10 - 50 + 10
+    assert CS.I[0] == pytest.approx(-30.0, rel=1e-3)
+
+
+def test_b0_rule_on_the_arm():
+    # n = 3: 1/(D L_a); n = 2 leaves the current out, settled at V/H: 1/(D H), K_tau/(R J)
+    # through the gear (the arm's D = J/K_tau). Central differences: 1e-6 relative.
+    sc = fadi_mj.load("arm_as_printed")
+    p = sc.nominal.params
+    D = sc.nominal.system.kernel.params[0]
+    sysn = sc.nominal.system
+    assert ladrc.b0_rule(sysn, sc.initial.x, 0, 3) == pytest.approx(1 / (D * p.L_a), rel=1e-6)
+    assert ladrc.b0_rule(sysn, sc.initial.x, 0, 2) == pytest.approx(1 / (D * p.H), rel=1e-6)
+    with pytest.raises(ValueError, match=r"controller\.order: 4 is beyond chain 1's 3 states"):
+        ladrc.b0_rule(sysn, sc.initial.x, 0, 4)
+
+
+def test_switching_a_fadi_scenario_takes_the_rule(tmp_path):
+    # --controller ladrc on a scenario written for FADI: FADI's keys and [observer] stay
+    # FADI's; omega_c is the geometric mean of FADI's k = (1, 3, 5): 15^(1/3) rad/s
+    sc = fadi_mj.load("arm_as_printed", {"controller.kind": "ladrc"})
+    assert sc.controller.kind == "ladrc" and sc.observer is None
+    assert sc.controller.omega_c == pytest.approx(15 ** (1 / 3))
+    given = fadi_mj.load("arm_as_printed", {"controller.kind": "pid",
+                                            "controller.omega_c": 4.0})
+    assert given.controller.omega_c == 4.0
+    # a key of neither kind, given, is still refused
+    with pytest.raises(ScenarioError, match=r"controller\.eps: unknown key"):
+        fadi_mj.load("arm_as_printed", {"controller.kind": "ladrc", "controller.eps": 0.1})
+
+
+@pytest.mark.parametrize("kind,over,match", [
+    ("ladrc", {"controller.order": 4}, r"controller\.order: 4 is beyond chain 1's 3 states"),
+    ("ladrc", {"controller.omega_c": -1.0}, r"controller\.omega_c: must be > 0 rad/s"),
+    ("ladrc", {"controller.k_eso": 0.0}, r"controller\.k_eso: must be > 0"),
+    ("pid", {"controller.N": 0.0}, r"controller\.N: must be > 0"),
+    ("pid", {"controller.T_t": "[-1.0]"}, r"controller\.T_t: expected 1 tracking times > 0 s"),
+    ("pid", {"controller.antiwindup": '"both"'}, r"controller\.antiwindup: 'both' is not one of"),
+    ("sta", {"controller.order": 3}, r"controller\.order: super-twisting here needs a sliding "
+                                     r"variable of relative degree one"),
+    ("sta", {"controller.L": "[-2.0]"}, r"controller\.L: expected 1 bounds > 0"),
+])
+def test_bad_baseline_input_is_one_line_and_nothing_written(cli, tmp_path, kind, over, match):
+    import re
+
+    sets = [f"--set={k}={v}" for k, v in over.items()]
+    p = cli("run", "arm_as_printed", "--controller", kind, *sets, "--out",
+            str(tmp_path / "x"))
+    assert p.returncode == 2, p.stderr
+    assert len(p.stderr.strip().splitlines()) == 1 and re.search(match, p.stderr), p.stderr
+    assert not (tmp_path / "x" / "trajectory.npz").exists()
+
+
+# ---------------------------------------------------------------- on the shipped systems ---
+#: (scenario, plant, horizon [s]) of each shipped family a baseline runs on, uncompiled (the
+#: quick tier compiles no loop of its own: the compiled runs are the slow tests below).
+FAMILIES = [("arm_as_printed", "mujoco", 0.2), ("numerical", "analytic", 0.02),
+            ("two_link_track", "analytic", 0.05)]
+#: The blocks each kind records, by name.
+BLOCKS = {"ladrc": ("eso",), "pid": ("integral", "derivative"), "sta": ("sliding", "twisting")}
+
+
+@pytest.mark.parametrize("kind", ["ladrc", "pid", "sta"])
+@pytest.mark.parametrize("name,plant,horizon", FAMILIES)
+def test_every_baseline_runs_on_every_shipped_system(kind, name, plant, horizon):
+    # decentralized on the two-link arm: one loop per input; the same limits as FADI's
+    sc = fadi_mj.load(name, {"controller.kind": kind, "plant.kind": plant, "horizon": horizon,
+                             "output.kernel": "python"})
+    r = fadi_mj.run(sc)
+    m = sc.nominal.system.m
+    assert r.meta["status"] == "ok" and r.meta["controller"] == kind
+    assert set(r.controller) == set(BLOCKS[kind])
+    for block in BLOCKS[kind]:
+        assert r.controller[block].shape[0] == r.t.shape[0]
+        assert np.isfinite(r.controller[block]).all()
+    M = np.array(sc.nominal.system.limits)
+    assert (np.abs(r.u_applied) <= M + 1e-12).all()  # saturated like FADI's input
+    np.testing.assert_array_equal(r.u_applied, np.clip(r.u, -M, M))
+    assert r.u.shape[1] == m
+
+
+def test_ladrc_records_its_estimates_with_units(tmp_path):
+    from fadi_mj.recording import load_recording
+    from tests.conftest import run_cli
+
+    out = tmp_path / "r"
+    p = run_cli("run", "arm_as_printed", "--controller", "ladrc", "--set", "horizon=0.4",
+                "--set", "output.kernel=python", "--no-progress", "--out", str(out))
+    assert p.returncode == 0, p.stderr
+    rec = load_recording(out / "recording.rrd")
+    names = {k: s.name for k, s in rec.select("controller/*").items()}
+    assert names == {"controller/y_hat": "y_hat [rad]", "controller/y_hat_d1": "y_hat_d1 [rad/s]",
+                     "controller/f_hat": "f_hat [rad/s^2]"}
+    # the ESO starts at (theta(0), 0, 0) while dtheta/dt(0) = 2 rad/s: after its transient
+    # (1/omega_o = 41 ms; the motor's lag is unmodelled at order 2) y^ follows theta, measured
+    # within 2.6 mrad from t = 0.3 s
+    y, t = rec["states/x1/true"].values, rec["states/x1/true"].t
+    late = t >= 0.3
+    np.testing.assert_allclose(rec["controller/y_hat"].values[late], y[late], atol=4e-3)
+    back = fadi_mj.load_result(out)
+    assert back.units()["eso"] == ["rad", "rad/s", "rad/s^2"]
+
+
+@pytest.mark.slow  # three loop modules of their own: 30-40 s of compiling each
+@pytest.mark.parametrize("kind", ["ladrc", "pid", "sta"])
+def test_compiled_baselines_equal_their_python_path(kind):
+    sc = fadi_mj.load("arm_as_printed", {"controller.kind": kind, "horizon": 0.05})
+    a = fadi_mj.run(sc, kernel="python")
+    b = fadi_mj.run(sc, kernel="compiled")
+    assert b.meta["kernel"] == "compiled"
+    for k in ("x", "u", "u_applied"):
+        np.testing.assert_array_equal(a.arrays()[k], b.arrays()[k])
+    for k in BLOCKS[kind]:
+        np.testing.assert_array_equal(a.controller[k], b.controller[k])
+
+
+#: What the baselines do at their rule's gains (docs/BASELINES.md, "At the rule's gains"),
+#: measured on 2026-12-21: RMS of y - y_r over [2 s, end] of the worst output, or "diverged".
+#: These are untuned gains from a written rule, not a ranking of the methods.
+AT_THE_RULE = {
+    ("arm_as_printed", "mujoco"): {"fadi": 0.0391, "ladrc": 0.186, "pid": 0.412,
+                                   "sta": "diverged"},
+    ("arm_dawson", "mujoco"): {"fadi": 0.765, "ladrc": 0.468, "pid": 0.510, "sta": 5.29},
+    ("numerical", "analytic"): {"fadi": 0.0398, "ladrc": "diverged", "pid": "diverged",
+                                "sta": 10.3},
+    ("two_link_track", "analytic"): {"fadi": 0.0124, "ladrc": 0.125, "pid": 0.263,
+                                     "sta": 4.11e-6},
+}
+
+
+@pytest.mark.slow  # whole runs, compiled: about 4 minutes on 2 cores
+@pytest.mark.parametrize("name,plant", list(AT_THE_RULE))
+def test_what_the_baselines_do_at_the_rules_gains(name, plant):
+    # 1 % on each RMS: the runs are deterministic, the margin is for other numpy/numba builds
+    for kind, want in AT_THE_RULE[(name, plant)].items():
+        over = {"plant.kind": plant} | ({} if kind == "fadi" else {"controller.kind": kind})
+        r = fadi_mj.run(fadi_mj.load(name, over), raise_on_divergence=False)
+        if want == "diverged":
+            assert r.meta["status"] == "diverged", (name, kind)
+        else:
+            assert r.meta["status"] == "ok", (name, kind, r.meta.get("message"))
+            assert fadi_mj.summary_metrics(r)["rms_error"] == pytest.approx(want, rel=0.01), (
+                name, kind)
+
+
+def test_sta_gains_are_moreno_osorios():
+    from fadi_mj.controllers import sta
+
+    # k_1 = 1.5 sqrt(L), k_2 = 1.1 L; the rule's L = b0 M omega_c on the printed arm
+    assert sta.moreno_osorio(4.0) == (3.0, 4.4)
+    sc = fadi_mj.load("arm_as_printed", {"controller.kind": "sta"})
+    part = sc.make_controller()
+    b0 = ladrc.b0_rule(sc.nominal.system, sc.initial.x, 0, 2)
+    L = b0 * 10.0 * 15 ** (1 / 3)
+    assert part.params.k2[0] == pytest.approx(1.1 * L) and part.params.k1[0] == pytest.approx(
+        1.5 * math.sqrt(L))
