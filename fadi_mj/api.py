@@ -233,6 +233,31 @@ def compare(scenario: Scenario | str | os.PathLike[str], overrides: Overrides = 
         raise ScenarioError(str(exc)) from None
 
 
+def benchmark(out: str | os.PathLike[str], *, samples: int = 3, seed: int = 0,
+              controllers: Sequence[str] | None = None, families: Sequence[str] | None = None,
+              horizon: float | None = None, jobs: int | None = None, engine: str = "local",
+              scheduler: str | None = None, figures: bool = True, record: bool = True,
+              kernel: str | None = None) -> dict[str, Any]:
+    """Every controller on every shipped scenario family (``fadi-mj benchmark``;
+    :func:`fadi_mj.studies.benchmark.run_benchmark` says more).
+
+    ``controllers`` and ``families`` pick subsets by name
+    (:data:`fadi_mj.studies.benchmark.CONTROLLERS`, ``FAMILIES``); ``horizon`` [s] and
+    ``kernel`` override every run's. Returns ``table`` (one line per family, plant and
+    controller), ``rows`` (one per run), ``wall_time_s`` and ``files`` (in ``out``).
+    """
+    from .studies import benchmark as B
+
+    known = {f.name: f for f in B.FAMILIES}
+    bad = [f for f in (families or ()) if f not in known]
+    if bad:
+        raise ValueError(f"families: {', '.join(bad)}: choose from {', '.join(known)}")
+    fams = tuple(known[f] for f in families) if families else B.FAMILIES
+    return B.run_benchmark(Path(out), samples, seed, jobs, engine, scheduler, fams,
+                           tuple(controllers or B.CONTROLLERS), horizon, kernel,
+                           figures=figures, record=record)
+
+
 def sweep(target: Any, *, grid: Mapping[str, Any] | None = None,
           ranges: Mapping[str, Any] | None = None, samples: int | None = None,
           seed: int | None = None, sets: Overrides = None, metrics: Sequence[str] | None = None,

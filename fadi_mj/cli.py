@@ -88,8 +88,8 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("scenario", nargs="?", default=DEFAULT_SCENARIO,
                    help=f"built-in name or TOML file (default: {DEFAULT_SCENARIO})")
     r.add_argument("--controller", metavar="KIND",
-                   help="override controller.kind: fadi, abb, the baselines ladrc and pid "
-                        "(docs/BASELINES.md), or a registered kind; a FADI scenario's own "
+                   help="override controller.kind: fadi, abb, the baselines ladrc, pid and "
+                        "sta (docs/BASELINES.md), or a registered kind; a FADI scenario's own "
                         "controller keys stay FADI's")
     r.add_argument("--plant", choices=("analytic", "mujoco"), help="override plant.kind")
     r.add_argument("--inversion", choices=("measured", "virtual"),
@@ -137,7 +137,8 @@ def _parser() -> argparse.ArgumentParser:
     c.add_argument("--plants", default="",
                    help="comma list (default: every plant the system runs on, e.g. "
                         "mujoco,analytic for the arm)")
-    c.add_argument("--controllers", default="fadi,abb", help="comma list (default: %(default)s)")
+    c.add_argument("--controllers", default="fadi,abb",
+                   help="comma list of fadi, abb, ladrc, pid, sta (default: %(default)s)")
     c.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
                    help="override a scenario value (repeatable)")
     c.add_argument("--out", type=Path, help="output folder (default: a new "
@@ -163,6 +164,39 @@ def _parser() -> argparse.ArgumentParser:
     b.add_argument("--repeats", type=int, default=3, help="repeats (default: %(default)s)")
     b.add_argument("--no-progress", action="store_true",
                    help="no progress bar (on stderr, per case, when it is a terminal)")
+
+    bm = sub.add_parser(
+        "benchmark", help="every controller (FADI, ABB, LADRC, PID, super-twisting) on every "
+                          "shipped scenario family, both plants, with a Monte Carlo column",
+        description="Run FADI, ABB and the baselines (docs/BASELINES.md) on ex. 1 (with and "
+                    "without noise), the arm (as printed, Dawson's set, payload mismatch) and "
+                    "the two-link arm (tracking, a saturating reference), on the analytic and "
+                    "MuJoCo plants where both apply, each at its shipped or rule gains; plus "
+                    "--samples Monte Carlo draws of the payload mass and the disturbances' "
+                    "amplitude (x U[0.5, 1.5], the same draws for every controller) on each "
+                    "family's first plant. Writes DIR/benchmark.json, benchmark.csv, figures "
+                    "(with the [plots] extra) and benchmark.rrd; parallel on the sweep "
+                    "engines.")
+    bm.add_argument("--out", type=Path, help="output folder (default: a new "
+                                             "runs/benchmark/<YYYYmmdd-HHMMSS>)")
+    bm.add_argument("--overwrite", action="store_true",
+                    help="replace the files of an existing --out folder")
+    bm.add_argument("--samples", type=int, default=3,
+                    help="Monte Carlo samples per family and controller (default: "
+                         "%(default)s; 0: the shipped scenarios only)")
+    bm.add_argument("--seed", type=int, default=0, help="the draws' seed (default: 0)")
+    bm.add_argument("--controllers", help="comma-separated subset of fadi,abb,ladrc,pid,sta")
+    bm.add_argument("--families", help="comma-separated subset of the families (ex1, "
+                                       "ex1_noise, arm, arm_dawson, arm_mismatch, "
+                                       "two_link_saturating, two_link)")
+    bm.add_argument("--horizon", type=float, help="every run's horizon [s] (a short check)")
+    bm.add_argument("--jobs", type=int, help="worker processes (default: every core)")
+    bm.add_argument("--engine", choices=("local", "dask"), default="local",
+                    help="where the runs go (default: %(default)s)")
+    bm.add_argument("--scheduler", help="dask: a running scheduler's address")
+    bm.add_argument("--no-figures", action="store_true", help="no figures")
+    bm.add_argument("--no-record", action="store_true", help="no benchmark.rrd")
+    bm.add_argument("--no-progress", action="store_true", help="no progress bar")
 
     rp = sub.add_parser("report", help="run the paper's cases and write the reproduction report",
                         description="Run the paper's cases (examples 1 and 2, FADI and ABB, with "
@@ -975,9 +1009,76 @@ def _handled_interrupt() -> None:
         pass
 
 
-COMMANDS = {"bench": cmd_bench, "compare": cmd_compare, "report": cmd_report, "run": cmd_run,
-            "sweep": cmd_sweep, "list": cmd_list, "validate": cmd_validate, "show": cmd_show,
-            "keys": cmd_keys}
+def cmd_benchmark(args: argparse.Namespace) -> int:
+    from .studies import benchmark as B
+
+    fams = B.FAMILIES
+    if args.families:
+        names = [f.strip() for f in args.families.split(",") if f.strip()]
+        known = {f.name: f for f in B.FAMILIES}
+        bad = [n for n in names if n not in known]
+        if bad or not names:
+            raise InputError(f"--families: {', '.join(bad) or 'empty'}: choose from "
+                             f"{', '.join(known)}")
+        fams = tuple(known[n] for n in names)
+    ctrls = B.CONTROLLERS
+    if args.controllers:
+        ctrls = tuple(c.strip() for c in args.controllers.split(",") if c.strip())
+        bad = [c for c in ctrls if c not in B.CONTROLLERS]
+        if bad or not ctrls:
+            raise InputError(f"--controllers: {', '.join(bad) or 'empty'}: choose from "
+                             f"{', '.join(B.CONTROLLERS)}")
+    if args.samples < 0:
+        raise InputError(f"--samples: must be >= 0, got {args.samples}")
+    if args.jobs is not None and args.jobs < 1:
+        raise InputError(f"--jobs must be >= 1, got {args.jobs}")
+    if args.horizon is not None and not args.horizon > 0:
+        raise InputError(f"--horizon: must be > 0 s, got {args.horizon:g}")
+    if args.scheduler is not None and args.engine != "dask":
+        raise InputError("--scheduler needs --engine dask")
+    if args.engine == "dask":
+        from .studies.sweep import SweepError
+        from .studies.sweep.dask import require
+
+        try:
+            require()
+        except SweepError as exc:
+            raise InputError(str(exc)) from None
+    out = _run_folder(args.out, "benchmark", args.overwrite)
+    n = len(B.tasks(fams, ctrls, args.samples, args.seed, args.horizon))
+    print(f"fadi-mj benchmark: {len(fams)} families x {len(ctrls)} controllers, "
+          f"{args.samples} Monte Carlo samples: {n} runs -> {out}", flush=True)
+    prog = SweepProgress(not args.no_progress, "")
+    try:
+        with interrupting():
+            res = B.run_benchmark(out, args.samples, args.seed, args.jobs, args.engine,
+                                  args.scheduler, fams, ctrls, args.horizon, progress=prog,
+                                  figures=not args.no_figures, record=not args.no_record)
+    finally:
+        prog.close()
+    print(f"  {'family':<20} {'plant':<8} {'controller':<10} {'RMS error':>11} "
+          f"{'MC worst':>11} {'saturated':>9}")
+    for line in res["table"]:
+        rms = line.get("rms_error")
+        worst = line.get("mc_worst_rms")
+        print(f"  {line['family']:<20} {line['plant']:<8} {line['controller']:<10} "
+              f"{line['status'] if line.get('status') != 'ok' else _num(rms):>11} "
+              f"{_num(worst):>11} {_num(line.get('saturated_fraction')):>9}")
+    print(f"  written in {res['wall_time_s']:.0f} s: " + ", ".join(
+        Path(f).name for f in res["files"]))
+    return exit_status() if res["interrupted"] else EXIT_OK
+
+
+def _num(v: Any) -> str:
+    """A table cell: a number in 3 digits, ``-`` for none."""
+    if v is None:
+        return "-"
+    return "inf" if v == float("inf") else f"{v:.3g}"
+
+
+COMMANDS = {"bench": cmd_bench, "benchmark": cmd_benchmark, "compare": cmd_compare,
+            "report": cmd_report, "run": cmd_run, "sweep": cmd_sweep, "list": cmd_list,
+            "validate": cmd_validate, "show": cmd_show, "keys": cmd_keys}
 
 
 def _attach_set_values(argv: list[str]) -> list[str]:

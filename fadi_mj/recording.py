@@ -5,6 +5,7 @@ This is the only module of the package that imports ``rerun``.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import math
@@ -364,15 +365,18 @@ class Video:
         self._tmp: dict[str, str] = {}
         self.times: list[np.ndarray] = []
         self.render_s = 0.0
+        from .plants.scene import VideoWriter  # lazy: imports mujoco
+
+        # the renderer now, before any step: a size it cannot make is bad input (ValueError)
+        self.writer = VideoWriter(self.scene, self.cameras, *self.size)
+        self.encoders: dict[str, Any] = {}
 
     def open(self, meta: Mapping[str, Any]) -> None:
-        from .plants.scene import Mp4, VideoWriter  # lazy: imports mujoco
+        from .plants.scene import Mp4  # lazy: imports PyAV
 
         dt = float(meta["dt"])
         self.every = max(1, int(round(1.0 / (self.fps * dt))))
         self.rate = 1.0 / (self.every * dt)
-        self.writer = VideoWriter(self.scene, self.cameras, *self.size)
-        self.encoders = {}
         for c, path in self.files.items():
             fd, tmp = tempfile.mkstemp(dir=self.folder, prefix=f".{path.name}.", suffix=".mp4")
             os.close(fd)
@@ -418,12 +422,14 @@ class Video:
         """Drop the unfinished files (a failed run leaves no half video)."""
         for c, tmp in self._tmp.items():
             try:
-                self.encoders[c].close()
+                if c in self.encoders:
+                    self.encoders[c].close()
             except Exception:  # noqa: BLE001 - the file goes anyway
                 pass
             if os.path.exists(tmp):
                 os.unlink(tmp)
         self._tmp.clear()
+        self.writer.close()
 
 
 def _file(name: str) -> str:
@@ -708,13 +714,18 @@ class RecordingSink:
 
     def open(self, meta: dict[str, Any]) -> None:
         t0 = time.perf_counter()
-        self.recording = Recording(self.path, meta, [""], spawn=self.spawn,
-                                   connect=self.connect, warn=self.warn,
-                                   has_scene=self.scene is not None,
-                                   videos=self.video.cameras if self.video else ())
-        self.logger = RunLogger(self.recording.rec, "", decimation(float(meta["dt"]), self.rate),
-                                self.scene, self.video)
-        self.logger.open(meta)
+        try:
+            self.recording = Recording(self.path, meta, [""], spawn=self.spawn,
+                                       connect=self.connect, warn=self.warn,
+                                       has_scene=self.scene is not None,
+                                       videos=self.video.cameras if self.video else ())
+            self.logger = RunLogger(self.recording.rec, "",
+                                    decimation(float(meta["dt"]), self.rate), self.scene,
+                                    self.video)
+            self.logger.open(meta)
+        except BaseException:  # the loop aborts only the sinks that opened: leave nothing
+            self.abort()
+            raise
         self.busy_s = time.perf_counter() - t0
 
     def write(self, chunk: SimulationResult, start: int) -> None:
@@ -796,6 +807,62 @@ def write_recording(runs: Mapping[str, SimulationResult], path: Path, scenario_t
         raise
 
 
+@contextlib.contextmanager
+def _file_recording(path: Path, app: str, bp: rrb.Blueprint, name: str) -> Any:
+    """A recording stream writing ``path`` under a temporary name: renamed into place with
+    the versions and ``name`` once the body ends, removed if it raises."""
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    os.fchmod(fd, FILE_MODE)
+    os.close(fd)
+    rec = rr.RecordingStream(application_id(app), recording_id=str(uuid.uuid4()))
+    try:
+        rec.set_sinks(rr.sinks.FileSink(tmp), default_blueprint=bp)
+        yield rec
+        rec.send_property("versions", rr.AnyValues(**_versions()))
+        rec.send_recording_name(name)
+        rec.flush()
+        rec.disconnect()
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+
+
+def write_benchmark_recording(path: Path, runs: Mapping[str, SimulationResult],
+                              rate: float = 1000.0) -> Path:
+    """One recording of a benchmark's runs side by side (``fadi-mj benchmark``): under
+    ``benchmark/<family>/<plant>/<controller>``, each output's error ``error/y<k>`` and each
+    input's ``input/<c>/applied``; a panel per family and plant for each, every controller a
+    line. Returns ``path``."""
+    path = Path(path)
+    groups = sorted({"/".join(k.split("/")[:2]) for k in runs})
+    views = []
+    for g in groups:
+        views.append(rrb.TimeSeriesView(name=f"{g}: y - y_r", origin=f"benchmark/{g}",
+                                        contents=[f"benchmark/{g}/*/error/**"]))
+        views.append(rrb.TimeSeriesView(name=f"{g}: applied input", origin=f"benchmark/{g}",
+                                        contents=[f"benchmark/{g}/*/input/**"]))
+    bp = rrb.Blueprint(rrb.Grid(*views, grid_columns=2), collapse_panels=True)
+    with _file_recording(path, "benchmark", bp, "benchmark") as rec:
+        for key, r in runs.items():
+            every = decimation(float(r.meta.get("dt", 0.0)), rate)
+            times = [rr.TimeColumn(TIMELINE, duration=r.t[::every, 0])]
+            ctrl = key.split("/")[2]
+            units = r.units()
+            for k, c in enumerate(r.output_columns):
+                p = f"benchmark/{key}/error/y{k + 1}"
+                rec.log(p, rr.SeriesLines(names=f"{ctrl} [{units['x'][c]}]"), static=True)
+                rec.send_columns(p, indexes=times, columns=rr.Scalars.columns(
+                    scalars=(r.x[:, c] - r.y_ref[:, k])[::every]))
+            for c, lab in enumerate(r.input_labels):
+                p = f"benchmark/{key}/input/{lab}/applied"
+                rec.log(p, rr.SeriesLines(names=f"{ctrl} {lab} [{units['u'][c]}]"),
+                        static=True)
+                rec.send_columns(p, indexes=times, columns=rr.Scalars.columns(
+                    scalars=r.u_applied[::every, c]))
+    return path
+
+
 def write_sweep_recording(path: Path, rows: Sequence[Mapping[str, Any]], keys: Sequence[str],
                           metrics: Sequence[str], spec: Mapping[str, Any]) -> dict[str, Any]:
     """A recording of a sweep on the ``point`` timeline (the row number): each metric under
@@ -803,19 +870,14 @@ def write_sweep_recording(path: Path, rows: Sequence[Mapping[str, Any]], keys: S
     and values as a text log under ``status``. Properties: the sweep and the versions."""
     t0 = time.perf_counter()
     path = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.fchmod(fd, FILE_MODE)
-    os.close(fd)
-    rec = rr.RecordingStream(application_id(f"sweep {spec.get('name', '')}"),
-                             recording_id=str(uuid.uuid4()))
     views = [rrb.TimeSeriesView(name=m, origin=f"metrics/{m}") for m in metrics]
     num_keys = [k for k in keys if all(
         isinstance(r.get(k), (int, float)) and not isinstance(r.get(k), bool) for r in rows)]
     views += [rrb.TimeSeriesView(name=k, origin=f"params/{k}") for k in num_keys]
     bp = rrb.Blueprint(rrb.Horizontal(rrb.Grid(*views), rrb.TextLogView(origin="status"),
                                       column_shares=[3, 1]), collapse_panels=True)
-    try:
-        rec.set_sinks(rr.sinks.FileSink(tmp), default_blueprint=bp)
+    title = f"sweep {spec.get('name', '')}"
+    with _file_recording(path, title, bp, title) as rec:
         idx = np.array([int(r["point"]) for r in rows], dtype=np.int64)
         times = [rr.TimeColumn("point", sequence=idx)]
         paths = []
@@ -837,14 +899,6 @@ def write_sweep_recording(path: Path, rows: Sequence[Mapping[str, Any]], keys: S
             rec.log("status", rr.TextLog(text, level=level))
         paths.append("status")
         rec.send_property("sweep", rr.AnyValues(json=json.dumps(spec)))
-        rec.send_property("versions", rr.AnyValues(**_versions()))
-        rec.send_recording_name(f"sweep {spec.get('name', '')}")
-        rec.flush()
-        rec.disconnect()
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
     return {"entity_paths": paths, "bytes": path.stat().st_size,
             "write_time_s": time.perf_counter() - t0}
 

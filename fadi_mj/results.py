@@ -528,6 +528,36 @@ class MetricsAccumulator:
         self.has_obs = np.zeros(n, dtype=bool)
         self.max_x = 0.0
         self.finite = True
+        self.energy = 0.0
+        self.tv = np.zeros(0)
+        self._last: tuple[float, np.ndarray] | None = None
+        self.band = np.zeros(0)
+        self.unsettled = np.zeros(0)
+
+    def _input_metrics(self, t: np.ndarray, ua: np.ndarray) -> None:
+        """Control energy (the applied input held over each step: sum u_k^2 (t_(k+1) - t_k))
+        and total variation of the applied input, across chunks."""
+        if self._last is not None:
+            t = np.concatenate(([self._last[0]], t))
+            ua = np.vstack((self._last[1], ua))
+        else:
+            self.tv = np.zeros(ua.shape[1])
+        if t.size > 1:
+            self.energy += float(np.sum(np.square(ua[:-1]) * np.diff(t)[:, None]))
+            self.tv += np.sum(np.abs(np.diff(ua, axis=0)), axis=0)
+        self._last = (float(t[-1]), ua[-1].copy())
+
+    def _settling(self, t: np.ndarray, e: np.ndarray, y_ref: np.ndarray) -> None:
+        """The last time each output's |e| was beyond its band: 2 % of max(|e(0)|, |y_r(0)|)
+        (the initial error, or the reference's size where the error starts at 0)."""
+        if self.band.size == 0:
+            self.band = 0.02 * np.maximum(np.abs(e[0]), np.abs(y_ref[0]))
+            self.unsettled = np.full(e.shape[1], -np.inf)
+        out = np.abs(e) > self.band
+        for c in range(e.shape[1]):
+            idx = np.flatnonzero(out[:, c])
+            if idx.size:
+                self.unsettled[c] = t[idx[-1]]
 
     def add(self, res: SimulationResult) -> None:
         """Fold the rows of ``res`` (a chunk, or a whole run) into the metrics."""
@@ -572,6 +602,8 @@ class MetricsAccumulator:
             self.obs_n += int(np.count_nonzero(ow))
         self.finite = self.finite and bool(np.all(np.isfinite(res.x)))
         self.max_x = _max_seen(self.max_x, np.abs(res.x))
+        self._input_metrics(t, res.u_applied)
+        self._settling(t, res.x[:, self.outputs] - res.y_ref, res.y_ref)
 
     def summary(self, meta: dict[str, Any]) -> dict[str, Any]:
         """The ``summary.json`` fields."""
@@ -602,6 +634,15 @@ class MetricsAccumulator:
             "max_abs_u": _finite_or_none(self.max_u),
             "max_abs_u_applied": _finite_or_none(self.max_ua),
             "saturated_fraction": self.n_sat / self.samples if self.samples else 0.0,
+            # the applied input: its energy (integral of sum_c u_c^2 [unit^2 s]) and its
+            # chattering, the largest input's total variation per second [unit/s]
+            "control_energy": _finite_or_none(self.energy),
+            "chattering": (_finite_or_none(float(np.max(self.tv)) / self.t_end)
+                           if self.t_end > 0 and self.tv.size else None),
+            # when the worst output's |e| entered its 2 % band for good [s]; None: it is
+            # beyond the band at the end
+            "settling_time": (None if not self.samples or np.any(self.unsettled >= self.t_end)
+                              else float(max(0.0, np.max(self.unsettled)))),
             "observer_rms_error": obs,
             "steps": max(self.samples - 1, 0),  # plant steps taken; samples = steps + 1
             "t_end": self.t_end,

@@ -345,7 +345,18 @@ def _video(sc: Scenario, scene: Any, out: Path) -> Any:
     from .recording import Video
 
     o = sc.output
+    if o.video_fps > 1.0 / sc.dt:
+        raise ValueError(f"output.video_fps: {o.video_fps:g} Hz is above the step rate "
+                         f"1/dt = {1.0 / sc.dt:g} Hz (a frame is taken at a step)")
     return Video(scene, check_cameras(scene, o.video_cameras), o.video_fps, o.video_size, out)
+
+
+def stale_videos(out: Path) -> None:
+    """Remove the ``video*.mp4`` an earlier run left in ``out`` (a run writes its own or
+    none: an old film beside a new recording would lie)."""
+    for f in Path(out).glob("video*.mp4"):
+        if f.is_file():
+            f.unlink()
 
 
 def run_to_files(sc: Scenario, out: Path, plant_kind: str | None = None, record: bool = True,
@@ -380,6 +391,7 @@ def run_to_files(sc: Scenario, out: Path, plant_kind: str | None = None, record:
             raise ValueError(problem)
     plant, ctrl, meta = _prepare(sc, plant_kind)
     out = Path(out)
+    stale_videos(out)
     # The trajectory closes before the summary, so the summary (then the recording, which
     # carries it) is written only once the arrays it describes are complete.
     npz = NpzSink(out / "trajectory.npz", every=decimation(sc.dt, sc.output.trajectory_rate),

@@ -64,19 +64,38 @@ def test_ladrc_equals_pyadrc_statespace(numerical, order):
     np.testing.assert_allclose(ours, theirs, rtol=0, atol=1e-12)
 
 
+def _shifted_charpoly(M, z):
+    """The characteristic polynomial of the float matrix M in mu = lambda - z, computed
+    exactly (Fractions, Faddeev-LeVerrier on M - z I): coefficients of mu^q ... mu^0."""
+    from fractions import Fraction
+
+    q = M.shape[0]
+    B = [[Fraction(float(M[i, j])) - (Fraction(float(z)) if i == j else 0) for j in range(q)]
+         for i in range(q)]
+    coeffs = [Fraction(1)]
+    Mk = [[Fraction(0)] * q for _ in range(q)]
+    for k in range(1, q + 1):  # M_k = B (M_(k-1) + c_(k-1) I), c_k = -tr(B M_k... ) / k
+        prev = [[Mk[i][j] + (coeffs[-1] if i == j else 0) for j in range(q)] for i in range(q)]
+        Mk = [[sum(B[i][m] * prev[m][j] for m in range(q)) for j in range(q)]
+              for i in range(q)]
+        coeffs.append(-sum(Mk[i][i] for i in range(q)) / k)
+    return coeffs
+
+
 @pytest.mark.parametrize("order", [1, 2, 3, 4])
 def test_the_eso_poles_sit_where_asked(order):
-    # Every pole of A_d - L C A_d at z = exp(-w_o h), at a loop's step (1e-5 s) too: its
-    # characteristic polynomial is (s - z)^q, so (M - z I)^q = 0 (Cayley-Hamilton), checked
-    # in the scaled coordinates x_i h^(i-1) where M's entries are O(1); eigenvalues of a
-    # q-fold pole are too sensitive to check (eps^(1/q)).
-    for h in (1e-3, 1e-5):
-        z = math.exp(-50.0 * h)
-        As, _, C = ladrc.chain_matrices(order, 1.0, 1.0)
-        Ls = ladrc.observer_gain(order, h, z) * np.array([h ** i for i in range(order + 1)])
-        Ms = As - np.outer(Ls, C @ As)
-        R = np.linalg.matrix_power(Ms - z * np.eye(order + 1), order + 1)
-        assert np.abs(R).max() < 1e-12
+    # Every pole of A_d - L C A_d at z = exp(-w_o h), at the arm's step (1e-4 s) and at 1e-5
+    # s: the characteristic polynomial of the matrix as computed (floats), taken exactly in
+    # mu = lambda - z, has its roots within 1 % of a = 1 - z of z, i.e. the continuous poles
+    # within 1 % of -w_o (a q-fold root moves by eps^(1/q) under rounding: 1e-3 for q = 5).
+    for h, w_o in ((1e-4, 25.0), (1e-5, 50.0)):
+        z = math.exp(-w_o * h)
+        A, _, C = ladrc.chain_matrices(order, h, 1.0)
+        L = ladrc.observer_gain(order, h, z)
+        D = np.array([h ** i for i in range(order + 1)])  # scaled coordinates x_i h^(i-1)
+        Ms = (A - np.outer(L, C @ A)) * D[:, None] / D[None, :]
+        mu = np.roots([float(c) for c in _shifted_charpoly(Ms, z)])
+        assert np.abs(mu).max() < 0.01 * (1 - z), (h, np.abs(mu).max() / (1 - z))
     # and Ackermann's formula (used beyond n = 2) gives Herbst's closed forms (used for
     # n = 1, 2) to rounding
     z, h = 0.9, 1e-3
@@ -87,11 +106,11 @@ def test_the_eso_poles_sit_where_asked(order):
 
 def test_pid_clamped_equals_simple_pid(numerical):
     # simple-pid: P on the error, I += K_i e dt clamped to the output limits, D on the
-    # measurement without a filter, output clamped. Ours with antiwindup = clamping, N = inf,
+    # measurement without a filter, output clamped. Ours with antiwindup = clamp, N = inf,
     # b = 1, c = 0 and no bumpless start: every input equal to 1e-12 over 400 samples.
     simple_pid = pytest.importorskip("simple_pid")
     kp, ki, kd = 12.0, 40.0, 0.3
-    part = pid.PidController(numerical, kp, ki, kd, math.inf, 1.0, 0.0, "clamping", 1.0, H,
+    part = pid.PidController(numerical, kp, ki, kd, math.inf, 1.0, 0.0, "clamp", 1.0, H,
                              bumpless=False)
     ours = _drive(part, 400, 1.0)
     peer = simple_pid.PID(kp, ki, kd, setpoint=1.0, output_limits=(-10.0, 10.0),
@@ -105,7 +124,7 @@ def test_pid_starts_bumpless_and_back_calculation_bleeds_the_integral(numerical)
     # bumpless: the first input is the one held before (initial.u = 2); back-calculation:
     # with the output saturated the integral settles where v exceeds M by no more than the
     # error's push over 1/T_t (I + P -> M + K_i e T_t), not growing without end like "none".
-    part = pid.PidController(numerical, 5.0, 20.0, 0.0, 10.0, 1.0, 0.0, "back_calculation",
+    part = pid.PidController(numerical, 5.0, 20.0, 0.0, 10.0, 1.0, 0.0, "backcalc",
                              0.05, H, bumpless=True, u0=2.0)
     CP, CS, CW = part.loop_args()
     W = SimpleNamespace(y_ref=np.array([10.0]), dy_ref=np.zeros(1), u_applied=np.zeros(1))
@@ -153,8 +172,9 @@ def test_switching_a_fadi_scenario_takes_the_rule(tmp_path):
     ("pid", {"controller.N": 0.0}, r"controller\.N: must be > 0"),
     ("pid", {"controller.T_t": "[-1.0]"}, r"controller\.T_t: expected 1 tracking times > 0 s"),
     ("pid", {"controller.antiwindup": '"both"'}, r"controller\.antiwindup: 'both' is not one of"),
-    ("sta", {"controller.order": 3}, r"controller\.order: super-twisting here needs a sliding "
-                                     r"variable of relative degree one"),
+    ("sta", {"controller.order": 2}, r"controller\.order: super-twisting needs a sliding "
+                                     r"variable of relative degree one.*got r = 2 \(relative "
+                                     r"degree 2\)"),
     ("sta", {"controller.L": "[-2.0]"}, r"controller\.L: expected 1 bounds > 0"),
 ])
 def test_bad_baseline_input_is_one_line_and_nothing_written(cli, tmp_path, kind, over, match):
@@ -237,11 +257,11 @@ def test_compiled_baselines_equal_their_python_path(kind):
 AT_THE_RULE = {
     ("arm_as_printed", "mujoco"): {"fadi": 0.0391, "ladrc": 0.186, "pid": 0.412,
                                    "sta": "diverged"},
-    ("arm_dawson", "mujoco"): {"fadi": 0.765, "ladrc": 0.468, "pid": 0.510, "sta": 5.29},
+    ("arm_dawson", "mujoco"): {"fadi": 0.765, "ladrc": 0.468, "pid": 0.510, "sta": 0.715},
     ("numerical", "analytic"): {"fadi": 0.0398, "ladrc": "diverged", "pid": "diverged",
                                 "sta": 10.3},
     ("two_link_track", "analytic"): {"fadi": 0.0124, "ladrc": 0.125, "pid": 0.263,
-                                     "sta": 4.11e-6},
+                                     "sta": 0.0198},
 }
 
 
@@ -263,11 +283,39 @@ def test_what_the_baselines_do_at_the_rules_gains(name, plant):
 def test_sta_gains_are_moreno_osorios():
     from fadi_mj.controllers import sta
 
-    # k_1 = 1.5 sqrt(L), k_2 = 1.1 L; the rule's L = b0 M omega_c on the printed arm
+    # k_1 = 1.5 sqrt(L), k_2 = 1.1 L; the rule's L = b0 M omega_c on the printed arm, with
+    # b0 of the whole chain (s = e'' + 2 lam e' + lam^2 e has relative degree one in V)
     assert sta.moreno_osorio(4.0) == (3.0, 4.4)
     sc = fadi_mj.load("arm_as_printed", {"controller.kind": "sta"})
     part = sc.make_controller()
-    b0 = ladrc.b0_rule(sc.nominal.system, sc.initial.x, 0, 2)
+    assert part.order == 3
+    b0 = ladrc.b0_rule(sc.nominal.system, sc.initial.x, 0, 3)
     L = b0 * 10.0 * 15 ** (1 / 3)
     assert part.params.k2[0] == pytest.approx(1.1 * L) and part.params.k1[0] == pytest.approx(
         1.5 * math.sqrt(L))
+
+
+def test_a_baseline_scenario_file_extends_a_fadi_one(tmp_path):
+    # a file naming ladrc that extends a FADI scenario does not inherit FADI's gains or its
+    # [observer]; omega_c follows from them by the rule unless the file gives it
+    f = tmp_path / "lad.toml"
+    f.write_text('extends = "arm_as_printed"\n[controller]\nkind = "ladrc"\nk_eso = 5.0\n')
+    sc = fadi_mj.load(str(f))
+    assert (sc.controller.kind, sc.controller.k_eso, sc.observer) == ("ladrc", 5.0, None)
+    assert sc.controller.omega_c == pytest.approx(15 ** (1 / 3))
+    g = tmp_path / "pid.toml"
+    g.write_text('extends = "arm_as_printed"\n[controller]\nkind = "pid"\nomega_c = 3.0\n')
+    assert fadi_mj.load(str(g)).controller.omega_c == 3.0
+
+
+def test_compare_takes_the_baselines():
+    # fadi-mj compare --controllers fadi,ladrc: each run on its own kind's blocks, the pair's
+    # difference computed like any other
+    cmp = fadi_mj.compare("arm_as_printed", {"horizon": 0.05, "output.kernel": "python"},
+                          plants=["analytic"], controllers=["fadi", "ladrc"])
+    assert set(cmp.runs) == {"run/analytic/fadi", "run/analytic/ladrc"}
+    assert set(cmp.runs["run/analytic/ladrc"].controller) == {"eso"}
+    assert "alpha" in cmp.runs["run/analytic/fadi"].controller
+    assert "run/analytic/fadi vs run/analytic/ladrc" in cmp.pairs
+    with pytest.raises(ValueError, match=r"controllers: lqr not in fadi, abb, ladrc, pid, sta"):
+        fadi_mj.compare("arm_as_printed", plants=["analytic"], controllers=["lqr"])

@@ -41,9 +41,10 @@ def test_the_scenario_section_is_the_controllers_own(heater_pi):
         load(str(heater_pi), {"controller.ki": -1.0})
     with pytest.raises(ScenarioError, match="observer: the FTDOs are FADI's"):
         load(str(heater_pi), {"observer.L": [1.0]})
+    # the registered kinds listed in import order, the baselines among them
     with pytest.raises(ScenarioError, match=r"controller\.kind: 'pii' is not one of fadi, "
                                             r"abb \(did you mean 'pi'\?\), nor a registered "
-                                            r"kind \([a-z, ]*\bpi\b"):  # with the baselines, in import order
+                                            r"kind \([a-z, ]*\bpi\b"):
         load(str(heater_pi), {"controller.kind": "pii"})
 
 

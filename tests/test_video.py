@@ -101,3 +101,31 @@ def test_the_film_is_in_the_recording_and_the_mp4(tmp_path):
         if ch.entity_path == "/video/side" and "VideoFrameReference:timestamp" in rb.schema.names:
             times += [x.total_seconds() for x in rb.column("sim_time").to_pylist()]
     np.testing.assert_allclose(sorted(times), np.arange(13) * 333e-4, atol=1e-9)
+
+
+@pytest.mark.extras
+@pytest.mark.parametrize("key,value,words", [
+    ("output.video_size", "[32770, 2]", "output.video_size: the renderer cannot make 32770 x 2"),
+    ("output.video_fps", "1e6", "output.video_fps: 1e+06 Hz is above the step rate 1/dt"),
+    ("output.video_cameras", '["side", "side"]', "output.video_cameras: 'side' is named twice"),
+])
+def test_a_film_the_renderer_cannot_make_is_one_line_and_nothing_left(tmp_path, key, value,
+                                                                       words):
+    _renderer()
+    out = tmp_path / "x"
+    p = run_cli("run", "arm_as_printed", "--video", "--set", f"{key}={value}", "--set",
+                "output.kernel=python", "--set", "horizon=0.02", "--out", str(out))
+    _one_line_exit_2(p, words)
+    assert not out.exists() or not [e for e in out.iterdir() if e.name != ".lock"]
+
+
+def test_an_old_film_does_not_stay_beside_a_new_recording(tmp_path):
+    # a run writes its own video.mp4 or none: --overwrite without --video removes the old one
+    out = tmp_path / "x"
+    out.mkdir()
+    (out / "video.mp4").write_bytes(b"an earlier run's film")
+    (out / "video_top.mp4").write_bytes(b"an earlier run's second camera")
+    p = run_cli("run", "numerical", "--set", "horizon=0.01", "--set", "output.kernel=python",
+                "--no-progress", "--overwrite", "--out", str(out))
+    assert p.returncode == 0, p.stderr
+    assert not list(out.glob("video*.mp4"))

@@ -16,11 +16,11 @@ C) of the integrator chain at the control step h,
 
     x^_k = (A_d - L C A_d) x^_(k-1) + (B_d - L C B_d) u_(k-1) + L y_k,
 
-its n + 1 poles all at z = exp(-omega_o h), omega_o = k_eso omega_c. L comes from Ackermann's
-formula for the pair (A_d, C A_d) in the coordinates x_i h^(i-1), where the matrices do not
-depend on h (so the formula stays well conditioned at h = 1e-5 s); for n = 1, 2 the closed
-forms of Herbst (2013), which pyadrc uses (tests/test_baselines.py checks Ackermann's
-against them).
+its n + 1 poles all at z = exp(-omega_o h), omega_o = k_eso omega_c. For n = 1, 2, L is
+the closed form of Herbst (2013), which pyadrc uses; beyond, Ackermann's formula in the
+coordinates x_i h^(i-1), where the matrices do not depend on h, with (A - z I)^(n+1) expanded
+about the identity so that no digit is lost at h = 1e-5 s (tests/test_baselines.py checks
+the poles exactly, and Ackermann's against the closed forms).
 
 b0 follows from the nominal model by a written rule (:func:`b0_rule`), and omega_c from the
 FADI gains of the scenario (:func:`adopt`), docs/BASELINES.md.
@@ -145,14 +145,20 @@ def observer_gain(n: int, h: float, z: float) -> np.ndarray:
 
 
 def ackermann_gain(n: int, h: float, z: float) -> np.ndarray:
-    """:func:`observer_gain` by Ackermann's formula, for any n."""
+    """:func:`observer_gain` by Ackermann's formula, for any n.
+
+    phi(A) = (A - z I)^q is expanded about the identity, A = I + N with N nilpotent and
+    a = 1 - z = -expm1(-omega_o h): phi = sum_k binom(q, k) a^(q-k) N^k, every term of the
+    size of the result (expanding in powers of A instead sums O(1) terms to a result of size
+    a^q and loses every digit at h = 1e-5 s)."""
     q = n + 1
     As, _, C = chain_matrices(n, 1.0, 0.0)  # h = 1: the scaled chain
+    Nil = As - np.eye(q)
+    a = 1.0 - z
     Ca = C @ As
     O = np.array([Ca @ np.linalg.matrix_power(As, k) for k in range(q)])
-    phi = np.zeros((q, q))
-    for k in range(q + 1):  # (A - z I)^q = sum_k binom(q, k) (-z)^(q-k) A^k
-        phi += math.comb(q, k) * (-z) ** (q - k) * np.linalg.matrix_power(As, k)
+    phi = sum(math.comb(q, k) * a ** (q - k) * np.linalg.matrix_power(Nil, k)
+              for k in range(q + 1))
     e = np.zeros(q)
     e[-1] = 1.0
     Ls = phi @ np.linalg.solve(O, e)

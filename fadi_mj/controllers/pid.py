@@ -11,16 +11,17 @@ Per chain, on its output y with reference r, sampled every h (Astrom & Hagglund 
 
 and the integral with one of the anti-windups:
 
-- ``back_calculation``: I_(k+1) = I_k + h (K_i e_k + (u_k - v_k)/T_t), e = r - y: the
+- ``backcalc``: I_(k+1) = I_k + h (K_i e_k + (u_k - v_k)/T_t), e = r - y: the
   saturation's excess bleeds the integrator with the tracking time T_t;
-- ``clamping``: I_k = clamp(I_(k-1) + K_i h e_k, -M, M) before v_k, the integral held within
+- ``clamp``: I_k = clamp(I_(k-1) + K_i h e_k, -M, M) before v_k, the integral held within
   the limits (simple-pid's form: tests/test_baselines.py equals it to 1e-12 with N = inf);
 - ``none``: I_(k+1) = I_k + K_i h e_k.
 
 With ``bumpless`` the integral starts at u0 - P_0 - D_0, so that the first input is the one
-held before the loop started (initial.u). N = inf drops the filter (D from the raw
-difference). The default gains follow from a written rule (:func:`rule_gains`,
-docs/BASELINES.md).
+held before the loop started (initial.u); under ``clamp`` that start is held within the
+limits too, so the transfer is bumpless only where |u0 - P_0 - D_0| <= M. N = inf drops the
+filter (D from the raw difference). The default gains follow from a written rule
+(:func:`rule_gains`, docs/BASELINES.md).
 """
 
 from __future__ import annotations
@@ -49,7 +50,7 @@ PidParams = namedtuple("PidParams", ["kp", "ki", "kd", "b", "c", "fa", "fb", "tt
 #: the unsaturated sum, ``e`` r - y, ``u`` the raw input (m,) each.
 PidState = namedtuple("PidState", ["I", "D", "prev", "v", "e", "u"])
 PidWork = namedtuple("PidWork", ["unused"])
-MODES = ("back_calculation", "clamping", "none")
+MODES = ("backcalc", "clamp", "none")
 
 
 @template("ctrl_sample")
@@ -68,6 +69,8 @@ def pid_sample(CP, CS, CW, W, EX, xm, dt, first, updated):
         P = CP.kp[c] * (CP.b[c] * r - y)
         if first and CP.bumpless:
             CS.I[c] = CP.u0[c] - P - CS.D[c]
+            if CP.mode == 1:  # clamping holds the integral within the limits from the start
+                CS.I[c] = min(max(CS.I[c], -CP.M[c]), CP.M[c])
         elif CP.mode == 1:
             CS.I[c] = min(max(CS.I[c] + CP.ki[c] * e * dt, -CP.M[c]), CP.M[c])
         v = P + CS.I[c] + CS.D[c]
@@ -211,8 +214,8 @@ class PidSection:
     N: float = key("float", 10.0, "-", "Derivative filter: T_f = K_d/(K_p N); inf: none.")
     b: float = key("float", 1.0, "-", "Setpoint weight of P.")
     c: float = key("float", 0.0, "-", "Setpoint weight of D (0: D on the measurement).")
-    antiwindup: str = key("str", "back_calculation", "-",
-                          "`back_calculation` (tracking time T_t), `clamping` (the integral "
+    antiwindup: str = key("str", "backcalc", "-",
+                          "`backcalc` (tracking time T_t), `clamp` (the integral "
                           "held within the limits) or `none`.", choices=MODES)
     T_t: tuple[float, ...] = key("list[float]", [], "s",
                                  "Tracking time of back-calculation per chain; empty: "

@@ -7,17 +7,17 @@ first-order sliding mode: the input is continuous,
     u = (-k_1 |s|^(1/2) sign(s) + w) / b0,     w' = -k_2 sign(s),
 
 with the gains of Moreno & Osorio (2012) for the bound L: k_1 = 1.5 sqrt(L), k_2 = 1.1 L. Per
-chain, s is built from the tracking error e = y - y_r and, for ``order`` 2, its rate through
-the nominal model's first channel (y' = f_1(x, x_2), what a measured state gives):
+chain of N states, s is built from the tracking error e = y - y_r and its derivatives so that
+the input enters s' (relative degree one):
 
-    order 1:  s = e                          (the chain's input enters s' where N = 1)
-    order 2:  s = (f_1 - y_r') + lam e,      lam = omega_c
+    s = (d/dt + lam)^(N-1) e:   N = 1: e;  N = 2: e' + lam e;  N = 3: e'' + 2 lam e' + lam^2 e
 
-so s has relative degree one in the model y^(order) = b0 u + f of LADRC's rule (b0 likewise);
-the stages a longer chain adds above (the arm's current for order 2) act as the fast
-unmodelled dynamics every practical sliding mode meets. The input is saturated at +-M like
-every controller's, and w is held within b0 M (an integrator beyond what the input can apply
-only winds up). w is stepped by explicit Euler at the loop's step.
+with lam = omega_c, and the rates of y from the nominal model at the measured state: y' =
+f_1, y'' = df_1/dx_1 f_1 + df_1/ds_1 f_2 (central differences; the pure-feedback chain's own
+derivative); y_r'' is the reference rate's difference over the step. b0 is LADRC's rule at
+order N (the full chain: the arm's 1/(D L_a)). The input is saturated at +-M like every
+controller's, and w is held within b0 M (an integrator beyond what the input can apply only
+winds up). w is stepped by explicit Euler at the loop's step.
 """
 
 from __future__ import annotations
@@ -39,27 +39,50 @@ from .ladrc import adopt, b0_rule, check_bandwidth
 #: Per chain (m,): ``k1``, ``k2``, ``lam`` [1/s], ``b0``, ``M``, ``wmax`` = b0 M (w's bound),
 #: ``y`` (the output state), ``order`` (1 or 2).
 StaParams = namedtuple("StaParams", ["k1", "k2", "lam", "b0", "M", "wmax", "y", "order"])
-#: ``s`` the sliding variable, ``w`` the integral term, ``u`` the raw input (m,) each.
-StaState = namedtuple("StaState", ["s", "w", "u"])
+#: ``s`` the sliding variable, ``w`` the integral term, ``u`` the raw input, ``dr`` the
+#: reference rate at the last sample (m,) each.
+StaState = namedtuple("StaState", ["s", "w", "u", "dr"])
 #: ``slots`` (n,): the model's slot values at the sample (x_(k+1); 0 at the tops).
 StaWork = namedtuple("StaWork", ["slots"])
 
 
 @template("ctrl_sample")
 def sta_sample(CP, CS, CW, W, EX, xm, dt, first, updated):
-    """s from the error (and, for order 2, its rate y' = f_1 of the measured state), then
-    u = (-k_1 |s|^(1/2) sign(s) + w) / b0 and sat(u)."""
+    """s of every chain, then u = (-k_1 |s|^(1/2) sign(s) + w) / b0 and sat(u). The rates of
+    y come from the nominal f_i at the measured state: y' = f_i, y'' = df_i/dx_i f_i +
+    df_i/ds_i f_(i+1) (central differences); y_r'' from the reference rate's difference over
+    the step."""
     n = xm.shape[0]
     for k in range(n - 1):
         CW.slots[k] = xm[k + 1]
     CW.slots[n - 1] = 0.0
     for c in range(CS.u.shape[0]):
         i = CP.y[c]
+        lam = CP.lam[c]
         e = xm[i] - W.y_ref[c]
-        if CP.order[c] == 2:
-            s = sys_f(i, xm, CW.slots, EX.pc) - W.dy_ref[c] + CP.lam[c] * e
-        else:
-            s = e
+        s = e
+        if CP.order[c] >= 2:
+            yd = sys_f(i, xm, CW.slots, EX.pc)
+            ed = yd - W.dy_ref[c]
+            s = ed + lam * e
+            if CP.order[c] == 3:
+                x0, s0 = xm[i], CW.slots[i]
+                hx, hs = 1e-6 * max(1.0, abs(x0)), 1e-6 * max(1.0, abs(s0))
+                xm[i] = x0 + hx
+                fp = sys_f(i, xm, CW.slots, EX.pc)
+                xm[i] = x0 - hx
+                fm = sys_f(i, xm, CW.slots, EX.pc)
+                xm[i] = x0
+                CW.slots[i] = s0 + hs
+                gp = sys_f(i, xm, CW.slots, EX.pc)
+                CW.slots[i] = s0 - hs
+                gm = sys_f(i, xm, CW.slots, EX.pc)
+                CW.slots[i] = s0
+                ydd = ((fp - fm) / (2.0 * hx) * yd
+                       + (gp - gm) / (2.0 * hs) * sys_f(i + 1, xm, CW.slots, EX.pc))
+                rdd = 0.0 if first else (W.dy_ref[c] - CS.dr[c]) / dt
+                s = (ydd - rdd) + 2.0 * lam * ed + lam * lam * e
+        CS.dr[c] = W.dy_ref[c]
         CS.s[c] = s
         sign = 1.0 if s > 0.0 else (-1.0 if s < 0.0 else 0.0)
         v = (-CP.k1[c] * math.sqrt(abs(s)) * sign + CS.w[c]) / CP.b0[c]
@@ -116,11 +139,11 @@ class StaController:
     Parameters
     ----------
     system : PureFeedbackSystem
-        The nominal model: f_1 for s' rate, b0 by LADRC's rule, the limits.
+        The nominal model: the rates of y in s, the limits.
     order : int
-        1: s = e; 2: s = e' + lam e (needs a chain of 2 or more states).
+        N, the chains' length: s = (d/dt + lam)^(N-1) e (1..3).
     lam : float
-        The sliding surface's pole [1/s] (order 2).
+        The sliding surface's (N-1)-fold pole [1/s].
     L : sequence of float
         Each chain's bound on |phi'| [unit of s / s^2].
     b0 : sequence of float
@@ -139,7 +162,7 @@ class StaController:
         self.params = StaParams(k[:, 0].copy(), k[:, 1].copy(), np.full(m, float(lam)), b0, M,
                                 np.abs(b0) * M, np.array(system.cstart, dtype=np.int64),
                                 np.full(m, self.order, dtype=np.int64))
-        self.state = StaState(np.zeros(m), np.zeros(m), np.zeros(m))
+        self.state = StaState(np.zeros(m), np.zeros(m), np.zeros(m), np.zeros(m))
         self.work = StaWork(np.zeros(system.n))
         self.gains = {"order": self.order, "lambda": float(lam), "L": L.tolist(),
                       "k1": k[:, 0].tolist(), "k2": k[:, 1].tolist(), "b0": b0.tolist()}
@@ -154,10 +177,11 @@ class StaController:
     def blocks(self) -> tuple[Block, ...]:
         s, m = self.system, self.system.m
         tag = [f"{c + 1}" if m > 1 else "" for c in range(m)]
+        from .ladrc import _per_s
+
         unit = [s.state_units[s.cstart[c]] for c in range(m)]
-        su = [u if self.order == 1 else (f"{u}/s" if u not in ("-", "1") else "1/s")
-              for u in unit]
-        wu = [f"{u}/s" if u not in ("-", "1") else "1/s" for u in su]
+        su = [_per_s(u, self.order - 1) for u in unit]  # s: e^(order-1) + ...
+        wu = [_per_s(u, self.order) for u in unit]
         return (Block("sliding", tuple(f"s{t}" for t in tag), tuple(su), "sliding variable"),
                 Block("twisting", tuple(f"w{t}" for t in tag), tuple(wu), "integral term"))
 
@@ -171,9 +195,10 @@ class StaSection:
 
     kind: str = key("str", "sta", "-", "`sta`: super-twisting sliding mode "
                     "(docs/BASELINES.md).")
-    order: int = key("int", 2, "-",
-                     "The sliding variable: 1, s = e (a chain of one state); 2, s = e' + "
-                     "lambda e, e' from the nominal f_1 of the measured state.")
+    order: int = key("int", 0, "-",
+                     "r of the sliding variable s = (d/dt + lambda)^(r-1) e, which has relative "
+                     "degree one when r is the chain's length (1..3; the rates of y from the "
+                     "nominal f_i of the measured state); 0: the chain's length.")
     omega_c: float = key("float", 0.0, "rad/s",
                          "lambda = omega_c (the surface's pole) and L's scale; 0: the "
                          "geometric mean of the FADI gains k_i of the scenario switched "
@@ -191,16 +216,15 @@ def build(spec: Any, nominal: Any) -> StaController:
     c = spec.controller
     system = nominal.system
     m = system.m
-    if c.order not in (1, 2):
-        raise ValueError(f"controller.order: super-twisting here needs a sliding variable of "
-                         f"relative degree one, s = e (1) or s = e' + lambda e (2); got "
-                         f"{c.order}")
-    for ch in range(m):
-        if system.chain_lengths[ch] < c.order:
-            raise ValueError(f"controller.order: {c.order} needs a chain of {c.order} states; "
-                             f"chain {ch + 1} has {system.chain_lengths[ch]}")
+    lengths = set(system.chain_lengths)
+    order = c.order or max(lengths)
+    if len(lengths) > 1 or order != max(lengths) or order > 3:
+        raise ValueError(f"controller.order: super-twisting needs a sliding variable of "
+                         f"relative degree one: s = (d/dt + lambda)^(r-1) e with r the chain's "
+                         f"length ({', '.join(str(v) for v in sorted(lengths))}; r <= 3 here), "
+                         f"got r = {order} (relative degree {max(lengths) - order + 1})")
     check_bandwidth(c.omega_c)
-    b0 = list(c.b0) or [b0_rule(system, spec.initial.x, ch, c.order) for ch in range(m)]
+    b0 = list(c.b0) or [b0_rule(system, spec.initial.x, ch, order) for ch in range(m)]
     if len(b0) != m or any(v == 0 for v in b0):
         raise ValueError(f"controller.b0: expected {m} non-zero entries, got {b0}")
     M = np.array(system.limits, dtype=float)
@@ -213,9 +237,9 @@ def build(spec: Any, nominal: Any) -> StaController:
             raise ValueError("controller.L: the rule's L = b0 M omega_c needs a saturated "
                              "input; give controller.L")
         L = [abs(b) * Mc * c.omega_c for b, Mc in zip(b0, M, strict=True)]
-    return StaController(system, c.order, c.omega_c, L, b0)
+    return StaController(system, order, c.omega_c, L, b0)
 
 
-KIND = register(ControllerKind("sta", "super-twisting sliding mode on s = e' + lambda e, "
+KIND = register(ControllerKind("sta", "super-twisting sliding mode on s = (d/dt + lambda)^(N-1) e, "
                                "decentralized (Levant 1993; Moreno & Osorio 2012)", StaSection,
                                build, adopt))

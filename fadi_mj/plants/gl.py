@@ -16,10 +16,9 @@ import sys
 
 #: The backends tried, in order, where ``MUJOCO_GL`` is not set.
 BACKENDS = ("egl", "osmesa")
-_PROBE = ("import mujoco\n"
-          "ctx = mujoco.GLContext(16, 16)\n"
-          "ctx.make_current()\n"
-          "ctx.free()\n")
+#: A real frame rendered offscreen: a GL context alone starts on a backend (GLFW without a
+#: display) that then fails at the first frame.
+_PROBE = "from fadi_mj.plants.gl import render_once\nrender_once()\n"
 _chosen: str | None = None
 
 
@@ -53,11 +52,7 @@ def renderer_problem() -> str:
     want = os.environ.get("MUJOCO_GL", "").strip().lower()
     if "mujoco" in sys.modules:
         try:
-            import mujoco
-
-            ctx = mujoco.GLContext(16, 16)
-            ctx.make_current()
-            ctx.free()
+            render_once()
         except Exception as exc:  # noqa: BLE001 - any failure means: no renderer here
             return (f"--video: offscreen rendering failed with MUJOCO_GL={want or 'unset'} "
                     f"({type(exc).__name__}: {exc}); set MUJOCO_GL=egl or osmesa before "
@@ -77,6 +72,24 @@ def renderer_problem() -> str:
         why.append(f"{backend}: {problem}")
     return ("--video: no offscreen renderer is available (" + "; ".join(why) + "); install "
             "EGL (libegl1 and a GPU driver or Mesa) or OSMesa (libosmesa6)")
+
+
+def render_once() -> None:
+    """Render one frame of an empty model offscreen in this process (raises where it cannot,
+    GLFW's warnings included)."""
+    import warnings
+
+    import mujoco
+
+    model = mujoco.MjModel.from_xml_string("<mujoco/>")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        r = mujoco.Renderer(model, 16, 16)
+        try:
+            r.update_scene(mujoco.MjData(model))
+            r.render()
+        finally:
+            r.close()
 
 
 def encoder_problem() -> str:

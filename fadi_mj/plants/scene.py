@@ -212,6 +212,9 @@ def default_camera(scene: Scene) -> mujoco.MjvCamera:
 def check_cameras(scene: Scene, names: Sequence[str]) -> list[str]:
     """The cameras a video films: ``names`` (each one the model's), or the model's own, or
     :data:`DEFAULT_CAMERA`; a ValueError names a camera the model lacks."""
+    for name in set(names):
+        if list(names).count(name) > 1:
+            raise ValueError(f"output.video_cameras: {name!r} is named twice")
     for name in names:
         if name not in scene.cameras and name != DEFAULT_CAMERA:
             have = ", ".join(scene.cameras) or "none"
@@ -240,7 +243,11 @@ class VideoWriter:
             m.vis.global_.offwidth = max(width, m.vis.global_.offwidth)
             m.vis.global_.offheight = max(height, m.vis.global_.offheight)
         self.scene, self.cameras = scene, list(cameras)
-        self.renderer = mujoco.Renderer(m, height, width)
+        try:
+            self.renderer = mujoco.Renderer(m, height, width)
+        except Exception as exc:  # mujoco.FatalError: the framebuffer cannot be that large
+            raise ValueError(f"output.video_size: the renderer cannot make {width} x {height} "
+                             f"px frames ({type(exc).__name__}: {str(exc).strip()})") from None
         self._data = mujoco.MjData(m)
         self._cams = {c: (default_camera(scene) if c == DEFAULT_CAMERA else c)
                       for c in self.cameras}
@@ -264,7 +271,10 @@ class VideoWriter:
         return out
 
     def close(self) -> None:
-        self.renderer.close()
+        """Free the renderer's context (once)."""
+        if self.renderer is not None:
+            self.renderer.close()
+            self.renderer = None
 
 
 class Mp4:

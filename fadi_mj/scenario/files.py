@@ -183,7 +183,7 @@ def load_raw(name_or_path: str | Path, _chain: tuple[Path, ...] = ()) -> dict[st
         if not isinstance(parent, str):
             raise ScenarioError(f"extends: expected a string, got {type(parent).__name__}")
         base = load_raw(parent, _chain + (path,))
-        raw = _merge(_other_system(base, raw), raw)
+        raw = _merge(_other_controller(_other_system(base, raw), raw), raw)
     raw.pop("extends", None)
     raw["name"] = own_name
     return raw
@@ -289,6 +289,45 @@ def apply_overrides(raw: dict[str, Any], overrides: Mapping[str, Any] | Sequence
 _ADI = ("fadi", "abb")
 
 
+def _adopted(old_kind: str, old_table: dict[str, Any], new_kind: Any) -> dict[str, Any] | None:
+    """The ``[controller]`` keys a kind switched to starts with (its rule's ``adopt`` of the
+    old kind's keys), or None where nothing switches: the same kind, ADI's fadi and abb
+    (which share their keys), or a kind not registered (``module:NAME``, unknown: check()
+    says what it is)."""
+    if not isinstance(new_kind, str) or new_kind == old_kind or (
+            old_kind in _ADI and new_kind in _ADI):
+        return None
+    if new_kind in _ADI:
+        return {}
+    from .. import controllers
+
+    kind = controllers.registered(new_kind)
+    if kind is None:
+        return None
+    adopt = getattr(kind, "adopt", None)
+    keys = {k: v for k, v in old_table.items() if k != "kind"}
+    return dict(adopt(keys)) if adopt is not None and old_kind in _ADI else {}
+
+
+def _kind_of(table: Any) -> str:
+    return table.get("kind", "fadi") if isinstance(table, dict) else "fadi"
+
+
+def _other_controller(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
+    """``base`` as a file that names another kind of controller sees it: the parent's
+    ``[controller]`` keys and ``[observer]`` stay the parent's kind's (a baseline's file that
+    extends a FADI scenario does not inherit FADI's gains); the new kind's rule adopts what
+    it derives from them (omega_c from FADI's k_i)."""
+    new = over.get("controller", {}).get("kind") if isinstance(over.get("controller"),
+                                                               dict) else None
+    start = _adopted(_kind_of(base.get("controller")), base.get("controller") or {}, new)
+    if start is None:
+        return base
+    out = {k: v for k, v in base.items() if k not in ("controller", "observer")}
+    out["controller"] = start
+    return out
+
+
 def switch_controller(raw: dict[str, Any], out: dict[str, Any], given: set[str]
                       ) -> dict[str, Any]:
     """``out`` where an override moved ``controller.kind`` to another family (ADI's fadi and
@@ -297,27 +336,14 @@ def switch_controller(raw: dict[str, Any], out: dict[str, Any], given: set[str]
     that ``--controller ladrc`` runs a scenario written for FADI; keys given in the
     overrides are kept (and checked). A registered kind's ``adopt(old)`` (its written rule of
     gains, docs/BASELINES.md) fills the keys it derives from the old kind's, unless given."""
-    old = raw.get("controller", {}).get("kind", "fadi") if isinstance(
-        raw.get("controller"), dict) else "fadi"
-    new = out.get("controller", {}).get("kind")
-    if not isinstance(new, str) or new == old or (old in _ADI and new in _ADI):
+    ctrl = out.get("controller", {})
+    new = ctrl.get("kind") if isinstance(ctrl, dict) else None  # else: check() says so
+    start = _adopted(_kind_of(raw.get("controller")), raw.get("controller") or {}, new)
+    if start is None:
         return out
-    from .. import controllers
-
-    kind = controllers.registered(new)
-    if kind is None and new not in _ADI:
-        return out  # a module:NAME kind or an unknown one: check() says what it is
-    table = out.get("controller", {})
-    keep = {k: v for k, v in table.items() if f"controller.{k}" in given}
-    keep["kind"] = new
-    adopt = getattr(kind, "adopt", None)
-    if adopt is not None and old in _ADI:
-        for k, v in adopt({k: v for k, v in raw.get("controller", {}).items()
-                           if k != "kind"}).items():
-            if f"controller.{k}" not in given:
-                keep[k] = v
+    keep = {k: v for k, v in ctrl.items() if f"controller.{k}" in given}
     out = dict(out)
-    out["controller"] = keep
+    out["controller"] = {**start, **keep, "kind": new}
     if "observer" in out and not any(g.startswith("observer.") for g in given):
         out.pop("observer")
     return out

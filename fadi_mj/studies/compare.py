@@ -181,7 +181,8 @@ def compare(scenario: Scenario, plants: Sequence[str] | None = None,
     plants : sequence of str, optional
         Plant kinds; default every plant the system runs on (MuJoCo first where it has one).
     controllers : sequence of str
-        ``fadi`` and/or ``abb``.
+        ``fadi``, ``abb`` and the baselines ``ladrc``, ``pid``, ``sta`` (at their rule's gains,
+        docs/BASELINES.md).
     run : callable, optional
         ``run(scenario, plant) -> SimulationResult`` (default :func:`fadi_mj.runner.run_scenario`).
     said : callable, optional
@@ -198,7 +199,10 @@ def compare(scenario: Scenario, plants: Sequence[str] | None = None,
     own = scenario.domain.plants
     plants = list(plants) if plants is not None else list(reversed(own))
     ctrls = list(controllers)
-    for name, vals, allowed in (("plants", plants, own), ("controllers", ctrls, CONTROLLERS)):
+    from .. import controllers as kinds
+
+    known = (*CONTROLLERS, *kinds.shipped())  # a baseline takes its rule's gains
+    for name, vals, allowed in (("plants", plants, own), ("controllers", ctrls, known)):
         bad = [v for v in vals if v not in allowed]
         if bad or not vals:
             raise ValueError(f"{name}: {', '.join(bad) or 'empty'} not in {', '.join(allowed)}"

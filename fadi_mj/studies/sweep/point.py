@@ -70,6 +70,9 @@ def run_point(task: dict[str, Any]) -> dict[str, Any]:
         "max_abs_error": s["max_abs_error"], "abs_error_end": s["abs_error_at"]["end"],
         "max_abs_u": s["max_abs_u"], "max_abs_u_applied": s["max_abs_u_applied"],
         "saturated_fraction": s["saturated_fraction"], "t_end": s["t_end"],
+        **{f"abs_error_{k}": v for k, v in s["abs_error_at"].items() if k != "end"},
+        "settling_time": s["settling_time"], "control_energy": s["control_energy"],
+        "chattering": s["chattering"],
         "steps": s["steps"], "wall_time_s": time.perf_counter() - t0,
         "kernel": final.get("kernel", ""), "message": final.get("message", ""),
     })
