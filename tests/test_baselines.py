@@ -256,12 +256,13 @@ def test_compiled_baselines_equal_their_python_path(kind):
 #: These are untuned gains from a written rule, not a ranking of the methods.
 AT_THE_RULE = {
     ("arm_as_printed", "mujoco"): {"fadi": 0.0391, "ladrc": 0.186, "pid": 0.412,
-                                   "sta": "diverged"},
-    ("arm_dawson", "mujoco"): {"fadi": 0.765, "ladrc": 0.468, "pid": 0.510, "sta": 0.715},
+                                   "pid+cascade": 0.365, "sta": "diverged"},
+    ("arm_dawson", "mujoco"): {"fadi": 0.765, "ladrc": 0.468, "pid": 0.510,
+                               "pid+cascade": 0.597, "sta": 0.715},
     ("numerical", "analytic"): {"fadi": 0.0398, "ladrc": "diverged", "pid": "diverged",
                                 "sta": 10.3},
     ("two_link_track", "analytic"): {"fadi": 0.0124, "ladrc": 0.125, "pid": 0.263,
-                                     "sta": 0.0198},
+                                     "pid+cascade": 0.0705, "sta": 0.0198},
 }
 
 
@@ -270,7 +271,10 @@ AT_THE_RULE = {
 def test_what_the_baselines_do_at_the_rules_gains(name, plant):
     # 1 % on each RMS: the runs are deterministic, the margin is for other numpy/numba builds
     for kind, want in AT_THE_RULE[(name, plant)].items():
-        over = {"plant.kind": plant} | ({} if kind == "fadi" else {"controller.kind": kind})
+        over = {"plant.kind": plant} | ({} if kind == "fadi" else {
+            "controller.kind": kind.split("+")[0]})
+        if kind.endswith("+cascade"):
+            over["controller.cascade"] = True
         r = fadi_mj.run(fadi_mj.load(name, over), raise_on_divergence=False)
         if want == "diverged":
             assert r.meta["status"] == "diverged", (name, kind)
@@ -319,3 +323,31 @@ def test_compare_takes_the_baselines():
     assert "run/analytic/fadi vs run/analytic/ladrc" in cmp.pairs
     with pytest.raises(ValueError, match=r"controllers: lqr not in fadi, abb, ladrc, pid, sta"):
         fadi_mj.compare("arm_as_printed", plants=["analytic"], controllers=["lqr"])
+
+
+def test_the_cascade_tracks_the_current_its_outer_loop_asks(tmp_path):
+    # the drive's cascade on the arm: the outer PID's output is the current's reference,
+    # which the inner PI (pole-zero cancellation at 10 omega_c = 24.7 rad/s) tracks; both
+    # loops record their states. Measured without disturbances over [0.3, 0.5] s: RMS(i -
+    # i_ref) = 0.346 A against RMS(i_ref) = 1.87 A, the inner loop's lag behind a reference
+    # that the outer D term moves fast and the back-EMF it integrates away (pinned to 1 %).
+    sc = fadi_mj.load("arm_as_printed", {"controller.kind": "pid", "controller.cascade": True,
+                                         "horizon": 0.5, "output.kernel": "python",
+                                         "plant.kind": "analytic",
+                                         "disturbance.d": ["0", "0", "0"]})
+    r = fadi_mj.run(sc)
+    assert set(r.controller) == {"integral", "derivative", "inner_reference", "inner_integral"}
+    assert r.units()["inner_reference"] == ["A"] and r.units()["integral"] == ["A"]
+    i, iref, t = r.x[:, 2], r.inner_reference[:, 0], r.t[:, 0]
+    late = t >= 0.3
+    assert np.sqrt(np.mean((i[late] - iref[late]) ** 2)) == pytest.approx(0.346, rel=0.01)
+    assert np.sqrt(np.mean(iref[late] ** 2)) == pytest.approx(1.87, rel=0.01)
+    p = sc.make_controller().params
+    D, La, H = (sc.nominal.system.kernel.params[0], sc.nominal.params.L_a,
+                sc.nominal.params.H)
+    w_i = 10 * 15 ** (1 / 3)
+    assert p.ikp[0] == pytest.approx(w_i * La, rel=1e-6)  # omega_i / b_i, b_i = 1/L_a
+    assert p.iki[0] == pytest.approx(w_i * H, rel=1e-6)  # omega_i a_i / b_i, a_i = H/L_a
+    assert p.kp[0] == pytest.approx(3 * 15 ** (2 / 3) * D, rel=1e-6)  # outer b0 = 1/D
+    with pytest.raises(ScenarioError, match=r"controller\.cascade: needs chains of 3 states"):
+        fadi_mj.load("numerical", {"controller.kind": "pid", "controller.cascade": True})

@@ -186,9 +186,29 @@ def b0_rule(system: Any, x0: Any, chain: int, n: int) -> float:
     if not 1 <= n <= N:
         raise ValueError(f"controller.order: {n} is beyond chain {chain + 1}'s {N} states "
                          f"(1..{N})")
+    ds, dx = stage_gains(system, x0, chain)
+    b0 = 1.0
+    for i in range(n):
+        b0 *= ds[i]
+    for k in range(n, N):
+        if dx[k] == 0.0:
+            raise ValueError(f"controller.order: {n} leaves out stage x{start + k + 1}, "
+                             f"which has no static gain (df/dx{start + k + 1} = 0): use order "
+                             f"{N}")
+        b0 *= -ds[k] / dx[k]
+    if not math.isfinite(b0) or b0 == 0.0:
+        raise ValueError(f"controller.b0: the nominal model gives b0 = {b0:g} for chain "
+                         f"{chain + 1}; give controller.b0")
+    return b0
+
+
+def stage_gains(system: Any, x0: Any, chain: int) -> tuple[list[float], list[float]]:
+    """(df_k/ds_k, df_k/dx_k) of each stage k of chain ``chain`` at x0 and zero input: the
+    gain of its slot (the next state, or the input at the top) and of its own state, by
+    central differences of 1e-6 (relative)."""
+    start, N = system.cstart[chain], system.chain_lengths[chain]
     x = np.array(x0, dtype=float)
-    u = np.zeros(system.m)
-    s = np.array(system.slots(x, u))
+    s = np.array(system.slots(x, np.zeros(system.m)))
 
     def dfds(k: int) -> float:
         h = 1e-6 * max(1.0, abs(s[k]))
@@ -201,19 +221,8 @@ def b0_rule(system: Any, x0: Any, chain: int, n: int) -> float:
         xn[k] -= h
         return (system.f(k, xp, s[k]) - system.f(k, xn, s[k])) / (2 * h)
 
-    b0 = 1.0
-    for i in range(n):
-        b0 *= dfds(start + i)
-    for k in range(start + n, start + N):
-        a = dfdx(k)
-        if a == 0.0:
-            raise ValueError(f"controller.order: {n} leaves out stage x{k + 1}, which has no "
-                             f"static gain (df/dx{k + 1} = 0): use order {N}")
-        b0 *= -dfds(k) / a
-    if not math.isfinite(b0) or b0 == 0.0:
-        raise ValueError(f"controller.b0: the nominal model gives b0 = {b0:g} for chain "
-                         f"{chain + 1}; give controller.b0")
-    return b0
+    ks = range(start, start + N)
+    return [dfds(k) for k in ks], [dfdx(k) for k in ks]
 
 
 class LadrcController:
