@@ -77,3 +77,14 @@ def test_bad_benchmark_input_is_one_line(cli, tmp_path, args, words):
     assert p.returncode == 2, p.stderr
     assert len(p.stderr.strip().splitlines()) == 1 and words in p.stderr, p.stderr
     assert not (tmp_path / "b").exists()
+
+
+def test_an_earlier_benchmarks_runs_are_not_read(tmp_path):
+    # a run folder left by an earlier benchmark in the same --out (a point that this one
+    # does not reach) is removed before the runs start, so the figures read this one's only
+    stale = tmp_path / "runs" / "999"
+    stale.mkdir(parents=True)
+    (stale / "trajectory.npz").write_bytes(b"an earlier benchmark's")
+    fadi_mj.benchmark(tmp_path, samples=0, controllers=["pid"], families=["ex1"],
+                      horizon=0.01, jobs=1, kernel="python", figures=False, record=False)
+    assert not stale.exists()

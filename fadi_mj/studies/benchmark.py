@@ -15,6 +15,7 @@ import csv
 import json
 import math
 import random
+import shutil
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -202,6 +203,8 @@ def run_benchmark(out: Path, samples: int = 3, seed: int = 0, jobs: int | None =
         raise ValueError(f"--samples: must be >= 0, got {samples}")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
+    # the shipped runs' folders are this benchmark's own: an earlier one's must not be read
+    shutil.rmtree(out / "runs", ignore_errors=True)
     todo = tasks(families, controllers, samples, seed, horizon, kernel)
     for t in todo:  # the shipped scenarios' trajectories, for the figures and the recording
         if t["sample"] == 0:
