@@ -177,14 +177,17 @@ def test_switching_a_fadi_scenario_takes_the_rule(tmp_path):
                                      r"degree 2\)"),
     ("sta", {"controller.L": "[-2.0]"}, r"controller\.L: expected 1 bounds > 0"),
 ])
-def test_bad_baseline_input_is_one_line_and_nothing_written(cli, tmp_path, kind, over, match):
+def test_bad_baseline_input_is_one_line_and_nothing_written(capsys, tmp_path, kind, over,
+                                                           match):
     import re
 
+    from fadi_mj import cli
+
     sets = [f"--set={k}={v}" for k, v in over.items()]
-    p = cli("run", "arm_as_printed", "--controller", kind, *sets, "--out",
-            str(tmp_path / "x"))
-    assert p.returncode == 2, p.stderr
-    assert len(p.stderr.strip().splitlines()) == 1 and re.search(match, p.stderr), p.stderr
+    assert cli.main(["run", "arm_as_printed", "--controller", kind, *sets, "--out",
+                     str(tmp_path / "x")]) == 2  # in this process: the CLI's own path
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and re.search(match, err), err
     assert not (tmp_path / "x" / "trajectory.npz").exists()
 
 

@@ -72,10 +72,12 @@ def test_a_small_benchmark_writes_its_table_and_files(tmp_path):
     (["--horizon", "0"], "--horizon: must be > 0 s"),
     (["--scheduler", "tcp://x:1"], "--scheduler needs --engine dask"),
 ])
-def test_bad_benchmark_input_is_one_line(cli, tmp_path, args, words):
-    p = cli("benchmark", *args, "--out", str(tmp_path / "b"))
-    assert p.returncode == 2, p.stderr
-    assert len(p.stderr.strip().splitlines()) == 1 and words in p.stderr, p.stderr
+def test_bad_benchmark_input_is_one_line(capsys, tmp_path, args, words):
+    from fadi_mj import cli
+
+    assert cli.main(["benchmark", *args, "--out", str(tmp_path / "b")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and words in err, err
     assert not (tmp_path / "b").exists()
 
 

@@ -24,10 +24,15 @@ def _one_line_exit_2(p, *words):
     ("output.video_size", "[0, 480]", ("video_size: expected [width, height]",)),
     ("output.video_size", "[641, 480]", ("even number of pixels",)),
 ])
-def test_a_bad_frame_rate_or_size_is_one_line_before_anything_runs(tmp_path, key, value, words):
-    out = tmp_path / "x"
-    p = run_cli("run", "arm_as_printed", "--video", "--set", f"{key}={value}", "--out", str(out))
-    _one_line_exit_2(p, *words)
+def test_a_bad_frame_rate_or_size_is_one_line_before_anything_runs(capsys, tmp_path, key,
+                                                                     value, words):
+    from fadi_mj import cli
+
+    out = tmp_path / "x"  # in this process: refused before the renderer is probed
+    assert cli.main(["run", "arm_as_printed", "--video", "--set", f"{key}={value}", "--out",
+                     str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and all(w in err for w in words), err
     assert not out.exists() or not any(out.iterdir())
 
 
@@ -47,9 +52,13 @@ def test_no_renderer_is_one_line_and_nothing_written(tmp_path):
     assert not out.exists()
 
 
-def test_video_needs_the_recording(tmp_path):
-    p = run_cli("run", "arm_as_printed", "--video", "--no-record", "--out", str(tmp_path / "x"))
-    _one_line_exit_2(p, "--video: the video goes into the recording")
+def test_video_needs_the_recording(capsys, tmp_path):
+    from fadi_mj import cli
+
+    assert cli.main(["run", "arm_as_printed", "--video", "--no-record", "--out",
+                     str(tmp_path / "x")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--video: the video goes into the recording" in err
 
 
 def _renderer():

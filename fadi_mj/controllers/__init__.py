@@ -77,17 +77,22 @@ def register(kind: ControllerKind, module: str | None = None) -> ControllerKind:
     return kind
 
 
-#: The baseline controllers shipped with the package: modules that register their kind.
-BUILTIN = ("fadi_mj.controllers.ladrc", "fadi_mj.controllers.pid", "fadi_mj.controllers.sta")
+_LOADED = False
 
 
 def _builtin() -> None:
-    """Register the shipped baselines (on first use: they import numpy and the loop's
-    templates only)."""
+    """Register the controllers shipped with the package: every module of this package that
+    registers a kind (the baselines: ladrc, pid, sta), imported on first use. A new shipped
+    controller is a module here and nothing else."""
+    global _LOADED
+    if _LOADED:
+        return
+    _LOADED = True
     import importlib
+    import pkgutil
 
-    for mod in BUILTIN:
-        importlib.import_module(mod)
+    for mod in pkgutil.iter_modules(__path__):
+        importlib.import_module(f"{__name__}.{mod.name}")
 
 
 def registered(name: str) -> ControllerKind | None:
