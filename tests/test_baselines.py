@@ -221,12 +221,10 @@ def test_every_baseline_runs_on_every_shipped_system(kind, name, plant, horizon)
 
 def test_ladrc_records_its_estimates_with_units(tmp_path):
     from fadi_mj.recording import load_recording
-    from tests.conftest import run_cli
 
     out = tmp_path / "r"
-    p = run_cli("run", "arm_as_printed", "--controller", "ladrc", "--set", "horizon=0.4",
-                "--set", "output.kernel=python", "--no-progress", "--out", str(out))
-    assert p.returncode == 0, p.stderr
+    fadi_mj.run("arm_as_printed", {"horizon": 0.4, "output.kernel": "python"},
+                controller="ladrc", out=out)
     rec = load_recording(out / "recording.rrd")
     names = {k: s.name for k, s in rec.select("controller/*").items()}
     assert names == {"controller/y_hat": "y_hat [rad]", "controller/y_hat_d1": "y_hat_d1 [rad/s]",

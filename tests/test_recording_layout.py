@@ -10,7 +10,7 @@ import pytest
 
 import fadi_mj
 from fadi_mj.recording import load_recording
-from tests.conftest import ROOT, run_cli
+from tests.conftest import ROOT
 
 # Uncompiled loops over 50 ms (500 steps): the layout does not depend on the loop's code, and
 # no compile is spent on it.
@@ -23,11 +23,10 @@ CONDITIONAL = {"diff/*/x*", "video/*", "scene/floor"}
 @pytest.fixture(scope="module")
 def recordings(tmp_path_factory):
     out = {}
-    for key, (name, plant) in RUNS.items():
+    for key, (name, plant) in RUNS.items():  # in this process: what `fadi-mj run --out` writes
         folder = tmp_path_factory.mktemp(key)
-        p = run_cli("run", name, "--plant", plant, "--set", "horizon=0.05", "--set",
-                    "output.kernel=python", "--no-progress", "--out", str(folder))
-        assert p.returncode == 0, p.stderr
+        fadi_mj.run(name, {"horizon": 0.05, "output.kernel": "python"}, plant=plant,
+                    out=folder, overwrite=True)
         out[key] = (folder, load_recording(folder / "recording.rrd"))
     return out
 
@@ -140,10 +139,8 @@ def test_a_users_mjcf_shows_its_own_geometry(tmp_path):
                                           'size="0.02 0.03 0.01" rgba="0.2 0.4 0.8 1"/>'))
     for plant in ("mujoco", "analytic"):
         out = tmp_path / plant
-        p = run_cli("run", "arm_as_printed", "--plant", plant, "--set", f"plant.model={model}",
-                    "--set", "horizon=0.02", "--set", "output.kernel=python", "--no-progress",
-                    "--out", str(out))
-        assert p.returncode == 0, p.stderr
+        fadi_mj.run("arm_as_printed", {"plant.model": str(model), "horizon": 0.02,
+                                       "output.kernel": "python"}, plant=plant, out=out)
         ents = set(load_recording(out / "recording.rrd").entities)
         assert "scene/bodies/payload/payload_box" in ents
         assert "scene/bodies/payload/payload_sphere" not in ents

@@ -62,10 +62,12 @@ def test_video_needs_the_recording(capsys, tmp_path):
 
 
 def _renderer():
+    """Skip unless a `fadi-mj run` process can film (the tests run the CLI in children:
+    whether this process imported mujoco already does not matter)."""
     pytest.importorskip("av", reason='needs the [video] extra: pip install "fadi-mj[video]"')
-    from fadi_mj.runner import video_problem
+    from fadi_mj.plants import gl
 
-    problem = video_problem()
+    problem = gl.encoder_problem() or gl.fresh_process_problem()
     if problem:
         pytest.skip(problem)
 
@@ -134,7 +136,8 @@ def test_an_old_film_does_not_stay_beside_a_new_recording(tmp_path):
     out.mkdir()
     (out / "video.mp4").write_bytes(b"an earlier run's film")
     (out / "video_top.mp4").write_bytes(b"an earlier run's second camera")
-    p = run_cli("run", "numerical", "--set", "horizon=0.01", "--set", "output.kernel=python",
-                "--no-progress", "--overwrite", "--out", str(out))
-    assert p.returncode == 0, p.stderr
+    import fadi_mj
+
+    fadi_mj.run("numerical", {"horizon": 0.01, "output.kernel": "python"}, out=out,
+                overwrite=True)
     assert not list(out.glob("video*.mp4"))

@@ -74,6 +74,20 @@ def renderer_problem() -> str:
             "EGL (libegl1 and a GPU driver or Mesa) or OSMesa (libosmesa6)")
 
 
+def fresh_process_problem() -> str:
+    """'' where a new process (a ``fadi-mj run``) can render offscreen, else why not: the
+    backends :func:`renderer_problem` would try, each in a child process, whatever this
+    process has imported."""
+    want = os.environ.get("MUJOCO_GL", "").strip().lower()
+    why = []
+    for backend in ([want] if want else list(BACKENDS)):
+        problem = _works(backend)
+        if not problem:
+            return ""
+        why.append(f"{backend}: {problem}")
+    return "no offscreen renderer (" + "; ".join(why) + ")"
+
+
 def render_once() -> None:
     """Render one frame of an empty model offscreen in this process (raises where it cannot,
     GLFW's warnings included)."""
