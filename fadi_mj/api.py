@@ -237,14 +237,18 @@ def benchmark(out: str | os.PathLike[str], *, samples: int = 3, seed: int = 0,
               controllers: Sequence[str] | None = None, families: Sequence[str] | None = None,
               horizon: float | None = None, jobs: int | None = None, engine: str = "local",
               scheduler: str | None = None, figures: bool = True, record: bool = True,
-              kernel: str | None = None) -> dict[str, Any]:
+              kernel: str | None = None, docs: str | os.PathLike[str] | None = None
+              ) -> dict[str, Any]:
     """Every controller on every shipped scenario family (``fadi-mj benchmark``;
     :func:`fadi_mj.studies.benchmark.run_benchmark` says more).
 
     ``controllers`` and ``families`` pick subsets by name
     (:data:`fadi_mj.studies.benchmark.CONTROLLERS`, ``FAMILIES``); ``horizon`` [s] and
-    ``kernel`` override every run's. Returns ``table`` (one line per family, plant and
-    controller), ``rows`` (one per run), ``wall_time_s`` and ``files`` (in ``out``).
+    ``kernel`` override every run's. ``docs`` (the whole benchmark only): a document whose
+    generated blocks are rewritten from the result (``docs/BASELINES.md``;
+    :mod:`fadi_mj.studies.benchmark_doc`). Returns ``table`` (one line per family, plant and
+    controller), ``rows`` (one per run), ``wall_time_s`` and ``files`` (in ``out``, then the
+    document's).
     """
     from .studies import benchmark as B
 
@@ -252,10 +256,22 @@ def benchmark(out: str | os.PathLike[str], *, samples: int = 3, seed: int = 0,
     bad = [f for f in (families or ()) if f not in known]
     if bad:
         raise ValueError(f"families: {', '.join(bad)}: choose from {', '.join(known)}")
+    if docs is not None:
+        from .studies.benchmark_doc import check_document
+
+        if families or controllers or horizon is not None or not figures:
+            raise ValueError("docs: the document holds the whole benchmark with its figures "
+                             "(no families, controllers, horizon or figures=False)")
+        check_document(Path(docs).read_text(), docs)
     fams = tuple(known[f] for f in families) if families else B.FAMILIES
-    return B.run_benchmark(Path(out), samples, seed, jobs, engine, scheduler, fams,
-                           tuple(controllers or B.CONTROLLERS), horizon, kernel,
-                           figures=figures, record=record)
+    res = B.run_benchmark(Path(out), samples, seed, jobs, engine, scheduler, fams,
+                          tuple(controllers or B.CONTROLLERS), horizon, kernel,
+                          figures=figures, record=record)
+    if docs is not None and not res["interrupted"]:
+        from .studies.benchmark_doc import write_docs
+
+        res["files"] += [str(f) for f in write_docs(Path(docs), res)]
+    return res
 
 
 def sweep(target: Any, *, grid: Mapping[str, Any] | None = None,

@@ -168,7 +168,9 @@ def _parser() -> argparse.ArgumentParser:
     bm = sub.add_parser(
         "benchmark", help="every controller (FADI, ABB, LADRC, PID, super-twisting) on every "
                           "shipped scenario family, both plants, with a Monte Carlo column",
-        description="Run FADI, ABB and the baselines (docs/BASELINES.md) on ex. 1 (with and "
+        description="Run FADI, ABB and the baselines (docs/BASELINES.md: LADRC, PID, PID "
+                    "with a drive's current cascade on the arms, super-twisting) on ex. 1 "
+                    "(with and "
                     "without noise), the arm (as printed, Dawson's set, payload mismatch) and "
                     "the two-link arm (tracking, a saturating reference), on the analytic and "
                     "MuJoCo plants where both apply, each at its shipped or rule gains; plus "
@@ -185,7 +187,8 @@ def _parser() -> argparse.ArgumentParser:
                     help="Monte Carlo samples per family and controller (default: "
                          "%(default)s; 0: the shipped scenarios only)")
     bm.add_argument("--seed", type=int, default=0, help="the draws' seed (default: 0)")
-    bm.add_argument("--controllers", help="comma-separated subset of fadi,abb,ladrc,pid,sta")
+    bm.add_argument("--controllers", help="comma-separated subset of fadi,abb,ladrc,pid,"
+                                          "pid_cascade,sta")
     bm.add_argument("--families", help="comma-separated subset of the families (ex1, "
                                        "ex1_noise, arm, arm_dawson, arm_mismatch, "
                                        "two_link_saturating, two_link)")
@@ -197,6 +200,11 @@ def _parser() -> argparse.ArgumentParser:
     bm.add_argument("--no-figures", action="store_true", help="no figures")
     bm.add_argument("--no-record", action="store_true", help="no benchmark.rrd")
     bm.add_argument("--no-progress", action="store_true", help="no progress bar")
+    bm.add_argument("--docs", type=Path, metavar="FILE",
+                    help="also rewrite the generated blocks of FILE (docs/BASELINES.md: the "
+                         "tables, the verdicts, the embedded numbers) and copy the figures "
+                         "into its figures/; the whole benchmark only (no --families, "
+                         "--controllers or --horizon)")
 
     rp = sub.add_parser("report", help="run the paper's cases and write the reproduction report",
                         description="Run the paper's cases (examples 1 and 2, FADI and ABB, with "
@@ -1044,6 +1052,27 @@ def cmd_benchmark(args: argparse.Namespace) -> int:
             require()
         except SweepError as exc:
             raise InputError(str(exc)) from None
+    if args.docs is not None:
+        from .studies.benchmark_doc import DocError, check_document
+
+        partial = [f for f, v in (("--families", args.families), ("--controllers",
+                                  args.controllers), ("--horizon", args.horizon)) if v]
+        if partial:
+            raise InputError(f"--docs: the document holds the whole benchmark; drop "
+                             f"{', '.join(partial)}")
+        if args.no_figures:
+            raise InputError("--docs: the document shows the figures; drop --no-figures")
+        try:
+            import matplotlib  # noqa: F401
+        except ImportError:
+            raise InputError("--docs: the figures need matplotlib (pip install -e "
+                             "'.[plots]')") from None
+        try:
+            check_document(args.docs.read_text(), args.docs)
+        except OSError as exc:
+            raise InputError(f"--docs: {args.docs}: {exc.strerror or exc}") from None
+        except DocError as exc:
+            raise InputError(str(exc)) from None
     out = _run_folder(args.out, "benchmark", args.overwrite)
     n = len(B.tasks(fams, ctrls, args.samples, args.seed, args.horizon))
     print(f"fadi-mj benchmark: {len(fams)} families x {len(ctrls)} controllers, "
@@ -1066,7 +1095,19 @@ def cmd_benchmark(args: argparse.Namespace) -> int:
               f"{_num(worst):>11} {_num(line.get('saturated_fraction')):>9}")
     print(f"  written in {res['wall_time_s']:.0f} s: " + ", ".join(
         Path(f).name for f in res["files"]))
-    return exit_status() if res["interrupted"] else EXIT_OK
+    if res["interrupted"]:
+        if args.docs is not None:
+            print(f"fadi-mj benchmark: interrupted; {args.docs} not rewritten", file=sys.stderr)
+        return exit_status()
+    if args.docs is not None:
+        from .studies.benchmark_doc import claims, numbers, write_docs
+
+        written = write_docs(args.docs, res)
+        for q, m, v in claims(numbers(res)):
+            print(f"- {q}\n    measured: {m}\n    verdict: {v}")
+        print(f"written: {written[0]} and {len(written) - 1} figures in "
+              f"{written[0].parent / 'figures'}")
+    return EXIT_OK
 
 
 def _num(v: Any) -> str:

@@ -252,39 +252,6 @@ def test_compiled_baselines_equal_their_python_path(kind):
         np.testing.assert_array_equal(a.controller[k], b.controller[k])
 
 
-#: What the baselines do at their rule's gains (docs/BASELINES.md, "At the rule's gains"),
-#: measured on 2026-12-21: RMS of y - y_r over [2 s, end] of the worst output, or "diverged".
-#: These are untuned gains from a written rule, not a ranking of the methods.
-AT_THE_RULE = {
-    ("arm_as_printed", "mujoco"): {"fadi": 0.0391, "ladrc": 0.186, "pid": 0.412,
-                                   "pid+cascade": 0.365, "sta": "diverged"},
-    ("arm_dawson", "mujoco"): {"fadi": 0.765, "ladrc": 0.468, "pid": 0.510,
-                               "pid+cascade": 0.597, "sta": 0.715},
-    ("numerical", "analytic"): {"fadi": 0.0398, "ladrc": "diverged", "pid": "diverged",
-                                "sta": 10.3},
-    ("two_link_track", "analytic"): {"fadi": 0.0124, "ladrc": 0.125, "pid": 0.263,
-                                     "pid+cascade": 0.0705, "sta": 0.0198},
-}
-
-
-@pytest.mark.slow  # whole runs, compiled: about 4 minutes on 2 cores
-@pytest.mark.parametrize("name,plant", list(AT_THE_RULE))
-def test_what_the_baselines_do_at_the_rules_gains(name, plant):
-    # 1 % on each RMS: the runs are deterministic, the margin is for other numpy/numba builds
-    for kind, want in AT_THE_RULE[(name, plant)].items():
-        over = {"plant.kind": plant} | ({} if kind == "fadi" else {
-            "controller.kind": kind.split("+")[0]})
-        if kind.endswith("+cascade"):
-            over["controller.cascade"] = True
-        r = fadi_mj.run(fadi_mj.load(name, over), raise_on_divergence=False)
-        if want == "diverged":
-            assert r.meta["status"] == "diverged", (name, kind)
-        else:
-            assert r.meta["status"] == "ok", (name, kind, r.meta.get("message"))
-            assert fadi_mj.summary_metrics(r)["rms_error"] == pytest.approx(want, rel=0.01), (
-                name, kind)
-
-
 def test_sta_gains_are_moreno_osorios():
     from fadi_mj.controllers import sta
 

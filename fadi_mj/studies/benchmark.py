@@ -24,8 +24,19 @@ from typing import Any
 
 import numpy as np
 
-#: The controllers compared, in table order.
-CONTROLLERS = ("fadi", "abb", "ladrc", "pid", "sta")
+#: The controllers compared, in table order: a kind, or a variant of one (its overrides in
+#: :data:`VARIANTS`).
+CONTROLLERS = ("fadi", "abb", "ladrc", "pid", "pid_cascade", "sta")
+#: The variants: name -> (the kind, its overrides, the chain length every chain must have;
+#: a family whose system has other chains does not run it).
+VARIANTS = {"pid_cascade": ("pid", ("controller.cascade=true",), 3)}
+#: Every run's ``output.expressions``: the scenario's functions compiled apart from the loop,
+#: so that the families of one system, plant and controller share one compiled loop (27
+#: loops where inlined expressions make 66; the numbers are the same bits either way).
+EXPRESSIONS = "apart"
+#: The shipped runs' trajectory.npz rate [Hz] (their figures and the recording; the table's
+#: metrics are computed from every step): 1/20 of the arms' steps, 1/100 of ex. 1's.
+TRAJECTORY_RATE = 500.0
 #: The metrics of a row (run_point's) that the table reports, with units: "y" is the output's
 #: unit, "u" the input's.
 METRICS = {"rms_error": "y", "abs_error_1": "y", "abs_error_2": "y", "abs_error_5": "y",
@@ -80,12 +91,19 @@ def tasks(families: Sequence[Family] = FAMILIES, controllers: Sequence[str] = CO
         sc = load(fam.scenario)
         dists = list(sc.spec.disturbance.d)
         mass = getattr(sc.true.params, fam.payload) if fam.payload else None
+        chains = set(sc.nominal.system.chain_lengths)
         for pi, plant in enumerate(fam.plants):
             for ctrl in controllers:
+                kind, extra, length = VARIANTS.get(ctrl, (ctrl, (), None))
+                if length is not None and chains != {length}:
+                    continue
                 for k in range(samples + 1 if pi == 0 else 1):
-                    sets = [f"plant.kind={toml_value(plant)}"]
-                    if ctrl != "fadi":
-                        sets.append(f"controller.kind={toml_value(ctrl)}")
+                    sets = [f"plant.kind={toml_value(plant)}",
+                            f"output.expressions={toml_value(EXPRESSIONS)}",
+                            f"output.trajectory_rate={TRAJECTORY_RATE!r}"]
+                    if kind != "fadi":
+                        sets.append(f"controller.kind={toml_value(kind)}")
+                    sets += extra
                     if horizon is not None:
                         sets.append(f"horizon={horizon!r}")
                     if kernel is not None:
@@ -104,8 +122,34 @@ def tasks(families: Sequence[Family] = FAMILIES, controllers: Sequence[str] = CO
                                   disturbance_factor=fd)
                     out.append({"scenario": fam.scenario, "sets": sets, "point": len(out),
                                 "sample": k, "values": {}, "labels": labels,
-                                "domain_modules": [], "trust_code": False})
+                                "domain_modules": [], "trust_code": False,
+                                "loop": (sc.system.kind, plant, kind)})
     return out
+
+
+def compile_order(todo: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
+    """The tasks in the order they are given to the workers: the first task of every loop
+    (system, plant, controller kind: what compiles one) before any second, so that the
+    workers compile different loops side by side rather than one loop twice, and the runs
+    that load a compiled loop come after it; the loops that take longest to compile first
+    (the largest systems', and FADI's and ABB's before the baselines': measured cold, the
+    two-link arm's FADI loop takes about 2 minutes, ex. 1's baselines under 30 s), so that
+    no long compile starts last."""
+    buckets: dict[Any, list[dict[str, Any]]] = {}
+    for t in todo:
+        buckets.setdefault(t["loop"], []).append(t)
+    size = {f.scenario: n for f, n in _states().items()}
+    order = sorted(buckets, key=lambda key: (-size.get(buckets[key][0]["scenario"], 0),
+                                             key[2] not in ("fadi", "abb")))
+    rounds = max((len(b) for b in buckets.values()), default=0)
+    return [buckets[key][i] for i in range(rounds) for key in order if i < len(buckets[key])]
+
+
+def _states() -> dict[Family, int]:
+    """Each family's number of states (what its loops' compile time grows with)."""
+    from ..scenario import load
+
+    return {f: load(f.scenario).nominal.system.n for f in FAMILIES}
 
 
 def _strip(row: dict[str, Any]) -> dict[str, Any]:
@@ -214,9 +258,9 @@ def run_benchmark(out: Path, samples: int = 3, seed: int = 0, jobs: int | None =
     if engine == "dask":
         from .sweep.dask import run_dask
 
-        run_dask(todo, jobs, scheduler, progress, into=run)
+        run_dask(compile_order(todo), jobs, scheduler, progress, into=run)
     else:
-        run_local(todo, jobs or default_jobs(), progress, into=run)
+        run_local(compile_order(todo), jobs or default_jobs(), progress, into=run)
     wall = time.perf_counter() - t0
     labels = {t["point"]: t["labels"] for t in todo}
     rows = sorted(({**labels[r["point"]], **_strip(r)} for r in run.rows),
