@@ -252,6 +252,29 @@ def run_dask(tasks: Sequence[dict[str, Any]], jobs: int | None, scheduler: str |
             log.removeFilter(noise)
 
 
+#: How often [s] :func:`_completed` looks at the client while no future completes.
+POLL_S = 0.1
+
+
+def _completed(done: Any, client: Any) -> Any:
+    """``done``'s (future, result) pairs as they complete (``distributed.as_completed``),
+    ending when none is pending, or when the client has closed with some still pending: a
+    client that could not reconnect to a lost scheduler closes, and ``as_completed`` can then
+    wait for ever on futures it never hears of again (dask/distributed#2571); those are
+    left in ``done.count()``."""
+    import time
+
+    while True:
+        if done.has_ready():
+            yield next(done)
+        elif done.is_empty():
+            return
+        elif client.status in ("closing", "closed", "failed"):
+            return
+        else:
+            time.sleep(POLL_S)
+
+
 def _run(tasks: Sequence[dict[str, Any]], jobs: int | None, scheduler: str | None,
          progress: Progress | None, retries: int, into: EngineRun | None,
          workers_timeout: float | None, as_completed: Any) -> EngineRun:
@@ -271,7 +294,8 @@ def _run(tasks: Sequence[dict[str, Any]], jobs: int | None, scheduler: str | Non
             f"fadi-mj-point-{t['point']}-{token}" for t in tasks], pure=False, retries=retries)
         task_of = {f.key: t for f, t in zip(futures, tasks, strict=True)}
         cancelled = 0
-        for fut, result in as_completed(futures, with_results=True, raise_errors=False):
+        done = as_completed(futures, with_results=True, raise_errors=False)
+        for fut, result in _completed(done, client):
             # What the result is, not the future's status now: a row gathered before its
             # worker died (status "lost" since) is still the point's row.
             if isinstance(result, dict):
@@ -292,6 +316,7 @@ def _run(tasks: Sequence[dict[str, Any]], jobs: int | None, scheduler: str | Non
             fut.release()
             if progress is not None:
                 progress(len(rows), len(tasks), row)
+        cancelled += done.count()  # pending when the client gave its scheduler up
         if cancelled:
             where = f"at {address}" if address else "of the embedded cluster"
             run.stopped = (f"the Dask scheduler {where} was lost after {len(rows)} of "
