@@ -224,6 +224,32 @@ def _parser() -> argparse.ArgumentParser:
                          "print quality at a 3.5 in column; SVG and PDF are vector, with "
                          "TrueType fonts)")
     rp.add_argument("--no-progress", action="store_true", help="no progress bar")
+    rp.add_argument("--sampled", type=Path, default=Path("docs/SAMPLED.md"), metavar="FILE",
+                    help="also run the sampled-data study (fadi-mj sampled) into FILE "
+                         "(default: %(default)s)")
+    rp.add_argument("--no-sampled", action="store_true",
+                    help="the paper's report only, not the sampled-data study")
+
+    sa = sub.add_parser(
+        "sampled", help="the sampled-data study: FADI, ABB and the baselines at a drive's "
+                        "rate, sensors and delay (docs/SAMPLED.md)",
+        description="Run FADI (explicit and implicit fast states), ABB, LADRC, PID and "
+                    "super-twisting on the one-link arm (MuJoCo, plant.dt = 5e-5 s) and on "
+                    "ex. 1, one effect at a time from the exact loop: control rates 20 kHz "
+                    "to 1 kHz; an encoder of 2^16 to 2^10 counts/rev with the velocity "
+                    "estimate; a current sensor's noise; a delay of 0-2 samples. Then "
+                    "measure FADI's observer noise amplification and rewrite the generated "
+                    "blocks of --docs (tables, verdicts, figures, numbers); parallel on the "
+                    "sweep engines. Needs matplotlib for the figures.")
+    sa.add_argument("--docs", type=Path, default=Path("docs/SAMPLED.md"), metavar="FILE",
+                    help="the document to rewrite (default: %(default)s)")
+    sa.add_argument("--horizon", type=float,
+                    help="every run's horizon [s] (a short check: prints, writes nothing)")
+    sa.add_argument("--jobs", type=int, help="worker processes (default: every core)")
+    sa.add_argument("--engine", choices=("local", "dask"), default="local",
+                    help="where the runs go (default: %(default)s)")
+    sa.add_argument("--scheduler", help="dask: a running scheduler's address")
+    sa.add_argument("--no-progress", action="store_true", help="no progress bar")
 
     sw = sub.add_parser(
         "sweep", help="run a grid or Monte Carlo sweep of a scenario in parallel processes "
@@ -678,6 +704,11 @@ def cmd_report(args: argparse.Namespace) -> int:
                              "or use --no-figures") from None
     if args.dpi < 10 or args.dpi > 2000:
         raise InputError(f"--dpi: expected 10..2000, got {args.dpi}")
+    if not args.no_sampled:
+        if args.no_figures:
+            raise InputError("report: the sampled-data study draws figures; add --no-sampled "
+                             "with --no-figures")
+        _sampled_checks(args.sampled, None, "local", None)
     from .studies.report import claims, write_report
 
     bar = Progress(not args.no_progress, unit="runs", delay=0.0)
@@ -697,7 +728,76 @@ def cmd_report(args: argparse.Namespace) -> int:
     print(f"written: {args.out}" + ("" if args.no_figures else
                                      f" and {args.out.parent / 'figures'}/fig01-18."
                                      f"{args.format}"))
+    if args.no_sampled:
+        return EXIT_OK
+    return _sampled_run(args.sampled, None, "local", None, not args.no_progress)
+
+
+def _sampled_checks(docs: Path | None, jobs: int | None, engine: str,
+                    scheduler: str | None) -> None:
+    """The sampled study's arguments, checked before anything runs."""
+    if jobs is not None and jobs < 1:
+        raise InputError(f"--jobs must be >= 1, got {jobs}")
+    if scheduler is not None and engine != "dask":
+        raise InputError("--scheduler needs --engine dask")
+    if docs is not None:
+        from .studies.docblocks import DocError
+        from .studies.sampled_study import check_document
+
+        try:
+            import matplotlib  # noqa: F401
+        except ImportError:
+            raise InputError("sampled: the figures need matplotlib (pip install -e "
+                             "'.[plots]')") from None
+        try:
+            check_document(docs)
+        except OSError as exc:
+            raise InputError(f"--docs: {docs}: {exc.strerror or exc}") from None
+        except DocError as exc:
+            raise InputError(str(exc)) from None
+
+
+def _sampled_run(docs: Path | None, jobs: int | None, engine: str, scheduler: str | None,
+                 progress: bool, horizon: float | None = None) -> int:
+    from .studies import sampled_study as S
+
+    n = len(S.tasks(horizon=horizon))
+    print(f"fadi-mj sampled: {n} runs" + (f" -> {docs}" if docs else ""), flush=True)
+    prog = SweepProgress(progress, "")
+    try:
+        with interrupting():
+            res = S.run_study(jobs, engine, scheduler, prog, horizon)
+    finally:
+        prog.close()
+    if res["interrupted"]:
+        print(f"fadi-mj sampled: interrupted; {docs or 'nothing'} not rewritten",
+              file=sys.stderr)
+        return exit_status()
+    numbers = S.numbers(res)
+    for q, m, v in S.claims(numbers):
+        print(f"- {q}\n    measured: {m}\n    verdict: {v}")
+    if docs is not None:
+        written = S.write_docs(docs, res)
+        print(f"written: {written[0]} and {len(written) - 1} figures in "
+              f"{written[0].parent / 'figures'} ({res['wall_time_s']:.0f} s)")
     return EXIT_OK
+
+
+def cmd_sampled(args: argparse.Namespace) -> int:
+    if args.horizon is not None and not args.horizon > 0:
+        raise InputError(f"--horizon: must be > 0 s, got {args.horizon:g}")
+    docs = None if args.horizon is not None else args.docs
+    _sampled_checks(docs, args.jobs, args.engine, args.scheduler)
+    if args.engine == "dask":
+        from .studies.sweep import SweepError
+        from .studies.sweep.dask import require
+
+        try:
+            require()
+        except SweepError as exc:
+            raise InputError(str(exc)) from None
+    return _sampled_run(docs, args.jobs, args.engine, args.scheduler, not args.no_progress,
+                        args.horizon)
 
 
 def cmd_keys(args: argparse.Namespace) -> int:
@@ -1118,7 +1218,8 @@ def _num(v: Any) -> str:
 
 
 COMMANDS = {"bench": cmd_bench, "benchmark": cmd_benchmark, "compare": cmd_compare,
-            "report": cmd_report, "run": cmd_run, "sweep": cmd_sweep, "list": cmd_list,
+            "report": cmd_report, "sampled": cmd_sampled, "run": cmd_run, "sweep": cmd_sweep,
+            "list": cmd_list,
             "validate": cmd_validate, "show": cmd_show, "keys": cmd_keys}
 
 

@@ -539,11 +539,12 @@ def _shape_lines(shape: dict[str, Any]) -> list[str]:
 
 
 def build(code: Any, plant: PlantCode, functions: Functions, n: int | None = None,
-          m: int | None = None, with_loop: bool = True, expressions: str = "inlined"
-          ) -> LoopModule:
+          m: int | None = None, with_loop: bool = True, expressions: str = "inlined",
+          sampled: bool = False) -> LoopModule:
     """Generate (or find) the loop module of the controller part's ``code``
     (:class:`fadi_mj.parts.ControllerCode`; None for a plant-only module) on ``plant`` with
-    ``functions``, for n states and m inputs (None for a plant-only module).
+    ``functions``, for n states and m inputs (None for a plant-only module); ``sampled``: the
+    sampled-data loop (:mod:`fadi_mj.sampled`; the constant ``SAMPLED`` of its module).
 
     The module holds imports (the controller's model's kernels, what the templates call), the
     shape constants (:func:`structure`), the scenario's expressions as generated functions,
@@ -562,11 +563,14 @@ def build(code: Any, plant: PlantCode, functions: Functions, n: int | None = Non
         diverged,
         functions_apart,
         functions_inlined,
+        sampled_loop,
     )
 
     inject: dict[str, Any] = {}
     used: list[Callable[..., Any]] = []  # templates bound by assignments
     shape = structure(code if with_loop else None, plant, n if with_loop else None, m)
+    if with_loop:
+        shape["SAMPLED"] = bool(sampled)
     binds = list(code.bindings) if code is not None and with_loop else []
     if binds:
         used += list(code.bound)
@@ -593,8 +597,10 @@ def build(code: Any, plant: PlantCode, functions: Functions, n: int | None = Non
         generated, constants = _expression_sources(functions, inject)
         calls = [functions_inlined]
     templates = [*plant.templates, *(calls if with_loop else calls[:3]),
-                 *([*code.templates, diverged, closed_loop] if with_loop else [])]
-    if (with_loop and plant.observed_step is not None and _observed_is_plant_f(
+                 *([*code.templates, diverged, sampled_loop, closed_loop] if with_loop
+                   else [])]
+    # a sampled loop's plant holds another input than the one the controller's f_obs had
+    if (with_loop and not sampled and plant.observed_step is not None and _observed_is_plant_f(
             code, plant, functions)):
         templates = [plant.observed_step if getattr(t, "__fadi_template__", "") == "plant_step"
                      else t for t in templates]

@@ -90,3 +90,24 @@ def default_of(field: dataclasses.Field) -> Any:
 def declared(cls: type) -> list[dataclasses.Field]:
     """The declared keys of a section class, in order."""
     return [f for f in dataclasses.fields(cls) if "type" in f.metadata]
+
+
+@dataclasses.dataclass(frozen=True, kw_only=True)
+class ControlTiming:
+    """The keys of ``[controller]`` that every kind has: when its samples are taken and when
+    its input reaches the plant (docs/SAMPLED.md). Each shipped kind's section derives from
+    it; a kind of one's own may too."""
+
+    rate: float = key("float", 0.0, "Hz",
+                      "The controller's sample rate, an integer divisor of the plant's step "
+                      "rate 1/plant.dt (the plant holds the input between samples); 0: "
+                      "every physics step (the default: exactly the loop of a scenario "
+                      "without it).")
+    dt: float = key("float", 0.0, "s",
+                    "The controller's sample period instead of `rate` (one of the two); 0: "
+                    "by `rate`.")
+    delay_samples: int = key("int", 0, "-",
+                             "Computation delay: the input computed from the samples at t_k "
+                             "is applied from t_(k+d) (docs/SAMPLED.md: which combination "
+                             "with `applied` is causal on hardware).")
+

@@ -16,6 +16,7 @@ from collections import namedtuple
 
 from .core.jit import Slot, kernel, template
 from .results import LOOP_ARRAYS
+from .sampled import actuate, command, fill_line, sense
 
 # The slots of the templates below: each generated loop module (fadi_mj.kernel.build) binds
 # them, by import or assignment, to the system's kernels, the scenario's expressions, the
@@ -38,6 +39,7 @@ ctrl_record = Slot("the controller's recorded blocks into a row (fadi_mj.parts)"
 ctrl_bad = Slot("whether a checked state of the controller diverged (fadi_mj.parts)")
 ctrl_which = Slot("which checked state of the controller diverged, into info (fadi_mj.parts)")
 NX = NU = Slot("the loop's states and inputs (constants of the module)")
+SAMPLED = Slot("whether the loop is sampled-data (fadi_mj.sampled; a constant of the module)")
 
 #: Status codes of :func:`closed_loop`.
 ST_OK, ST_END, ST_DIVERGED = 0, 1, 2
@@ -171,7 +173,7 @@ def functions_inlined(EX0, FD, FR, FN):
 
 
 @template()
-def closed_loop(k0, k1, R, CP, CS, CW, PL, EX0, FD, FR, FN, RS, W, out, O, info):
+def closed_loop(k0, k1, R, CP, CS, CW, PL, EX0, FD, FR, FN, RS, W, SD, out, O, info):
     """Steps ``k0 .. k1 - 1`` of the closed loop, one row of ``out`` each from row 0.
 
     Parameters
@@ -198,6 +200,9 @@ def closed_loop(k0, k1, R, CP, CS, CW, PL, EX0, FD, FR, FN, RS, W, out, O, info)
     RS : RandomState
         The noise's random draws (:mod:`fadi_mj.expr_runtime`).
     W : Work
+    SD : fadi_mj.sampled.SampledData
+        A sampled loop's rate, delay line, sensors and actuator (read only where the module's
+        ``SAMPLED`` is true: :func:`sampled_loop`).
     out : (rows, columns) float array
         The results; block b of a row starts at column ``O[b]`` (:data:`BLOCKS`,
         :data:`B_EXTRAS`, :data:`B_PART`).
@@ -220,6 +225,9 @@ def closed_loop(k0, k1, R, CP, CS, CW, PL, EX0, FD, FR, FN, RS, W, out, O, info)
     ``u_applied`` and extras are then rewritten with it, and a u beyond the divergence bound
     stops the run at that row before the plant holds it; the last row keeps the sample's).
     """
+    if SAMPLED:
+        return sampled_loop(k0, k1, R, CP, CS, CW, PL, EX0, FD, FR, FN, RS, W, SD, out, O,
+                            info)
     EX = with_functions(EX0, FD, FR, FN)
     n, m = NX, NU
     x, xm, dv = W.x, W.x_meas, W.d
@@ -259,6 +267,72 @@ def closed_loop(k0, k1, R, CP, CS, CW, PL, EX0, FD, FR, FN, RS, W, out, O, info)
                     info[0], info[1], info[2] = DV_U, c, CS.u[c]
                     return j, ST_DIVERGED
         plant_step(PL, t, R.dt, W.u_applied, x, dv, EX, RS, W)
+    return j, ST_OK
+
+
+@template()
+def sampled_loop(k0, k1, R, CP, CS, CW, PL, EX0, FD, FR, FN, RS, W, SD, out, O, info):
+    """:func:`closed_loop` as a drive runs it (:mod:`fadi_mj.sampled`; docs/SAMPLED.md).
+
+    Every step k reads the plant, the reference and the disturbances and writes its row, as
+    :func:`closed_loop` does; only every ``SD.every``-th step (k = 0, every, 2 every, ...)
+    is a sample: the sensors read x (``sense``, after the scenario's noise), the controller
+    samples and steps over h = every dt, and the input it applies (after its step with
+    ``R.updated``) enters the delay line (``command``: out again ``SD.delay`` samples later,
+    quantized by the PWM). Between samples the controller's states, its recorded blocks and
+    ``x_meas`` hold, and so does the input; the plant gets it with the dead time's error
+    (``actuate``) at every physics step, and the row's ``u_applied`` is what the plant holds.
+    """
+    EX = with_functions(EX0, FD, FR, FN)
+    n, m = NX, NU
+    x, xm, dv = W.x, W.x_meas, W.d
+    h = R.dt * SD.every
+    j = 0
+    for k in range(k0, k1):
+        t = k * R.dt
+        plant_read(PL, x)
+        sample = k % SD.every == 0
+        reference(t, W.ref, EX.cr)
+        for c in range(m):
+            W.y_ref[c] = W.ref[2 * c]
+            W.dy_ref[c] = W.ref[2 * c + 1]
+        if sample:
+            if R.has_noise:
+                noise(t, x, W.meas_noise, EX.cn, RS)
+                for i in range(n):
+                    xm[i] = x[i] + W.meas_noise[i]
+            else:
+                for i in range(n):
+                    xm[i] = x[i]
+            sense(SD, x, xm, h)
+            ctrl_sample(CP, CS, CW, W, EX, xm, h, k == 0, R.updated)
+        dist(t, x, dv, EX.cd, RS)
+        record_row(out, j, O, t, x, xm, W.y_ref, W.dy_ref, CS.u, W.u_applied, dv, n, m)
+        ctrl_record(out, j, O, CS, CW)
+        j += 1
+        info[INFO_ROWS] = j
+        if diverged(R.bound, x, CS.u, dv, W.y_ref, W.dy_ref, CS, info, n, m):
+            plant_extras(PL, out, j - 1, O[B_EXTRAS], t, x, W.u_applied, dv)
+            return j, ST_DIVERGED
+        if sample:
+            if k < R.N:
+                ctrl_advance(CP, CS, CW, W, EX, xm, h, R.updated)
+                if R.updated:
+                    for c in range(m):
+                        if not (-R.bound < CS.u[c] < R.bound):
+                            info[0], info[1], info[2] = DV_U, c, CS.u[c]
+                            plant_extras(PL, out, j - 1, O[B_EXTRAS], t, x, W.u_applied, dv)
+                            return j, ST_DIVERGED
+            if k == 0:
+                fill_line(SD, W.u_applied, m)
+            command(SD, W.u_applied, m)
+        actuate(SD, x, m)
+        for c in range(m):
+            out[j - 1, O[B_UAPPLIED] + c] = SD.v[c]
+        plant_extras(PL, out, j - 1, O[B_EXTRAS], t, x, SD.v, dv)
+        if k == R.N:
+            return j, ST_END
+        plant_step(PL, t, R.dt, SD.v, x, dv, EX, RS, W)
     return j, ST_OK
 
 

@@ -46,12 +46,15 @@ def mujoco_to_rerun_quat(q_wxyz: np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True)
 class _Stream:
-    """One scalar stream: entity path, series name (with unit), colour, column getter."""
+    """One scalar stream: entity path, series name (with unit), colour, column getter, and
+    whether it is the controller's (``control``: logged at its samples only, where the
+    controller runs at its own rate: docs/SAMPLED.md)."""
 
     path: str
     name: str
     get: Callable[[SimulationResult], np.ndarray]
     color: tuple[int, int, int] | None = None
+    control: bool = False
 
 
 def _labels(meta: Mapping[str, Any]) -> tuple[list[str], list[str]]:
@@ -134,7 +137,7 @@ def streams(meta: Mapping[str, Any], root: str = "") -> list[_Stream]:
     for c, M in enumerate(_limits(meta, m)):
         lab, unit = ins[c], ius[c]
         out.append(_Stream(f"{pre}input/{lab}/raw", f"{lab} raw [{unit}]", _col("u", c),
-                           (160, 60, 160)))
+                           (160, 60, 160), control=True))
         out.append(_Stream(f"{pre}input/{lab}/applied", f"{lab} applied [{unit}]",
                            _col("u_applied", c), (30, 150, 60)))
         if math.isfinite(M):
@@ -165,7 +168,8 @@ def _part_streams(meta: Mapping[str, Any], pre: str) -> list[_Stream]:
         if folder is None:
             continue
         for j, (lab, unit) in enumerate(zip(block["labels"], block["units"], strict=True)):
-            out.append(_Stream(f"{pre}{folder}/{lab}", f"{lab} [{unit}]", _col(name, j)))
+            out.append(_Stream(f"{pre}{folder}/{lab}", f"{lab} [{unit}]", _col(name, j),
+                               control=True))
     return out
 
 
@@ -182,10 +186,10 @@ def _state_streams(meta: Mapping[str, Any], pre: str, labels: list[str], units: 
         base = f"{pre}states/x{i + 1}"
         out.append(_Stream(f"{base}/true", f"{lab} [{unit}] true", _col("x", i), blue))
         out.append(_Stream(f"{base}/measured", f"{lab} [{unit}] measured",
-                           _col("x_meas", i), light))
+                           _col("x_meas", i), light, control=True))
         if f"z{i + 1}_0" in zl:
             out.append(_Stream(f"{base}/estimate", f"z{i + 1}_0 [{unit}] estimate",
-                               _col("z", zl.index(f"z{i + 1}_0")), red))
+                               _col("z", zl.index(f"z{i + 1}_0")), red, control=True))
         dbase = f"{pre}disturbances/d{i + 1}"
         out.append(_Stream(f"{dbase}/true", f"d{i + 1} [{_per_s(unit)}] true", _col("d", i),
                            blue))
@@ -197,7 +201,7 @@ def _state_streams(meta: Mapping[str, Any], pre: str, labels: list[str], units: 
             what = f"d{i + 1}" if order == 0 else f"d{i + 1}^({order})"
             sub = "estimate" if order == 0 else f"derivative_{order}/estimate"
             out.append(_Stream(f"{dbase}/{sub}", f"{name} ~ {what} [{_per_s(unit, order + 1)}]",
-                               _col("z", zl.index(name)), red))
+                               _col("z", zl.index(name)), red, control=True))
     return out
 
 
@@ -241,12 +245,21 @@ class RunLogger:
 
     def write(self, chunk: SimulationResult, start: int) -> None:
         m = chunk.t.shape[0]
-        idx = np.arange((-start) % self.every, m, self.every)
-        if idx.size:
+        rows = {False: np.arange((-start) % self.every, m, self.every)}
+        # the controller's streams at its samples (every control_every-th step), no denser
+        # than the scalars' rate: identical to the others' where it runs at every step
+        ce = int(self.meta.get("control_every", 1))
+        stride = ce * max(1, -(-self.every // ce))
+        rows[True] = rows[False] if ce == 1 else np.arange((-start) % stride, m, stride)
+        for control, idx in rows.items():
+            if not idx.size:
+                continue
             times = [rr.TimeColumn(TIMELINE, duration=chunk.t[idx, 0])]
             for st in self.streams:
-                self.rec.send_columns(st.path, indexes=times,
-                                      columns=rr.Scalars.columns(scalars=st.get(chunk)[idx]))
+                if st.control == control:
+                    self.rec.send_columns(
+                        st.path, indexes=times,
+                        columns=rr.Scalars.columns(scalars=st.get(chunk)[idx]))
         if self.has_3d:
             pidx = np.arange((-start) % self.pose_every, m, self.pose_every)
             if pidx.size:

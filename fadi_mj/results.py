@@ -167,6 +167,27 @@ class SimulationResult:
         return self.t[:, 0]
 
     @property
+    def control_every(self) -> int:
+        """Physics steps per control sample (``controller.rate``; 1: the controller ran at
+        every step). The controller's arrays (``u``, ``x_meas``, its blocks) hold their
+        sample's values between samples: :attr:`samples` picks the samples."""
+        return int(self.meta.get("control_every", 1))
+
+    @property
+    def samples(self) -> np.ndarray:
+        """The rows of the controller's samples (every :attr:`control_every`-th step from
+        t = 0; every row by default): ``r.u[r.samples]`` is the controller at its own rate
+        (for a trajectory.npz written at ``output.trajectory_rate``, the rows that are
+        samples of both)."""
+        ce = self.control_every
+        t = self.t[:, 0]
+        if ce == 1 or t.size == 0:
+            return np.arange(t.size)
+        h = ce * float(self.meta["dt"])
+        k = t / h
+        return np.nonzero(np.abs(k - np.round(k)) <= 1e-6)[0]
+
+    @property
     def states(self) -> np.ndarray:
         """True states, shape (n, N) (python-control's orientation: a view of ``x.T``)."""
         return self.x.T

@@ -284,7 +284,7 @@ def _loop(sc: Scenario, plant: Plant, ctrl: Any, sinks: list[Any], meta: dict[st
     mode = kernel or sc.output.kernel
     return run_loop(plant, ctrl, sc.ref, sc.horizon, sc.dt, sinks, meta, progress,
                     sc.output.divergence_bound, kernel_mode=mode, notify=notify,
-                    expressions=sc.output.expressions)
+                    expressions=sc.output.expressions, sampling=sc.sampling)
 
 
 def run_scenario(sc: Scenario, plant_kind: str | None = None,

@@ -249,7 +249,7 @@ class Loop:
                  meta: dict[str, Any], divergence_bound: float, chunk_rows: int,
                  kernel_mode: str = "auto",
                  notify: Callable[[str], None] | None = None,
-                 expressions: str = "inlined") -> None:
+                 expressions: str = "inlined", sampling: Any = None) -> None:
         from . import kernel as K
         from .core.jit import NUMBA_MISSING, available
         from .expr_runtime import random_state
@@ -264,8 +264,12 @@ class Loop:
         system = part.system
         fns = K.Functions(plant.disturbances, reference.functions(), plant.noise)
         code = plant.loop_code()
+        from .sampled import inactive
+
+        #: The sampled-data loop's options (fadi_mj.sampled.Sampling), None where inactive.
+        self.sampling = sampling if sampling is not None and sampling.active else None
         self.lm = K.build(part.loop_code(), code, fns, system.n, system.m,
-                          expressions=expressions)
+                          expressions=expressions, sampled=self.sampling is not None)
         note = ""
         if kernel_mode == "python":
             note = "output.kernel = python"
@@ -297,6 +301,8 @@ class Loop:
             *self.lm.expression_functions(pure=bool(note)),
             random_state(plant.noise_seed if _uses_random(plant.noise) else None),
             K.work_arrays(system.n, system.m),
+            (self.sampling.loop_data(system.m, float(meta["dt"])) if self.sampling is not None
+             else inactive()),
         )
         if self.lm.apart:  # the functions compiled for the loop's types, inside its guard
             EX0, RS, W = self.args[5], self.args[9], self.args[10]
@@ -399,6 +405,7 @@ def run_loop(
     kernel_mode: str = "auto",
     notify: Callable[[str], None] | None = None,
     expressions: str = "inlined",
+    sampling: Any = None,
 ) -> dict[str, Any]:
     """Run the closed loop, handing the samples to ``sinks`` in chunks of ``chunk_rows``.
 
@@ -410,18 +417,22 @@ def run_loop(
     the chunk, whatever the horizon. ``expressions`` (``output.expressions``): the
     scenario's functions compiled into the loop (``inlined``) or apart from it, called
     through their address (``apart``: a new expression shape reuses the compiled loop).
+    ``sampling`` (:class:`fadi_mj.sampled.Sampling`): the controller's own rate, delay,
+    sensors and actuator (None or inactive: the controller at every step, exact).
     Returns the final meta, with ``status`` (``ok``,
     ``diverged``, ``interrupted`` or ``failed``: an exception inside the loop, a user's
     function raising, with ``traceback``), ``message`` and ``wall_time_s``.
     See :func:`simulate` for the parameters and the discretization.
     """
     meta = run_meta(plant, controller, horizon, dt, meta)
+    if sampling is not None and sampling.active:
+        meta.update(sampling.meta(dt))
     status, message = "ok", ""
     loop: Loop | None = None
     wall0 = time.perf_counter()
     try:  # compiling (or loading) the loop may take seconds: an interrupt keeps an empty set
         loop = Loop(plant, controller, reference, meta, divergence_bound, chunk_rows,
-                    kernel_mode, notify, expressions)
+                    kernel_mode, notify, expressions, sampling)
         STOP.check()
     except KeyboardInterrupt:
         status, message = "interrupted", "interrupted before the first step (at t = 0 s)"

@@ -36,7 +36,7 @@ from typing import Any
 import numpy as np
 
 from ..core.jit import template
-from ..keys import key
+from ..keys import ControlTiming, key
 from ..loops import B_PART, DV_PART
 from ..parts import Block, ControllerCode
 from . import ControllerKind, register
@@ -317,7 +317,7 @@ def _per_s(unit: str, power: int) -> str:
 
 
 @dataclass(frozen=True, kw_only=True)
-class LadrcSection:
+class LadrcSection(ControlTiming):
     """The keys of ``controller.kind = "ladrc"``."""
 
     kind: str = key("str", "ladrc", "-", "`ladrc`: linear ADRC (docs/BASELINES.md).")
@@ -357,6 +357,8 @@ def check_bandwidth(omega_c: float, or_else: str = "") -> None:
 
 
 def build(spec: Any, nominal: Any) -> LadrcController:
+    from ..scenario.sampling import control_dt
+
     c = spec.controller
     check_bandwidth(c.omega_c)
     if c.k_eso <= 0:
@@ -365,7 +367,7 @@ def build(spec: Any, nominal: Any) -> LadrcController:
         raise ValueError(f"controller.order: must be >= 1, got {c.order}")
     if any(not v != 0 for v in c.b0):
         raise ValueError(f"controller.b0: must be non-zero, got {list(c.b0)}")
-    return LadrcController(nominal.system, c.order, c.omega_c, c.k_eso, spec.plant.dt,
+    return LadrcController(nominal.system, c.order, c.omega_c, c.k_eso, control_dt(spec),
                            spec.initial.x, c.b0, c.feedforward, spec.initial.u)
 
 

@@ -34,7 +34,7 @@ from typing import Any
 import numpy as np
 
 from ..core.jit import template
-from ..keys import key
+from ..keys import ControlTiming, key
 from ..loops import B_PART, DV_PART
 from ..parts import Block, ControllerCode
 from . import ControllerKind, register
@@ -245,7 +245,7 @@ class PidController:
 
 
 @dataclass(frozen=True, kw_only=True)
-class PidSection:
+class PidSection(ControlTiming):
     """The keys of ``controller.kind = "pid"``."""
 
     kind: str = key("str", "pid", "-", "`pid`: PID with anti-windup (docs/BASELINES.md).")
@@ -286,6 +286,8 @@ class PidSection:
 
 
 def build(spec: Any, nominal: Any) -> PidController:
+    from ..scenario.sampling import control_dt
+
     c = spec.controller
     system = nominal.system
     m = system.m
@@ -318,7 +320,7 @@ def build(spec: Any, nominal: Any) -> PidController:
     else:
         tt = np.array([math.sqrt(d / i) if i > 0 and d > 0 else 1.0 for d, i in zip(kd, ki,
                                                                                     strict=True)])
-    return PidController(system, kp, ki, kd, c.N, c.b, c.c, c.antiwindup, tt, spec.plant.dt,
+    return PidController(system, kp, ki, kd, c.N, c.b, c.c, c.antiwindup, tt, control_dt(spec),
                          c.bumpless, spec.initial.u, inner)
 
 

@@ -30,7 +30,7 @@ from typing import Any
 import numpy as np
 
 from ..core.jit import template
-from ..keys import key
+from ..keys import ControlTiming, key
 from ..loops import B_PART, DV_PART, sys_f
 from ..parts import Block, ControllerCode
 from . import ControllerKind, register
@@ -190,7 +190,7 @@ class StaController:
 
 
 @dataclass(frozen=True, kw_only=True)
-class StaSection:
+class StaSection(ControlTiming):
     """The keys of ``controller.kind = "sta"``."""
 
     kind: str = key("str", "sta", "-", "`sta`: super-twisting sliding mode "

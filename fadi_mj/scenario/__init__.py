@@ -106,10 +106,12 @@ def keys() -> list[tuple[str, Any, str]]:
                     out.append((f"{section}.{f.name}", f, f"system.kind = {d.name}"))
         if section == "controller":  # the shipped baselines' own sections (docs/BASELINES.md)
             from .. import controllers
+            from ..keys import ControlTiming
 
+            common = {f.name for f in declared(ControlTiming)} | {"kind"}
             for name in controllers.shipped():
                 for f in declared(controllers.registered(name).section):
-                    if f.name != "kind":
+                    if f.name not in common:
                         out.append((f"controller.{f.name}", f, f"controller.kind = {name}"))
     return out
 

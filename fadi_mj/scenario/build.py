@@ -21,6 +21,7 @@ from ..core.reference import Reference
 from ..domains.base import Domain, Model
 from ..keys import CONTROLLERS, declared
 from ..usercode import untrusted
+from .sampling import control_dt, make_sampling
 from .schema import (
     EXTENDED,
     SECTIONS,
@@ -289,6 +290,12 @@ class Scenario:
         """Step [s]."""
         return self.spec.plant.dt
 
+    @property
+    def sampling(self) -> Any:
+        """The controller's rate, delay, sensors and actuator (:class:`fadi_mj.sampled.\
+Sampling`; inactive by default: the controller at every physics step, exact)."""
+        return make_sampling(self.spec, self.nominal.system)
+
     def table(self) -> dict[str, Any]:
         """The resolved scenario as a nested table (:func:`spec_table`)."""
         return spec_table(self.spec)
@@ -356,7 +363,7 @@ def make_controller(spec: ScenarioSpec, nominal: Model, kind: Any = None) -> ADI
         gains = ControllerGains(tuple(c.k), c.eps, c.eps1, c.reading)
         aw = AntiWindup(c.antiwindup, c.tracking_time)
         if c.discretization == "euler":
-            aw.check_step(spec.plant.dt)
+            aw.check_step(control_dt(spec))
     except ValueError as exc:
         raise ValueError(f"controller.{exc}") from None
     if c.coupling == "jacobian" and nominal.system.kernel is None:  # as the loop would say
@@ -440,6 +447,7 @@ def build(raw: Mapping[str, Any], source: str = "", trusted: bool = False) -> Sc
         _need_len("initial.alpha", spec.initial.alpha, n - m,
                   "alpha_1..alpha_{n-1}" + (" of every chain" if m > 1 else ""))
     try:
+        make_sampling(spec, nominal.system)
         ckind = (controllers.kind_of(spec.controller.kind, source, trusted)
                  if spec.controller.kind not in CONTROLLERS else None)
         make_controller(spec, nominal, ckind)

@@ -30,6 +30,7 @@ from ..keys import (
     EXPRESSIONS,
     KERNELS,
     REQUIRED,
+    ControlTiming,
     declared,
     default_of,
     key,
@@ -126,7 +127,7 @@ class InitialSection:
 
 
 @dataclass(frozen=True, kw_only=True)
-class ControllerSection:
+class ControllerSection(ControlTiming):
     kind: str = key("str", "fadi", "-", "`fadi` (FTDOs + modified ADI + omega) or `abb`, "
                     "whose keys follow; or a baseline, `ladrc`, `pid` or `sta` "
                     "(docs/BASELINES.md), whose own keys are listed with it.",
@@ -166,6 +167,55 @@ class ControllerSection:
                         "sigma_k; the coupling is left to the observers) or `jacobian` (the "
                         "fast states of a level move along the polar factor of the slot "
                         "Jacobian; docs/MIMO.md; not in the paper).", choices=COUPLINGS)
+
+
+@dataclass(frozen=True, kw_only=True)
+class SensorsSection:
+    encoder: bool = key("bool", False, "-",
+                        "An encoder on every position state (unit rad, each chain's first): "
+                        "the controller reads whole counts (floor), at its samples.")
+    encoder_counts: int = key("int", 65536, "1/rev",
+                              "Counts per revolution, quadrature included (>= 1).")
+    encoder_mount: str = key("str", "link", "-",
+                             "`link` (on the joint) or `motor` (on the motor's shaft, "
+                             "gear_ratio turns per link turn: gear_ratio times finer at the "
+                             "link).", choices=("link", "motor"))
+    gear_ratio: float = key("float", 1.0, "-",
+                            "Motor turns per link turn, for `encoder_mount = \"motor\"` (the "
+                            "shipped arms are direct drives: 1).")
+    velocity: bool = key("bool", False, "-",
+                         "Replace every rate state (unit rad/s, each chain's second) by the "
+                         "difference of its position reading over a sample, through a "
+                         "first-order filter: no drive measures velocity.")
+    velocity_cutoff: float = key("float", 200.0, "Hz",
+                                 "The velocity filter's cutoff (0: raw differences).")
+    current: bool = key("bool", False, "-",
+                        "A current sensor on every current state (unit A): noise, then an "
+                        "ADC's rounding and range.")
+    current_noise: float = key("float", 0.0, "A/sqrt(Hz)",
+                               "Noise density (white over the sample rate's Nyquist band: "
+                               "sigma = density sqrt(rate/2)).")
+    current_bits: int = key("int", 12, "-", "The current ADC's resolution (>= 1 bit).")
+    current_range: float = key("float", 10.0, "A",
+                               "The current ADC's range +-current_range (> 0).")
+    seed: int = key("int", 0, "-", "Seed of the current sensor's noise (>= 0).")
+
+
+@dataclass(frozen=True, kw_only=True)
+class ActuatorSection:
+    pwm: bool = key("bool", False, "-",
+                    "Quantize the applied voltage to the PWM's resolution (after the "
+                    "saturation, which stays the controller's).")
+    pwm_bits: int = key("int", 12, "-",
+                        "PWM resolution over +-supply: a step of 2 supply / 2^bits (>= 1 bit).")
+    supply: float = key("float", 0.0, "V",
+                        "The bridge's supply voltage; 0: the input's limit M (the shipped "
+                        "arms: 10 V).")
+    dead_time: float = key("float", 0.0, "s",
+                           "The bridge's dead time: a voltage error 2 supply dead_time "
+                           "pwm_frequency against the sign of the motor's current (systems "
+                           "with a current state; 0: none).")
+    pwm_frequency: float = key("float", 20000.0, "Hz", "The bridge's switching frequency.")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -263,6 +313,8 @@ class ScenarioSpec:
     initial: InitialSection = None  # type: ignore[assignment]
     controller: ControllerSection = None  # type: ignore[assignment]
     observer: ObserverSection = None  # type: ignore[assignment]
+    sensors: SensorsSection = None  # type: ignore[assignment]
+    actuator: ActuatorSection = None  # type: ignore[assignment]
     output: OutputSection = None  # type: ignore[assignment]
 
 
@@ -270,7 +322,8 @@ class ScenarioSpec:
 SECTIONS: dict[str, type] = {
     "system": SystemSection, "plant": PlantSection, "reference": ReferenceSection,
     "disturbance": DisturbanceSection, "noise": NoiseSection, "initial": InitialSection,
-    "controller": ControllerSection, "observer": ObserverSection, "output": OutputSection}
+    "controller": ControllerSection, "observer": ObserverSection, "sensors": SensorsSection,
+    "actuator": ActuatorSection, "output": OutputSection}
 #: Sections whose keys a system's domain extends: section -> the Domain attribute.
 EXTENDED = {"system": "system_keys", "plant": "plant_keys"}
 
