@@ -745,16 +745,16 @@ def _sampled_checks(docs: Path | None, jobs: int | None, engine: str,
         from .studies.sampled_study import check_document
 
         try:
-            import matplotlib  # noqa: F401
-        except ImportError:
-            raise InputError("sampled: the figures need matplotlib (pip install -e "
-                             "'.[plots]')") from None
-        try:
             check_document(docs)
         except OSError as exc:
             raise InputError(f"--docs: {docs}: {exc.strerror or exc}") from None
         except DocError as exc:
             raise InputError(str(exc)) from None
+        try:
+            import matplotlib  # noqa: F401
+        except ImportError:
+            raise InputError("sampled: the figures need matplotlib (pip install -e "
+                             "'.[plots]')") from None
 
 
 def _sampled_run(docs: Path | None, jobs: int | None, engine: str, scheduler: str | None,
@@ -1163,16 +1163,16 @@ def cmd_benchmark(args: argparse.Namespace) -> int:
         if args.no_figures:
             raise InputError("--docs: the document shows the figures; drop --no-figures")
         try:
-            import matplotlib  # noqa: F401
-        except ImportError:
-            raise InputError("--docs: the figures need matplotlib (pip install -e "
-                             "'.[plots]')") from None
-        try:
             check_document(args.docs.read_text(), args.docs)
         except OSError as exc:
             raise InputError(f"--docs: {args.docs}: {exc.strerror or exc}") from None
         except DocError as exc:
             raise InputError(str(exc)) from None
+        try:
+            import matplotlib  # noqa: F401
+        except ImportError:
+            raise InputError("--docs: the figures need matplotlib (pip install -e "
+                             "'.[plots]')") from None
     out = _run_folder(args.out, "benchmark", args.overwrite)
     n = len(B.tasks(fams, ctrls, args.samples, args.seed, args.horizon))
     print(f"fadi-mj benchmark: {len(fams)} families x {len(ctrls)} controllers, "

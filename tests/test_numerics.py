@@ -275,7 +275,8 @@ def test_a_loop_holds_its_shape_as_constants(name, sets, plant, noalias):
 
 
 @needs_numba
-@pytest.mark.parametrize("chains", [(6,), (3, 3), (2, 2, 2)])
+@pytest.mark.parametrize("chains", [pytest.param((6,), marks=pytest.mark.slow), (3, 3),
+                                    (2, 2, 2)])  # (6,): 17 s of compiling, uncached
 def test_the_unrolled_implicit_observers_are_ired_update_bit_for_bit(chains):
     # A loop runs the implicit observers as ired_observer calls with their offsets and orders
     # constants, those of one order in one loop (controllers.observers.ired_lines); the shipped

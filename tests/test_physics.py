@@ -71,6 +71,7 @@ def _free_swing(physics=None, integrator="rk4", dt=DT, p=None, seconds=3.0):
     return np.array(th), plant
 
 
+@pytest.mark.slow  # two 3 s free swings stepped from Python: 19 s of the quick run
 def test_friction_lowers_the_free_swing_amplitude():
     # Coulomb friction takes energy out every swing: over the last second of a 3 s free swing
     # the amplitude is smaller with 0.05 N m of friction than without.

@@ -102,6 +102,7 @@ def _plain_rk4_plant(x0):
     return AnalyticPlant(system, [expr.parse(0)] * 6, x0)
 
 
+@pytest.mark.slow  # 11 s stepped from Python
 def test_split_twin_integrates_what_mujoco_integrates():
     # Open loop for 2 s at dt = 1e-4 under V1 = 3 sin 2t, V2 = 1 - 2 cos 3t (held over each
     # step). MuJoCo's RK4 takes the mechanics with the actuator torques held over the step and
