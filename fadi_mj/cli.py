@@ -733,6 +733,24 @@ def cmd_report(args: argparse.Namespace) -> int:
     return _sampled_run(args.sampled, None, "local", None, not args.no_progress)
 
 
+def _check_docs(check: Any, doc: Path) -> None:
+    """A document with generated blocks (``check(text, path)`` raises DocError where they
+    are missing), readable, and matplotlib there for its figures: else one line, exit 2."""
+    from .studies.docblocks import DocError
+
+    try:
+        check(doc.read_text(), doc)
+    except OSError as exc:
+        raise InputError(f"--docs: {doc}: {exc.strerror or exc}") from None
+    except DocError as exc:
+        raise InputError(str(exc)) from None
+    try:
+        import matplotlib  # noqa: F401
+    except ImportError:
+        raise InputError("--docs: the figures need matplotlib (pip install -e "
+                         "'.[plots]')") from None
+
+
 def _sampled_checks(docs: Path | None, jobs: int | None, engine: str,
                     scheduler: str | None) -> None:
     """The sampled study's arguments, checked before anything runs."""
@@ -741,20 +759,9 @@ def _sampled_checks(docs: Path | None, jobs: int | None, engine: str,
     if scheduler is not None and engine != "dask":
         raise InputError("--scheduler needs --engine dask")
     if docs is not None:
-        from .studies.docblocks import DocError
-        from .studies.sampled_study import check_document
+        from .studies.sampled_study import _doc
 
-        try:
-            check_document(docs)
-        except OSError as exc:
-            raise InputError(f"--docs: {docs}: {exc.strerror or exc}") from None
-        except DocError as exc:
-            raise InputError(str(exc)) from None
-        try:
-            import matplotlib  # noqa: F401
-        except ImportError:
-            raise InputError("sampled: the figures need matplotlib (pip install -e "
-                             "'.[plots]')") from None
+        _check_docs(_doc().check, docs)
 
 
 def _sampled_run(docs: Path | None, jobs: int | None, engine: str, scheduler: str | None,
@@ -1153,7 +1160,7 @@ def cmd_benchmark(args: argparse.Namespace) -> int:
         except SweepError as exc:
             raise InputError(str(exc)) from None
     if args.docs is not None:
-        from .studies.benchmark_doc import DocError, check_document
+        from .studies.benchmark_doc import check_document
 
         partial = [f for f, v in (("--families", args.families), ("--controllers",
                                   args.controllers), ("--horizon", args.horizon)) if v]
@@ -1162,17 +1169,7 @@ def cmd_benchmark(args: argparse.Namespace) -> int:
                              f"{', '.join(partial)}")
         if args.no_figures:
             raise InputError("--docs: the document shows the figures; drop --no-figures")
-        try:
-            check_document(args.docs.read_text(), args.docs)
-        except OSError as exc:
-            raise InputError(f"--docs: {args.docs}: {exc.strerror or exc}") from None
-        except DocError as exc:
-            raise InputError(str(exc)) from None
-        try:
-            import matplotlib  # noqa: F401
-        except ImportError:
-            raise InputError("--docs: the figures need matplotlib (pip install -e "
-                             "'.[plots]')") from None
+        _check_docs(check_document, args.docs)
     out = _run_folder(args.out, "benchmark", args.overwrite)
     n = len(B.tasks(fams, ctrls, args.samples, args.seed, args.horizon))
     print(f"fadi-mj benchmark: {len(fams)} families x {len(ctrls)} controllers, "

@@ -16,7 +16,7 @@ from collections import namedtuple
 
 from .core.jit import Slot, kernel, template
 from .results import LOOP_ARRAYS
-from .sampled import actuate, command, fill_line, sense
+from .sampled import actuate, command, sense
 
 # The slots of the templates below: each generated loop module (fadi_mj.kernel.build) binds
 # them, by import or assignment, to the system's kernels, the scenario's expressions, the
@@ -313,7 +313,7 @@ def sampled_loop(k0, k1, R, CP, CS, CW, PL, EX0, FD, FR, FN, RS, W, SD, out, O, 
         info[INFO_ROWS] = j
         if diverged(R.bound, x, CS.u, dv, W.y_ref, W.dy_ref, CS, info, n, m):
             plant_extras(PL, out, j - 1, O[B_EXTRAS], t, x, W.u_applied, dv)
-            return j, ST_DIVERGED
+            return j, ST_DIVERGED  # the row keeps the controller's own applied input
         if sample:
             if k < R.N:
                 ctrl_advance(CP, CS, CW, W, EX, xm, h, R.updated)
@@ -323,8 +323,6 @@ def sampled_loop(k0, k1, R, CP, CS, CW, PL, EX0, FD, FR, FN, RS, W, SD, out, O, 
                             info[0], info[1], info[2] = DV_U, c, CS.u[c]
                             plant_extras(PL, out, j - 1, O[B_EXTRAS], t, x, W.u_applied, dv)
                             return j, ST_DIVERGED
-            if k == 0:
-                fill_line(SD, W.u_applied, m)
             command(SD, W.u_applied, m)
         actuate(SD, x, m)
         for c in range(m):

@@ -169,8 +169,9 @@ class SimulationResult:
     @property
     def control_every(self) -> int:
         """Physics steps per control sample (``controller.rate``; 1: the controller ran at
-        every step). The controller's arrays (``u``, ``x_meas``, its blocks) hold their
-        sample's values between samples: :attr:`samples` picks the samples."""
+        every step). The controller's arrays (``u``, ``x_meas``, its blocks) hold between
+        samples: a sample's row has the controller's state at it, the rows after it the
+        state its step produced; :attr:`samples` picks the samples."""
         return int(self.meta.get("control_every", 1))
 
     @property

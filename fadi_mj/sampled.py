@@ -43,6 +43,11 @@ from .expr_runtime import randn, random_state
 #:   whose sign it follows (-1: none);
 #: - ``started`` (1,): whether the first sample was taken; ``RS``: the current noise's draws;
 #:   ``v`` (m): the voltage the plant holds over the physics step (``actuate``).
+#: The current sensor's draws are Python's Mersenne Twister seeded with SENSOR_SEED +
+#: ``sensors.seed``: never the stream of a ``noise.seed`` (< 2^32 in practice), which a
+#: shared seed would repeat draw for draw.
+SENSOR_SEED = 2 ** 32
+
 SampledData = namedtuple("SampledData", [
     "every", "delay", "line", "head", "u_cmd", "enc_ch", "enc_q", "vel_ch", "vel_pos",
     "vel_a", "vel_prev", "vel_f", "cur_ch", "cur_sigma", "cur_q", "cur_range", "pwm_q",
@@ -101,6 +106,9 @@ class Sampling:
         2 supply dead_time f_pwm against the sign of the current (``dead_channels``).
     dead_channels : tuple of int
         Each input's current channel (-1: none).
+    u0 : tuple of float
+        The input held before the loop started (``initial.u`` within the limits): the delay
+        line's content until the first computed input comes out of it.
     """
 
     every: int = 1
@@ -114,6 +122,7 @@ class Sampling:
     dead_time: float = 0.0
     pwm_frequency: float = 0.0
     dead_channels: tuple[int, ...] = ()
+    u0: tuple[float, ...] = ()
 
     @property
     def active(self) -> bool:
@@ -134,9 +143,10 @@ class Sampling:
         sup = np.array(self.supply or (0.0,) * m, f64)
         pwm_q = (2.0 * sup / 2 ** self.pwm_bits if self.pwm_bits > 0 else np.zeros(m))
         dead = 2.0 * sup * self.dead_time * self.pwm_frequency
+        u0 = np.array(self.u0 or (0.0,) * m, f64)
         return SampledData(
-            int(self.every), int(self.delay), np.zeros((self.delay + 1, m)),
-            np.zeros(1, i64), np.zeros(m),
+            int(self.every), int(self.delay), np.tile(u0, (self.delay + 1, 1)),
+            np.zeros(1, i64), u0.copy(),
             arr([e.channel for e in self.encoders], i64), arr([e.step for e in self.encoders],
                                                               f64),
             arr([v.channel for v in self.velocities], i64),
@@ -150,7 +160,7 @@ class Sampling:
             arr([c.range for c in self.currents], f64),
             np.asarray(pwm_q, f64), sup, np.asarray(dead, f64),
             np.array(self.dead_channels or (-1,) * m, i64), np.zeros(1, i64),
-            random_state(self.seed if self.currents else None), np.zeros(m))
+            random_state(SENSOR_SEED + self.seed if self.currents else None), np.zeros(m))
 
     def meta(self, dt: float) -> dict[str, Any]:
         """What the run's metadata says of it."""
@@ -201,8 +211,9 @@ def sense(SD, x, xm, h):
 @kernel
 def command(SD, u, m):
     """The input commanded at a sample (``u``: what the controller part applies) into the
-    delay line, and the line's oldest (``delay`` samples old), quantized by the PWM and held
-    within the supply, into ``SD.u_cmd``."""
+    delay line, and the line's oldest (``delay`` samples old; the input held before the loop
+    started, until the first computed one comes out), quantized by the PWM and held within
+    the supply, into ``SD.u_cmd``."""
     h = SD.head[0]
     for c in range(m):
         SD.line[h, c] = u[c]
@@ -214,15 +225,6 @@ def command(SD, u, m):
             s = SD.supply[c]
             v = min(max(math.floor(v / SD.pwm_q[c] + 0.5) * SD.pwm_q[c], -s), s)
         SD.u_cmd[c] = v
-    return 0
-
-
-@kernel
-def fill_line(SD, u, m):
-    """The delay line at the first sample: every slot the first commanded input."""
-    for r in range(SD.line.shape[0]):
-        for c in range(m):
-            SD.line[r, c] = u[c]
     return 0
 
 

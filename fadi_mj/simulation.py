@@ -462,8 +462,9 @@ def run_loop(
                 what, value = loop.divergence()
                 t = float(loop.buf[rows - 1, 0])
                 stage = plant_stage_fault(plant)
+                h = float(meta.get("control_dt", dt))  # the controller's own step
                 status, message = "diverged", divergence_message(what, value, t, controller,
-                                                                 dt, stage)
+                                                                 h, stage)
                 break
             unstable = plant_instability(plant)
             if unstable is not None:  # MuJoCo reset its state: the rows are not physics
@@ -664,7 +665,8 @@ def divergence_message(what: str, value: float, t: float, ctrl: Any,
         return (f"{what} {kind} at t = {t:.6g} s, within {t / eps:.2g} eps of the start; "
                 f"likely cause: the step is too large for the fast dynamics (dt = {dt:g} s, "
                 f"eps = {eps:g}: explicit Euler needs dt well below eps/|df/ds|); use a "
-                f"smaller plant.dt or controller.discretization = 'implicit'")
+                f"smaller step (plant.dt, or a higher controller.rate) or "
+                f"controller.discretization = 'implicit'")
     limits = ctrl.system.limits
     if ctrl.saturate_output and ctrl.saturated():
         at = "/".join(f"{v:g}" for v in limits)  # the limit of each input

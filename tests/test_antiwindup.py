@@ -38,7 +38,7 @@ def test_antiwindup_is_validated():
         load("arm_dawson", ["controller.antiwindup=windup"])
     with pytest.raises(ScenarioError, match="unsaturated plant"):
         load("arm_dawson", ["controller.kind=abb", "controller.antiwindup=clamp"])
-    with pytest.raises(ScenarioError, match="must exceed plant.dt/2"):
+    with pytest.raises(ScenarioError, match="must exceed the controller's step/2"):
         load("arm_dawson", ["controller.antiwindup=backcalc", "controller.tracking_time=4e-5"])
 
 

@@ -157,7 +157,8 @@ def test_explicit_euler_diverges_there_and_says_why(cli, tmp_path):
             str(tmp_path / "o"))
     assert p.returncode == 3
     assert "at t = 0.0017 s, within 1.7 eps of the start" in p.stderr
-    assert "use a smaller plant.dt or controller.discretization = 'implicit'" in p.stderr
+    assert ("use a smaller step (plant.dt, or a higher controller.rate) or "
+            "controller.discretization = 'implicit'") in p.stderr
 
 
 @pytest.mark.slow  # its own loop module: a compile of 10-40 s

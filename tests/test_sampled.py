@@ -57,6 +57,26 @@ def test_the_delay_applies_each_input_d_samples_after_it_was_computed():
     assert np.all(r.u_applied[s[:2], 0] == cmd[0])  # the input held before the loop started
 
 
+def test_a_delayed_baseline_holds_the_initial_input_until_its_first_input_comes_out():
+    # LADRC computes its input from the sample it is at: with d = 2 the plant holds initial.u
+    # (0 V) over the first two samples, not the first computed input
+    sc, r = _run({"controller.kind": "ladrc", "controller.rate": 2000.0,
+                  "controller.delay_samples": 2})
+    s = r.samples
+    assert np.all(r.u_applied[s[:2], 0] == 0.0) and r.u[0, 0] != 0.0
+    np.testing.assert_array_equal(r.u_applied[s[2:], 0], np.clip(r.u[s, 0], -10, 10)[:-2])
+
+
+def test_the_current_sensors_draws_are_not_the_scenarios_noise():
+    # noise.seed and sensors.seed both 0: the two streams must still differ (the sensor's is
+    # seeded 2^32 + seed); the sample correlation of 2000 independent draws is ~0.02
+    sc, r = _run({"noise.n": ["1e-3*randn()", "0", "0"], "sensors.current": True,
+                  "sensors.current_noise": 1e-3, "sensors.current_bits": 16}, horizon=0.2)
+    a = r.x_meas[:, 0] - r.x[:, 0]
+    b = r.x_meas[:, 2] - r.x[:, 2]
+    assert abs(np.corrcoef(a, b)[0, 1]) < 0.2
+
+
 def test_an_encoder_reads_whole_counts():
     counts = 1024
     sc, r = _run({"sensors.encoder": True, "sensors.encoder_counts": counts})

@@ -3,7 +3,6 @@ say, and (slow) those numbers are what the sampled-data study measures now."""
 
 from __future__ import annotations
 
-import math
 import re
 
 import pytest
@@ -40,15 +39,16 @@ def test_the_document_covers_the_whole_study(committed):
 
 
 def test_the_observers_amplify_the_encoders_error_as_measured(committed):
-    # what the amplification block says, pinned: each derivative order multiplies the
-    # encoder's error by a factor the document measures; its size beside Levant's (L/eps)^(1/3)
-    # is reported, not assumed (the numbers are the committed ones; the slow test reruns them)
+    # the amplification block's numbers (the slow test reruns them): open loop, z^1_0 follows
+    # the encoder's reading, whose error from the floor has an RMS of q/sqrt(3) = 2 eps (its
+    # mean -q/2 included; eps is q/sqrt(12)), so its gain lies in [1, 2] where the observer
+    # filters a little; every higher order amplifies it (a gain above the order before's)
     amp = committed["amplification"]
-    assert amp is not None and amp["counts"]
+    assert amp is not None and len(amp["counts"]) == len(S.COUNTS)
     for v in amp["counts"].values():
-        if v["status"] == "ok":
-            assert all(g > 0 and math.isfinite(g) for g in v["gains"])
-            assert v["levant"] == pytest.approx((amp["L"] / v["eps"]) ** (1 / 3))
+        assert 1.0 <= v["gains"][0] <= 2.0 + 1e-9
+        assert all(b > a for a, b in zip(v["gains"], v["gains"][1:], strict=False))
+        assert v["levant"] == pytest.approx((amp["L"] / v["eps"]) ** (1 / amp["states"]))
 
 
 @pytest.mark.slow  # the whole study: about 8 minutes on 2 cores with cold caches
@@ -59,3 +59,21 @@ def test_the_committed_numbers_are_what_the_study_measures(committed):
     diffs = close_enough(fresh["rows"], committed["rows"], rel=1e-6)
     diffs += close_enough(fresh["amplification"], committed["amplification"], rel=1e-6)
     assert not diffs, "docs/SAMPLED.md is stale: " + "; ".join(diffs[:5])
+
+
+@pytest.mark.parametrize("args,words", [
+    (["--docs", "{tmp}/none.md"], "--docs: {tmp}/none.md: No such file or directory"),
+    (["--docs", "{tmp}/empty.md"], "--docs: {tmp}/empty.md must hold <!-- sampled:measured -->"),
+    (["--jobs", "0"], "--jobs must be >= 1, got 0"),
+    (["--horizon", "0"], "--horizon: must be > 0 s, got 0"),
+    (["--scheduler", "tcp://x:1"], "--scheduler needs --engine dask"),
+])
+def test_bad_sampled_study_input_is_one_line(capsys, tmp_path, args, words):
+    from fadi_mj import cli
+
+    (tmp_path / "empty.md").write_text("no blocks\n")
+    args = [a.replace("{tmp}", str(tmp_path)) for a in args]
+    assert cli.main(["sampled", *args]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and words.replace("{tmp}", str(tmp_path)) in err, err
+    assert (tmp_path / "empty.md").read_text() == "no blocks\n"

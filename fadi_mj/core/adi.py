@@ -126,7 +126,8 @@ class AntiWindup:
     def check_step(self, dt: float) -> None:
         """Raise if explicit Euler of the back-calculation term is unstable at step ``dt`` [s]."""
         if self.kind == "backcalc" and self.T_t <= dt / 2:
-            raise ValueError(f"tracking_time: must exceed plant.dt/2 = {dt / 2:g} s (explicit "
+            raise ValueError(f"tracking_time: must exceed the controller's step/2 = "
+                             f"{dt / 2:g} s (plant.dt, or 1/controller.rate; explicit "
                              f"Euler of the back-calculation term is unstable otherwise), got "
                              f"{self.T_t:g} s")
 

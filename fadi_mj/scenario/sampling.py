@@ -12,6 +12,8 @@ from ..sampled import CurrentSensor, Encoder, Sampling, Velocity
 
 #: How close 1/(rate dt) must be to an integer: the rate divides the plant's step rate.
 DIVIDES = 1e-9
+#: The longest delay line [samples] (a drive's delay is a sample or a few).
+MAX_DELAY = 10_000
 
 
 def control_every(spec: Any) -> int:
@@ -128,6 +130,11 @@ def make_sampling(spec: Any, system: Any) -> Sampling:
             raise ValueError("actuator.dead_time: needs each input's chain to end in a "
                              "current state (unit A), whose sign the error follows")
         dead_ch = tuple(tops)
+    if delay > MAX_DELAY:
+        raise ValueError(f"controller.delay_samples: at most {MAX_DELAY} samples, got {delay}")
+    u = spec.initial.u
+    u0 = tuple(u) if isinstance(u, tuple) else (float(u),) * len(limits)
+    u0 = tuple(min(max(float(v), -lim), lim) for v, lim in zip(u0, limits, strict=True))
     return Sampling(every, delay, tuple(encoders), tuple(velocities), tuple(currents),
                     se.seed, ac.pwm_bits if ac.pwm else 0, supply,
-                    ac.dead_time, ac.pwm_frequency, dead_ch)
+                    ac.dead_time, ac.pwm_frequency, dead_ch, u0)

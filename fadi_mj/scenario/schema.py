@@ -148,7 +148,8 @@ class ControllerSection(ControlTiming):
                           "(u - sat u)/tracking_time).", choices=ANTIWINDUPS)
     tracking_time: float = key("float", 0.001, "s",
                                "Tracking time constant T_t of `backcalc` anti-windup; > "
-                               "plant.dt/2 with the `euler` discretization.")
+                               "the controller's step/2 (plant.dt, or 1/controller.rate) "
+                               "with the `euler` discretization.")
     discretization: str = key("str", "euler", "-",
                               "Of the fast states alpha_i, u, omega: `euler` (explicit, needs "
                               "dt well below eps/|df/ds|) or `implicit` (implicit Euler, "

@@ -136,41 +136,63 @@ def run_study(jobs: int | None = None, engine: str = "local", scheduler: str | N
             "jobs": run.jobs, "engine": engine, "interrupted": run.interrupted}
 
 
-def amplification(horizon: float | None = None, counts: Sequence[int] = COUNTS
-                  ) -> dict[str, Any]:
-    """FADI's first observer (of the arm's angle) fed by an encoder: for each resolution, the
-    RMS over [2 s, end] of how far its estimates z^1_j (j = 0, 1, 2: the angle, d_1 and d_1')
-    move from the exact-sensor run's, against the encoder's own error (its RMS about its
-    mean: step/sqrt(12) for a uniform error). Levant's bound scales the error of the j-th
-    estimate as eps^((r+1-j)/(r+1)) L^(j/(r+1)) (r + 1 = 3 here): each order multiplies the
-    sensor's error by about (L/eps)^(1/3), which the table sets beside the measured ratio."""
+def amplification(horizon: float | None = None, counts: Sequence[int] = COUNTS,
+                  window: float = 4.0) -> dict[str, Any]:
+    """FADI's observer of the arm's angle (channel 1: r + 1 = 4 states, its c and L) replayed
+    open loop on the exact-sensor run's samples at 10 kHz, once fed the exact angle and once
+    the encoder's reading of it, with the same f (the nominal model at the exact state and
+    the held input): gain_j is the RMS over [2 s, ``window``] of how far z^1_j moves between
+    the two, over the encoder error's RMS eps (about its mean). The loop does not close
+    through the encoder, so this is the observer's own amplification. Levant's bound scales
+    the error of the j-th estimate as eps^((r+1-j)/(r+1)) L^(j/(r+1)): each order multiplies
+    it by about (L/eps)^(1/(r+1)) times constants the bound leaves open; the table sets that
+    factor beside the measured ratio."""
     import fadi_mj
 
+    from ..core.ftdo import FTDOBank
+
     case = CASES[0]
-    base = {"plant.kind": case.plant, "plant.dt": case.dt, "horizon": horizon or case.horizon,
+    base = {"plant.kind": case.plant, "plant.dt": case.dt,
+            "horizon": min(horizon or case.horizon, window),
             "controller.rate": case.base_rate, "output.expressions": "apart"}
     sc = fadi_mj.load(case.scenario, base)
-    exact = fadi_mj.run(sc, raise_on_divergence=False)
-    L = float(sc.observer.L[0])
-    zl = exact.z_labels
-    cols = [zl.index(f"z1_{j}") for j in range(3)]
-    w = exact.t[:, 0] >= 2.0
-    out: dict[str, Any] = {"L": L, "counts": {}}
-    for c in counts:
-        r = fadi_mj.run(fadi_mj.load(case.scenario, {**base, "sensors.encoder": True,
-                                                       "sensors.encoder_counts": c}),
-                        raise_on_divergence=False)
-        if r.meta["status"] != "ok":
-            out["counts"][str(c)] = {"status": r.meta["status"]}
-            continue
-        s = r.samples
-        err = (r.x_meas[s, 0] - r.x[s, 0])[w[s]]
-        eps = float(np.std(err))
-        gains = [float(np.sqrt(np.mean((r.controller["z"][w, k] - exact.controller["z"][w, k])
-                                       ** 2))) / eps for k in cols]
-        out["counts"][str(c)] = {"status": "ok", "eps": eps, "gains": gains,
-                                 "ratios": [gains[j] / gains[j - 1] for j in (1, 2)],
-                                 "levant": (L / eps) ** (1.0 / 3.0)}
+    res = fadi_mj.run(sc, raise_on_divergence=False)
+    s = res.samples
+    x, v, t = res.x[s], res.u_applied[s], res.t[s, 0]
+    h = case.dt * res.control_every
+    nom = sc.nominal.system
+    c = [list(map(float, ci)) for ci in sc.observer.c]
+    L = [float(v_) for v_ in sc.observer.L]
+    r1 = len(c[0])  # r + 1 states of channel 1's observer
+    f = np.array([nom.rhs(x[j], v[j]) for j in range(x.shape[0])])
+    w = t >= 2.0
+    out: dict[str, Any] = {"L": L[0], "states": r1, "counts": {}}
+
+    def replay(meas: np.ndarray) -> np.ndarray:
+        bank = FTDOBank(nom.n, c, L, None, "implicit", chains=nom.chain_lengths)
+        bank.state[:] = 0.0
+        for i, off in enumerate(bank.zoff[:-1]):
+            bank.state[off] = meas[0, i]
+        bank.memory.zs[:] = bank.state
+        z = np.zeros((meas.shape[0], r1))
+        z[0] = bank.state[:r1]
+        for j in range(meas.shape[0] - 1):
+            bank.update_implicit(meas[j + 1], f[j + 1], f[j], h)
+            z[j + 1] = bank.state[:r1]
+        return z
+
+    exact = replay(x)
+    for cnt in counts:
+        q = 2.0 * math.pi / cnt
+        meas = x.copy()
+        meas[:, 0] = np.floor(x[:, 0] / q) * q
+        z = replay(meas)
+        eps = float(np.std((meas[:, 0] - x[:, 0])[w]))
+        gains = [float(np.sqrt(np.mean((z[w, j] - exact[w, j]) ** 2))) / eps
+                 for j in range(r1)]
+        out["counts"][str(cnt)] = {"status": "ok", "eps": eps, "gains": gains,
+                                   "ratios": [gains[j] / gains[j - 1] for j in range(1, r1)],
+                                   "levant": (L[0] / eps) ** (1.0 / r1)}
     return out
 
 
@@ -248,18 +270,21 @@ def amplification_block(n: dict[str, Any]) -> str:
     a = n.get("amplification")
     if not a:
         return "(not measured)"
-    lines = [f"FADI's first FTDO (L_1 = {a['L']:g}) fed by the encoder alone (velocity exact), "
-             "at 10 kHz; gain_j: the RMS over [2 s, end] of how far z^1_j moves from the "
-             "exact-sensor run's, over the encoder error's RMS eps.", "",
-             "| counts/rev | eps [rad] | gain_0 | gain_1 [1/s] | gain_2 [1/s^2] | gain_1/gain_0 "
-             "| gain_2/gain_1 | (L/eps)^(1/3) |", "|---|---|---|---|---|---|---|---|"]
-    for c, v in a["counts"].items():
-        if v["status"] != "ok":
-            lines.append(f"| 2^{int(math.log2(int(c)))} | {v['status']} | | | | | | |")
-            continue
-        g, q = v["gains"], v["ratios"]
-        lines.append(f"| 2^{int(math.log2(int(c)))} | {v['eps']:.3g} | {g[0]:.3g} | "
-                     f"{g[1]:.3g} | {g[2]:.3g} | {q[0]:.3g} | {q[1]:.3g} | {v['levant']:.3g} |")
+    r1 = int(a["states"])
+    head = ["counts/rev", "eps [rad]", *(f"gain_{j}" for j in range(r1)),
+            *(f"gain_{j}/gain_{j - 1}" for j in range(1, r1)), f"(L/eps)^(1/{r1})"]
+    lines = [f"FADI's observer of the angle (L_1 = {a['L']:g}, {r1} states) replayed open loop "
+             "on the exact run's 10 kHz samples, fed the exact angle and the encoder's "
+             "reading of it with the same f; gain_j: the RMS over [2 s, 4 s] of how far "
+             "z^1_j moves, over the encoder error's RMS eps (z^1_0 in rad, z^1_j in "
+             "rad/s^j).", "",
+             "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for cnt in sorted(a["counts"], key=int):
+        v = a["counts"][cnt]
+        cells = [f"2^{int(math.log2(int(cnt)))}", f"{v['eps']:.3g}",
+                 *(f"{g:.3g}" for g in v["gains"]), *(f"{q:.3g}" for q in v["ratios"]),
+                 f"{v['levant']:.3g}"]
+        lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
 
@@ -347,21 +372,21 @@ def claims(n: dict[str, Any]) -> list[tuple[str, str, str]]:
                         if all(_lost(R, case, ax, c) == "-" for ax in case.axes)) or "none")))
     # the observers' noise amplification against Levant's
     amp = n.get("amplification") or {}
-    ok = {c: v for c, v in amp.get("counts", {}).items() if v["status"] == "ok"}
+    ok = [amp["counts"][c] for c in sorted(amp.get("counts", {}), key=int)]
     if ok:
-        r1 = [v["ratios"][0] for v in ok.values()]
-        r2 = [v["ratios"][1] for v in ok.values()]
-        lev = [v["levant"] for v in ok.values()]
-        out.append(("Does FADI's first observer amplify the encoder's error by Levant's "
-                    "(L/eps)^(1/3) per derivative order?",
-                    f"per order, measured x {min(r1):.3g}-{max(r1):.3g} (d_1) and "
-                    f"x {min(r2):.3g}-{max(r2):.3g} (its rate), against "
-                    f"{min(lev):.3g}-{max(lev):.3g} at the same {len(ok)} resolutions (each "
-                    "below its own)" if all(max(v["ratios"]) < v["levant"] for v in ok.values())
-                    else f"{min(lev):.3g}-{max(lev):.3g} at the same {len(ok)} resolutions",
-                    "below the bound at every order and resolution" if all(
-                        max(v["ratios"]) < v["levant"] for v in ok.values())
-                    else "not everywhere below the bound"))
+        r1 = int(amp["states"])
+        per = [f"x {min(v['ratios'][j] for v in ok):.3g}-{max(v['ratios'][j] for v in ok):.3g}"
+               for j in range(r1 - 1)]
+        lev = [v["levant"] for v in ok]
+        below = all(max(v["ratios"]) < v["levant"] for v in ok)
+        out.append((f"How much does FADI's observer of the angle ({r1} states) amplify the "
+                    "encoder's error per derivative order, open loop, against Levant's "
+                    f"(L/eps)^(1/{r1})?",
+                    f"per order {', '.join(per)} (orders 1 to {r1 - 1}), against "
+                    f"{min(lev):.3g}-{max(lev):.3g} at the same {len(ok)} resolutions",
+                    "each order's factor below (L/eps)^(1/(r+1)) at every resolution" if below
+                    else "above (L/eps)^(1/(r+1)) at some order and resolution (the bound's "
+                         "constants are left open)"))
     return out
 
 
