@@ -76,6 +76,7 @@ def test_the_updated_input_holds_every_target_at_10x_and_20x_the_step(dt):
     assert got["5"] == pytest.approx(CONVERGED["5"], rel=0.02)  # the issue asks 20 %
 
 
+@pytest.mark.slow  # 6 s of the quick run
 def test_the_updated_input_leaves_no_limit_cycle():
     # At 2e-4 s with the sampled input u swings through the saturation (M = 10; |u| up to
     # ~17) around its converged -0.27 at 5 s; with the updated one it moves by less than 1e-2

@@ -140,7 +140,8 @@ def test_sigterm_before_the_run_is_set_up_writes_nothing(tmp_path, monkeypatch, 
     assert not out.exists()
 
 
-@pytest.mark.parametrize("kernel", ["compiled", "python"])
+@pytest.mark.parametrize("kernel", [  # the Python path: 7 s of the quick run
+    "compiled", pytest.param("python", marks=pytest.mark.slow)])
 def test_an_interrupt_after_a_chunk_keeps_the_whole_chunk(tmp_path, monkeypatch, kernel):
     # A signal that lands during a chunk is seen when the chunk returns (compiled code cannot
     # be interrupted): every one of its rows is kept, none of the 65,535 is dropped.

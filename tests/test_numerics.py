@@ -402,6 +402,7 @@ def test_a_loop_refuses_a_shape_or_arrays_that_break_its_promises():
 
 
 @needs_numba
+@pytest.mark.slow  # 12 s of the quick run (a compiled and a Python run to divergence)
 def test_divergence_is_reported_the_same_way_on_both_paths():
     sc = load("numerical", ["horizon=1.5", "controller.reading=virtual"])
     ref = run_scenario(sc, kernel="python")

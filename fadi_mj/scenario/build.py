@@ -446,11 +446,11 @@ def build(raw: Mapping[str, Any], source: str = "", trusted: bool = False) -> Sc
     if spec.initial.alpha:
         _need_len("initial.alpha", spec.initial.alpha, n - m,
                   "alpha_1..alpha_{n-1}" + (" of every chain" if m > 1 else ""))
-    try:
-        make_sampling(spec, nominal.system)
+    try:  # the controller checks initial.u, which the sampling's delay line then holds
         ckind = (controllers.kind_of(spec.controller.kind, source, trusted)
                  if spec.controller.kind not in CONTROLLERS else None)
         make_controller(spec, nominal, ckind)
+        make_sampling(spec, nominal.system)
     except ValueError as exc:
         raise ScenarioError(str(exc)) from None
     try:
