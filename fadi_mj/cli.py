@@ -735,11 +735,13 @@ def cmd_report(args: argparse.Namespace) -> int:
 
 def _check_docs(check: Any, doc: Path) -> None:
     """A document with generated blocks (``check(text, path)`` raises DocError where they
-    are missing), readable, and matplotlib there for its figures: else one line, exit 2."""
+    are missing) or none yet (it is made new), and matplotlib there for its figures: else
+    one line, exit 2."""
     from .studies.docblocks import DocError
 
     try:
-        check(doc.read_text(), doc)
+        if doc.exists():
+            check(doc.read_text(), doc)
     except OSError as exc:
         raise InputError(f"--docs: {doc}: {exc.strerror or exc}") from None
     except DocError as exc:

@@ -62,7 +62,7 @@ def test_the_committed_numbers_are_what_the_study_measures(committed):
 
 
 @pytest.mark.parametrize("args,words", [
-    (["--docs", "{tmp}/none.md"], "--docs: {tmp}/none.md: No such file or directory"),
+    (["--docs", "{tmp}"], "--docs: {tmp}: Is a directory"),
     (["--docs", "{tmp}/empty.md"], "--docs: {tmp}/empty.md must hold <!-- sampled:measured -->"),
     (["--jobs", "0"], "--jobs must be >= 1, got 0"),
     (["--horizon", "0"], "--horizon: must be > 0 s, got 0"),
@@ -77,3 +77,18 @@ def test_bad_sampled_study_input_is_one_line(capsys, tmp_path, args, words):
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and words.replace("{tmp}", str(tmp_path)) in err, err
     assert (tmp_path / "empty.md").read_text() == "no blocks\n"
+
+
+def test_a_missing_document_is_made_new(tmp_path):
+    # an installed package's `fadi-mj report` in a folder without docs/: the study's
+    # document is made from a skeleton holding every block, then filled
+    doc = tmp_path / "docs" / "SAMPLED.md"
+    S.check_document(doc)  # no error: it will be made
+    n = S.read_numbers(DOC)
+    D = S._doc()
+    text = D.fill(D.read(doc, S.TITLE), S.blocks(n, []))
+    D.check(text, doc)
+    assert text.startswith(f"# {S.TITLE}")
+    doc.parent.mkdir()
+    doc.write_text(text)
+    assert S.read_numbers(doc) == n  # the numbers round-trip through the new document

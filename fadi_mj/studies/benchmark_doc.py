@@ -37,6 +37,8 @@ UNITS = {"ex1": "", "ex1_noise": ""}
 
 #: The document's generated blocks (:mod:`fadi_mj.studies.docblocks`).
 DOC = Blocks("benchmark", BLOCKS)
+#: The title of a new document (where there is none yet).
+TITLE = "The benchmark: FADI, ABB and the baselines"
 DocError = docblocks.DocError
 check_document, fill, block_text, read_numbers = DOC.check, DOC.fill, DOC.text, \
     DOC.read_numbers
@@ -371,7 +373,7 @@ def write_docs(doc: Path, result: dict[str, Any]) -> list[Path]:
     """Fill ``doc``'s blocks from a benchmark's ``result`` (:func:`run_benchmark`'s) and copy
     its figures into ``doc``'s folder's ``figures/``; returns the files written."""
     doc = Path(doc)
-    text = doc.read_text()
+    text = DOC.read(doc, TITLE)
     check_document(text, doc)
     figs = [Path(f) for f in result["files"] if Path(f).suffix == ".png"]
     dest = doc.parent / "figures"
@@ -381,5 +383,6 @@ def write_docs(doc: Path, result: dict[str, Any]) -> list[Path]:
         shutil.copyfile(f, dest / f.name)
         rel.append(f"figures/{f.name}")
     n = numbers(result)
+    doc.parent.mkdir(parents=True, exist_ok=True)
     doc.write_text(fill(text, blocks(n, rel)))
     return [doc, *(dest / f.name for f in figs)]

@@ -398,6 +398,8 @@ def claims_block(n: dict[str, Any]) -> str:
 
 #: The document's generated blocks (:mod:`fadi_mj.studies.docblocks`).
 BLOCKS = ("measured", "claims", "arm", "ex1", "amplification", "figures", "data")
+#: The title of a new document (where there is none yet).
+TITLE = "Control as a drive runs it: the sampled-data study"
 
 
 def _doc() -> Any:
@@ -494,7 +496,7 @@ def write_docs(doc: Any, result: dict[str, Any]) -> list[Any]:
 
     doc = Path(doc)
     D = _doc()
-    text = doc.read_text()
+    text = D.read(doc, TITLE)
     D.check(text, doc)
     n = numbers(result)
     paths = figures(n, doc.parent / "figures")
@@ -517,9 +519,8 @@ def render_again(doc: Any) -> list[Any]:
 
 
 def check_document(doc: Any) -> None:
-    from pathlib import Path
-
-    _doc().check(Path(doc).read_text(), doc)
+    """Raise DocError unless ``doc`` holds the blocks (a missing one is made new)."""
+    _doc().check(_doc().read(doc, TITLE), doc)
 
 
 def read_numbers(doc: Any) -> dict[str, Any]:
