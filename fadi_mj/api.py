@@ -402,6 +402,21 @@ def load_recording(path: str | os.PathLike[str]) -> Any:
     return read(path)
 
 
+def _hold_samples(path: Path, arrays: dict[str, np.ndarray], control: list[str],
+                  every: int, kept: int) -> None:
+    """The controller's arrays, kept at its samples (every ``every``-th step: trajectory.npz
+    of a controller at its own rate), held between them at the file's rows (every
+    ``kept``-th step) again, as the run gave them."""
+    rows = arrays["t"].shape[0]
+    idx = (np.arange(rows) * kept) // every
+    for k in control:
+        a = arrays[k]
+        if rows and (every < 1 or a.shape[0] <= idx[-1]):
+            raise ValueError(f"{path}: damaged: {k} has {a.shape[0]} samples, fewer than "
+                             f"its {rows} rows of t need (a sample every {every} steps)")
+        arrays[k] = a[idx]
+
+
 def load_result(folder: str | os.PathLike[str]) -> SimulationResult:
     """The result a run wrote to ``folder`` (``trajectory.npz`` with its labels and meta,
     and ``summary.json``), as :func:`run` returns it.
@@ -429,11 +444,15 @@ def load_result(folder: str | os.PathLike[str]) -> SimulationResult:
                       else {k: None for k in ("z", "alpha", "omega", "e")})
             arrays = {k: data[k] for k in (*LOOP_ARRAYS, *blocks) if k in names}
             extras = {k[6:]: data[k] for k in sorted(names) if k.startswith("extra_")}
+            control = [k for k in meta.get("control_arrays", ()) if k in arrays]
     except ValueError:
         raise
     except Exception as exc:  # a truncated or damaged file: zip, npy or JSON errors
         raise ValueError(f"{path}: damaged or truncated ({type(exc).__name__}: "
                          f"{str(exc)[:120]})") from None
+    if control and all(arrays[k].ndim == 2 for k in (*control, "t")):
+        _hold_samples(path, arrays, control, int(meta.get("control_arrays_every", 1)),
+                      int(meta.get("trajectory_every", 1)))
     rows = {k: v.shape[0] for k, v in [*arrays.items(), *extras.items()]
             if v.ndim == 2} if all(v.ndim == 2 for v in arrays.values()) else None
     if rows is None or len(set(rows.values())) > 1:

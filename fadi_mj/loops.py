@@ -16,7 +16,7 @@ from collections import namedtuple
 
 from .core.jit import Slot, kernel, template
 from .results import LOOP_ARRAYS
-from .sampled import actuate, command, sense
+from .sampled import actuate, command, hold, sense
 
 # The slots of the templates below: each generated loop module (fadi_mj.kernel.build) binds
 # them, by import or assignment, to the system's kernels, the scenario's expressions, the
@@ -279,9 +279,10 @@ def sampled_loop(k0, k1, R, CP, CS, CW, PL, EX0, FD, FR, FN, RS, W, SD, out, O, 
     is a sample: the sensors read x (``sense``, after the scenario's noise), the controller
     samples and steps over h = every dt, and the input it applies (after its step with
     ``R.updated``) enters the delay line (``command``: out again ``SD.delay`` samples later,
-    quantized by the PWM). Between samples the controller's states, its recorded blocks and
-    ``x_meas`` hold, and so does the input; the plant gets it with the dead time's error
-    (``actuate``) at every physics step, and the row's ``u_applied`` is what the plant holds.
+    quantized by the PWM). The rows between samples repeat the sample's ``x_meas``, ``u`` and
+    the part's blocks (``hold``: the controller's arrays are its samples, held), and the
+    input holds; the plant gets it with the dead time's error (``actuate``) at every physics
+    step, and the row's ``u_applied`` is what the plant holds.
     """
     EX = with_functions(EX0, FD, FR, FN)
     n, m = NX, NU
@@ -309,6 +310,7 @@ def sampled_loop(k0, k1, R, CP, CS, CW, PL, EX0, FD, FR, FN, RS, W, SD, out, O, 
         dist(t, x, dv, EX.cd, RS)
         record_row(out, j, O, t, x, xm, W.y_ref, W.dy_ref, CS.u, W.u_applied, dv, n, m)
         ctrl_record(out, j, O, CS, CW)
+        hold(SD, out, j, sample)
         j += 1
         info[INFO_ROWS] = j
         if diverged(R.bound, x, CS.u, dv, W.y_ref, W.dy_ref, CS, info, n, m):

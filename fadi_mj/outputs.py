@@ -26,6 +26,7 @@ from .results import (
     array_names,
     column_labels,
     column_units,
+    control_arrays,
     jsonable,
 )
 
@@ -123,7 +124,12 @@ class NpzSink:
     ``path`` and renamed into place.
 
     With ``every`` = k > 1 it keeps the rows k j only (``output.trajectory_rate``; the
-    metadata says ``trajectory_every``). With ``compress`` (``output.trajectory_compression
+    metadata says ``trajectory_every``). A controller that runs at its own rate
+    (``controller.rate``: every K-th step a sample, K > k) has its arrays
+    (:func:`fadi_mj.results.control_arrays`) kept at its samples only, rows K j, with their
+    times in ``t_control``; the metadata says ``control_arrays_every`` (K) and
+    ``control_arrays``, and :func:`fadi_mj.load_result` holds them between the samples again,
+    as the run gave them. With ``compress`` (``output.trajectory_compression
     = "deflate"``) :meth:`close` copies the members into a deflated archive (zlib level
     :data:`DEFLATE_LEVEL`, as ``numpy.savez_compressed`` writes; ``numpy.load`` reads
     either), one pass over the rows written.
@@ -138,11 +144,16 @@ class NpzSink:
         self._fd = -1
         self._tmp = ""
         #: per array: [offset of its local header, columns, CRC-32 so far, offset of its
-        #: first row, bytes of its member]
+        #: first row, bytes of its member, rows kept (every stride-th), rows laid out]
         self._members: dict[str, list[int]] = {}
         self._data_end = 0
         self.rows = 0
         self.rows_max = 0
+        #: rows of the run written so far (every physics step's)
+        self.steps = 0
+        #: the controller's arrays kept at its samples (empty: every array at ``every``)
+        self.control: tuple[str, ...] = ()
+        self.control_every = 1
 
     def open(self, meta: dict[str, Any]) -> None:
         from .simulation import widths
@@ -156,42 +167,59 @@ class NpzSink:
         # all (with 0 rows).
         cols = dict(widths(meta), d_hat=meta["n"])
         cols.update({f"extra_{k}": len(v) for k, v in meta.get("extra_labels", {}).items()})
-        self.rows_max = -(-int(meta["rows"]) // self.every)
+        rows = int(meta["rows"])
+        self.rows_max = -(-rows // self.every)
+        ce = int(meta.get("control_every", 1))
+        if ce > self.every:
+            self.control_every = ce
+            self.control = tuple(k for k in control_arrays(meta) if k in cols)
+            cols["t_control"] = 1
         offset = 0
-        order = array_names(meta)
+        order = (*array_names(meta), "t_control")
         for name in (*order, *sorted(k for k in cols if k not in order)):
             if name not in cols:
                 continue
             c = cols[name]
-            header = _npy_header(self.rows_max, c, self.rows_max)
+            stride = self._stride(name)
+            n = -(-rows // stride)
+            header = _npy_header(n, c, n)
             data = offset + self._local_size(name) + len(header)
-            size = len(header) + 8 * c * self.rows_max
+            size = len(header) + 8 * c * n
             _pwrite(fd, header, data - len(header))
-            self._members[name] = [offset, c, zlib.crc32(header), data, size]
-            offset = data + 8 * c * self.rows_max
+            self._members[name] = [offset, c, zlib.crc32(header), data, size, stride, n]
+            offset = data + 8 * c * n
         self._data_end = offset
+
+    def _stride(self, name: str) -> int:
+        """Rows of the run per row kept of array ``name``."""
+        return (self.control_every if name == "t_control" or name in self.control
+                else self.every)
 
     def _local_size(self, name: str) -> int:
         return _LOCAL.size + len(f"{name}.npy") + 20  # 20: the zip64 extra field
 
     def write(self, chunk: SimulationResult, start: int) -> None:
-        k = self.every
-        first = (-start) % k  # the chunk's first row of index k j
-        row0 = (start + first) // k  # its row in the archive
-        for name, arr in _columns(chunk).items():
+        arrays = _columns(chunk)
+        if self.control:
+            arrays["t_control"] = chunk.t
+        for name, arr in arrays.items():
             member = self._members.get(name)
             if member is None:
                 raise ValueError(f"trajectory.npz: {name} was not declared when the run "
                                  "opened")
+            k = member[5]
+            first = (-start) % k  # the chunk's first row of index k j
+            row0 = (start + first) // k  # its row in the archive
             keep = np.ascontiguousarray(arr if k == 1 else arr[first::k], dtype="<f8")
             if keep.shape[0] == 0:
                 continue
-            if row0 + keep.shape[0] > self.rows_max:
-                raise ValueError(f"trajectory.npz: more rows than the run's {self.rows_max}")
+            if row0 + keep.shape[0] > member[6]:
+                raise ValueError(f"trajectory.npz: more rows of {name} than the run's "
+                                 f"{member[6]}")
             _pwrite(self._fd, keep, member[3] + 8 * member[1] * row0)
             member[2] = zlib.crc32(keep, member[2])
-        end = start + chunk.t.shape[0]
-        self.rows = (end + k - 1) // k  # rows 0, k, 2k, ... below end
+        self.steps = start + chunk.t.shape[0]
+        self.rows = -(-self.steps // self.every)  # rows 0, k, 2k, ... below the end
 
     def abort(self) -> None:
         """Remove the temporary archive (a run that cannot finish its files leaves none)."""
@@ -208,11 +236,16 @@ class NpzSink:
     def close(self, meta: dict[str, Any]) -> None:
         labels, units = column_labels(meta), column_units(meta)
         kept = dict(meta, trajectory_every=self.every)
+        if self.control:
+            labels["t_control"], units["t_control"] = ["t"], ["s"]
+            kept.update(control_arrays_every=self.control_every,
+                        control_arrays=list(self.control))
         texts = [(name, _text_npy(text)) for name, text in (
             ("labels", json.dumps(labels)), ("units", json.dumps(units)),
             ("meta", json.dumps(jsonable(kept), default=str)))]
         try:
-            if self.rows == self.rows_max and not self.compress:
+            if (all(-(-self.steps // mb[5]) == mb[6] for mb in self._members.values())
+                    and not self.compress):
                 self._finish(texts)
                 os.close(self._fd)
                 self._fd = -1
@@ -228,7 +261,7 @@ class NpzSink:
     def _finish(self, texts: list[tuple[str, bytes]]) -> None:
         """Fill in the members' local headers, append the text members and the directory."""
         entries = []
-        for name, (off, _, crc, _, size) in self._members.items():
+        for name, (off, _, crc, _, size, _, _) in self._members.items():
             _pwrite(self._fd, self._local(name, crc, size), off)
             entries.append((name, off, crc, size))
         offset = self._data_end
@@ -256,10 +289,11 @@ class NpzSink:
 
         def write(zfh: Any) -> None:
             with zipfile.ZipFile(zfh, "w", allowZip64=True, **how) as zf:
-                for name, (_, c, _, data, _) in self._members.items():
+                for name, (_, c, _, data, _, stride, _) in self._members.items():
+                    rows = -(-self.steps // stride)
                     with zf.open(f"{name}.npy", "w", force_zip64=True) as out:
-                        out.write(_npy_header(self.rows, c, self.rows))
-                        pos, left = data, 8 * c * self.rows
+                        out.write(_npy_header(rows, c, rows))
+                        pos, left = data, 8 * c * rows
                         while left > 0:
                             block = os.pread(src, min(left, _BLOCK), pos)
                             if not block:

@@ -42,6 +42,14 @@ def array_names(meta: dict[str, Any]) -> tuple[str, ...]:
     controller part's blocks, ``d_hat``."""
     return (*LOOP_ARRAYS, *controller_blocks(meta), "d_hat")
 
+def control_arrays(meta: dict[str, Any]) -> tuple[str, ...]:
+    """The controller's arrays of a run with this meta: what it read (``x_meas``), its
+    ``u``, its part's blocks and ``d_hat``. Where it runs at its own rate
+    (``controller.rate``) they are its samples, held between them; ``trajectory.npz`` keeps
+    them at that rate (:class:`fadi_mj.outputs.NpzSink`)."""
+    return ("x_meas", "u", *controller_blocks(meta), "d_hat")
+
+
 #: Sample times at which ``abs_error_at`` is reported [s]; "end" is added.
 ERROR_SAMPLE_TIMES = (1.0, 2.0, 5.0)
 
@@ -169,9 +177,9 @@ class SimulationResult:
     @property
     def control_every(self) -> int:
         """Physics steps per control sample (``controller.rate``; 1: the controller ran at
-        every step). The controller's arrays (``u``, ``x_meas``, its blocks) hold between
-        samples: a sample's row has the controller's state at it, the rows after it the
-        state its step produced; :attr:`samples` picks the samples."""
+        every step). The controller's arrays (:func:`control_arrays`: ``x_meas``, ``u``, its
+        blocks, ``d_hat``) are its samples, held: the rows after a sample repeat it up to the
+        next; :attr:`samples` picks the samples."""
         return int(self.meta.get("control_every", 1))
 
     @property

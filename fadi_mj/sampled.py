@@ -42,7 +42,10 @@ from .expr_runtime import randn, random_state
 #: - ``dead`` (m), ``dead_ch`` (m): the dead time's voltage error [V] and the current channel
 #:   whose sign it follows (-1: none);
 #: - ``started`` (1,): whether the first sample was taken; ``RS``: the current noise's draws;
-#:   ``v`` (m): the voltage the plant holds over the physics step (``actuate``).
+#:   ``v`` (m): the voltage the plant holds over the physics step (``actuate``);
+#: - ``cols``, ``held``: the row's columns of the controller's arrays (``x_meas``, ``u``, the
+#:   part's blocks: :func:`fadi_mj.results.control_arrays`) and their values at the last
+#:   sample, which the rows between samples repeat (``hold``).
 #: The current sensor's draws are Python's Mersenne Twister seeded with SENSOR_SEED +
 #: ``sensors.seed``: never the stream of a ``noise.seed`` (< 2^32 in practice), which a
 #: shared seed would repeat draw for draw.
@@ -51,7 +54,7 @@ SENSOR_SEED = 2 ** 32
 SampledData = namedtuple("SampledData", [
     "every", "delay", "line", "head", "u_cmd", "enc_ch", "enc_q", "vel_ch", "vel_pos",
     "vel_a", "vel_prev", "vel_f", "cur_ch", "cur_sigma", "cur_q", "cur_range", "pwm_q",
-    "supply", "dead", "dead_ch", "started", "RS", "v"])
+    "supply", "dead", "dead_ch", "started", "RS", "v", "cols", "held"])
 
 
 @dataclass(frozen=True)
@@ -131,8 +134,9 @@ class Sampling:
                                                            or self.currents)
                 or self.pwm_bits > 0 or self.dead_time > 0)
 
-    def loop_data(self, m: int, dt: float) -> SampledData:
-        """The loop's :data:`SampledData` for m inputs and the physics step ``dt`` [s]."""
+    def loop_data(self, m: int, dt: float, cols: Any = ()) -> SampledData:
+        """The loop's :data:`SampledData` for m inputs, the physics step ``dt`` [s] and the
+        row's columns ``cols`` of the controller's arrays."""
         h = self.every * dt
         f64, i64 = np.float64, np.int64
 
@@ -160,7 +164,8 @@ class Sampling:
             arr([c.range for c in self.currents], f64),
             np.asarray(pwm_q, f64), sup, np.asarray(dead, f64),
             np.array(self.dead_channels or (-1,) * m, i64), np.zeros(1, i64),
-            random_state(SENSOR_SEED + self.seed if self.currents else None), np.zeros(m))
+            random_state(SENSOR_SEED + self.seed if self.currents else None), np.zeros(m),
+            arr(cols, i64), np.zeros(len(cols)))
 
     def meta(self, dt: float) -> dict[str, Any]:
         """What the run's metadata says of it."""
@@ -186,7 +191,8 @@ def sense(SD, x, xm, h):
     An encoder counts whole steps (floor: the count of edges passed); a velocity estimate is
     the filtered difference of its position reading over the sample (0 at the first sample,
     which has no difference yet); a current sensor adds its noise, rounds to its ADC's step
-    and clips to its range."""
+    and clips to its 2^bits codes, -range .. range - step (a bipolar converter's
+    two's-complement codes)."""
     first = SD.started[0] == 0
     for e in range(SD.enc_ch.shape[0]):
         i = SD.enc_ch[e]
@@ -203,7 +209,7 @@ def sense(SD, x, xm, h):
         r = SD.cur_range[c]
         v = x[i] + SD.cur_sigma[c] * randn(SD.RS)
         v = math.floor(v / SD.cur_q[c] + 0.5) * SD.cur_q[c]
-        xm[i] = min(max(v, -r), r)
+        xm[i] = min(max(v, -r), r - SD.cur_q[c])
     SD.started[0] = 1
     return 0
 
@@ -231,16 +237,33 @@ def command(SD, u, m):
 @kernel
 def actuate(SD, x, m):
     """The voltage the plant holds over this physics step into ``SD.v``: the held input with
-    the dead time's error against the sign of its current."""
+    the dead time's error against the sign of its current, within the supply (a bridge at
+    full duty does not switch, and loses nothing to its dead time)."""
     for c in range(m):
-        e = 0.0
+        v = SD.u_cmd[c]
         i = SD.dead_ch[c]
         if SD.dead[c] > 0.0 and i >= 0:
             if x[i] > 0.0:
-                e = -SD.dead[c]
+                v -= SD.dead[c]
             elif x[i] < 0.0:
-                e = SD.dead[c]
-        SD.v[c] = SD.u_cmd[c] + e
+                v += SD.dead[c]
+            s = SD.supply[c]
+            v = min(max(v, -s), s)
+        SD.v[c] = v
+    return 0
+
+
+@kernel
+def hold(SD, out, j, sample):
+    """The controller's columns of row ``j``: kept at a sample (the values at it), repeated
+    from the last sample at every other row, so that the controller's arrays are its samples
+    held (zero-order) as its input is."""
+    if sample:
+        for q in range(SD.cols.shape[0]):
+            SD.held[q] = out[j, SD.cols[q]]
+    else:
+        for q in range(SD.cols.shape[0]):
+            out[j, SD.cols[q]] = SD.held[q]
     return 0
 
 

@@ -29,7 +29,7 @@ from .loops import (
     RunParams,
 )
 from .plants.base import Plant
-from .results import SimulationResult, controller_blocks
+from .results import SimulationResult, control_arrays, controller_blocks
 from .signals import STOP, deferred_signals
 
 #: Rows of the buffer the loop fills before handing them to its sinks.
@@ -301,8 +301,8 @@ class Loop:
             *self.lm.expression_functions(pure=bool(note)),
             random_state(plant.noise_seed if _uses_random(plant.noise) else None),
             K.work_arrays(system.n, system.m),
-            (self.sampling.loop_data(system.m, float(meta["dt"])) if self.sampling is not None
-             else inactive()),
+            (self.sampling.loop_data(system.m, float(meta["dt"]), self._control_columns(meta))
+             if self.sampling is not None else inactive()),
         )
         if self.lm.apart:  # the functions compiled for the loop's types, inside its guard
             EX0, RS, W = self.args[5], self.args[9], self.args[10]
@@ -334,6 +334,11 @@ class Loop:
         #: Seconds from the start of building the loop to its first step (generating the
         #: module, compiling or loading it, typing the arguments).
         self.setup_s = time.perf_counter() - setup0
+
+    def _control_columns(self, meta: dict[str, Any]) -> list[int]:
+        """The row's columns of the controller's arrays (held between its samples)."""
+        return [c for name in control_arrays(meta) if name in self.ranges
+                for c in range(*self.ranges[name])]
 
     def run(self, k0: int, k1: int) -> tuple[int, int]:
         """Steps k0 .. k1 - 1 into the buffer from row 0: (rows written, status). On an
@@ -424,6 +429,13 @@ def run_loop(
     function raising, with ``traceback``), ``message`` and ``wall_time_s``.
     See :func:`simulate` for the parameters and the discretization.
     """
+    step = dt * (sampling.every if sampling is not None else 1)
+    h = getattr(part_of(controller), "h", None)  # a part discretized for its sample period
+    if h is not None and not math.isclose(h, step, rel_tol=1e-9):
+        raise ValueError(
+            f"the controller ({part_of(controller).name}) is discretized for a {h:g} s "
+            f"sample, and the loop would step it every {step:g} s: pass sampling= (the "
+            f"scenario's .sampling, for controller.rate) or build it at the loop's step")
     meta = run_meta(plant, controller, horizon, dt, meta)
     if sampling is not None and sampling.active:
         meta.update(sampling.meta(dt))
@@ -589,6 +601,7 @@ def simulate(
     progress: Callable[[int, int], None] | None = None,
     divergence_bound: float = DEFAULT_DIVERGENCE_BOUND,
     sinks: Sequence[Sink] = (),
+    sampling: Any = None,
 ) -> SimulationResult:
     """Run the closed loop for ``horizon`` seconds at step ``dt`` and keep it in memory.
 
@@ -612,6 +625,11 @@ def simulate(
         "diverged"`` and a message in ``meta["message"]``.
     sinks : sequence of Sink
         Further receivers of the chunks (files, recordings).
+    sampling : Sampling, optional
+        The controller's own rate, delay, sensors and actuator (:mod:`fadi_mj.sampled`; a
+        scenario's ``.sampling``). A controller discretized for a sample period (LADRC, PID:
+        ``controller.rate``) must be given the sampling it was built for: a ValueError says
+        so otherwise.
 
     Returns
     -------
@@ -628,7 +646,7 @@ def simulate(
     """
     mem = MemorySink()
     run_loop(plant, controller, reference, horizon, dt, [mem, *sinks], meta, progress,
-             divergence_bound)
+             divergence_bound, sampling=sampling)
     return mem.result()
 
 

@@ -37,10 +37,12 @@ def test_the_input_is_held_between_samples_and_the_controller_steps_at_its_rate(
     blocks = ua[: ua.size // 10 * 10].reshape(-1, 10)
     assert np.all(blocks == blocks[:, :1])  # zero-order hold over each 1 ms
     assert not np.all(blocks[:, 0] == blocks[0, 0])  # and it does change at the samples
-    # the controller's states move at the samples only: a sample's row holds the state at
-    # it, the next nine rows the state its step produced, which the next sample's row holds
-    om = omega[1: 1 + (omega.size - 1) // 10 * 10].reshape(-1, 10)
-    assert np.all(om == om[:, :1]) and not np.all(om[:, 0] == om[0, 0])
+    # the controller's arrays are its samples, held: the nine rows after a sample repeat it
+    # (its state, what it read, its u, its estimates), and they change at the samples
+    for a in (omega, r.x_meas[:, 2], r.u[:, 0], r.controller["z"][:, 0], r.d_hat[:, 0]):
+        held = a[: a.size // 10 * 10].reshape(-1, 10)
+        assert np.all(held == held[:, :1])
+    assert not np.all(omega[::10] == omega[0])
     np.testing.assert_array_equal(r.samples, np.arange(0, r.t.shape[0], 10))
     # the plant still steps at 1e-4 s: its state changes between samples
     assert np.all(np.diff(r.x[:10, 2]) != 0)
@@ -120,9 +122,12 @@ def test_the_current_sensor_has_its_noise_and_its_adc():
     _, r2 = _run({"sensors.current": True, "sensors.current_noise": 1e-3,
                   "sensors.current_bits": 16, "sensors.current_range": 10.0}, horizon=0.2)
     np.testing.assert_array_equal(r.x_meas, r2.x_meas)
-    # a range the current leaves clips the reading
+    # a range the current leaves clips the reading to the ADC's 2^12 codes, -0.1 A .. 0.1 A
+    # less one step (the largest code of a two's-complement converter)
     _, r3 = _run({"sensors.current": True, "sensors.current_range": 0.1}, horizon=0.05)
-    assert np.max(np.abs(r3.x_meas[:, 2])) <= 0.1 < np.max(np.abs(r3.x[:, 2]))
+    q3 = 0.2 / 2 ** 12
+    assert np.max(np.abs(r3.x[:, 2])) > 0.1
+    assert set(np.round(r3.x_meas[np.abs(r3.x[:, 2]) > 0.1, 2] / q3)) <= {-2048.0, 2047.0}
 
 
 def test_the_pwm_quantizes_the_applied_voltage_and_the_dead_time_opposes_the_current():
@@ -134,7 +139,18 @@ def test_the_pwm_quantizes_the_applied_voltage_and_the_dead_time_opposes_the_cur
     sc, r2 = _run({"actuator.dead_time": 1e-6})
     i = r2.x[:, 2]
     cmd = np.clip(r2.u[:, 0], -10, 10)
-    np.testing.assert_allclose(r2.u_applied[:, 0], cmd - 0.4 * np.sign(i), rtol=0, atol=1e-12)
+    np.testing.assert_allclose(r2.u_applied[:, 0], np.clip(cmd - 0.4 * np.sign(i), -10, 10),
+                               rtol=0, atol=1e-12)
+    # within the supply: at full duty against a current of the other sign (the error would
+    # add to it) the bridge gives the supply, not 10.4 V
+    from fadi_mj.sampled import Sampling, actuate
+
+    SD = Sampling(every=1, supply=(10.0,), dead_time=1e-6, pwm_frequency=2e4,
+                  dead_channels=(2,)).loop_data(1, 1e-4)
+    for cmd_v, cur, out in ((10.0, -1.0, 10.0), (-10.0, 1.0, -10.0), (10.0, 1.0, 9.6)):
+        SD.u_cmd[0] = cmd_v
+        actuate(SD, np.array([0.0, 0.0, cur]), 1)
+        assert SD.v[0] == pytest.approx(out, abs=1e-12)
 
 
 def test_every_sampled_stream_is_recorded_and_the_controllers_at_its_rate(tmp_path):
@@ -148,6 +164,37 @@ def test_every_sampled_stream_is_recorded_and_the_controllers_at_its_rate(tmp_pa
     omega = rec["controller/omega"]
     assert true.t.size == 501 and meas.t.size == omega.t.size == 51  # 10 kHz and 1 kHz
     np.testing.assert_allclose(np.diff(omega.t), 1e-3, rtol=1e-9)
+
+
+def test_trajectory_npz_keeps_the_plant_at_its_step_and_the_controller_at_its_rate(tmp_path):
+    from fadi_mj.outputs import NpzSink
+
+    sc = fadi_mj.load(ARM, {"horizon": 0.05, "controller.rate": 1000.0,
+                            "output.trajectory_rate": 2500.0})
+    r = fadi_mj.run(sc, kernel="python", out=tmp_path / "r", record=False)
+    with np.load(tmp_path / "r" / "trajectory.npz") as f:
+        meta = __import__("json").loads(str(f["meta"]))
+        # 0.05 s: the plant's rows every 4th step (2.5 kHz: 126), the controller's at its
+        # samples (1 kHz: 51), with their own times
+        assert f["t"].shape == (126, 1) and f["x"].shape == (126, 3)
+        assert f["u"].shape == (51, 1) and f["z"].shape[0] == f["x_meas"].shape[0] == 51
+        np.testing.assert_allclose(f["t_control"][:, 0], np.arange(51) * 1e-3, atol=1e-12)
+        np.testing.assert_array_equal(f["u"], r.u[::10])
+    assert meta["control_arrays_every"] == 10 and "omega" in meta["control_arrays"]
+    # and load_result gives the run's result at the file's rows, the controller held again
+    back = fadi_mj.load_result(tmp_path / "r")
+    for k, v in r.arrays().items():
+        np.testing.assert_array_equal(v[::4], back.arrays()[k], err_msg=k)
+    # a run that stopped between two samples (23 of its 501 steps): both lengths cut to it
+    sink = NpzSink(tmp_path / "cut" / "trajectory.npz")
+    sink.open(r.meta)
+    sink.write(r.rows(0, 23), 0)
+    sink.close(r.meta)
+    with np.load(tmp_path / "cut" / "trajectory.npz") as f:
+        assert f["t"].shape[0] == 23 and f["omega"].shape[0] == 3  # samples 0, 10, 20
+    back = fadi_mj.load_result(tmp_path / "cut")
+    for k, v in r.rows(0, 23).arrays().items():
+        np.testing.assert_array_equal(v, back.arrays()[k], err_msg=k)
 
 
 @pytest.mark.parametrize("sets,words", [
@@ -171,6 +218,25 @@ def test_bad_sampled_input_is_one_line_naming_the_key(capsys, tmp_path, sets, wo
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and words in err, err
     assert not (tmp_path / "o").exists()
+
+
+def test_a_controller_built_for_its_rate_is_not_stepped_at_the_physics_step():
+    # LADRC's discrete form is built at h = 1 ms; the low-level simulate, given it without the
+    # scenario's sampling, would step it every 1e-4 s: refused, saying what to pass
+    from fadi_mj.runner import _prepare
+    from fadi_mj.simulation import MemorySink, run_loop, simulate
+
+    sc = fadi_mj.load(ARM, {"horizon": 0.01, "controller.kind": "ladrc",
+                            "controller.rate": 1000.0})
+    plant, ctrl, meta = _prepare(sc, None)
+    with pytest.raises(ValueError, match=r"the controller \(ladrc\) is discretized for a "
+                                         r"0.001 s sample, and the loop would step it every "
+                                         r"0.0001 s: pass sampling="):
+        simulate(plant, ctrl, sc.ref, sc.horizon, sc.dt, meta)
+    mem = MemorySink()
+    run_loop(plant, ctrl, sc.ref, sc.horizon, sc.dt, [mem], meta, kernel_mode="python",
+             sampling=sc.sampling)
+    assert mem.result().meta["control_every"] == 10 and mem.result().meta["status"] == "ok"
 
 
 def test_a_sensor_the_system_has_no_state_for_is_refused():

@@ -193,6 +193,8 @@ class PidController:
                  u0: Any = 0.0, inner: Any = None) -> None:
         m = system.m
         self.system, self.updated, self.cascade = system, False, inner is not None
+        #: the sample period [s] its discrete form is built for
+        self.h = float(h)
 
         def per(v: Any) -> np.ndarray:
             return np.broadcast_to(np.atleast_1d(np.asarray(v, dtype=float)), (m,)).copy()
