@@ -251,6 +251,78 @@ def _parser() -> argparse.ArgumentParser:
     sa.add_argument("--scheduler", help="dask: a running scheduler's address")
     sa.add_argument("--no-progress", action="store_true", help="no progress bar")
 
+    tu = sub.add_parser(
+        "tune", help="tune a controller's gains with Optuna: a stored study that resumes, "
+                     "best.toml, a held-out check (docs/TUNING.md)",
+        description="Search the controller's gains (its declared space: every gain a "
+                    "decade either side of the scenario's value, log-scaled, with its "
+                    "constraints) for the lowest score, Optuna's TPE sampler by default. "
+                    "The study is stored in DIR/study.db (or --storage): the same command "
+                    "again goes on from its stored trials, also after Ctrl-C, SIGTERM or a "
+                    "kill (the trials in flight then run again). Writes DIR/best.toml (a "
+                    "complete scenario: fadi-mj run DIR/best.toml), DIR/trials.csv (and "
+                    "trials.parquet with pandas and pyarrow), DIR/tune.json, the figures "
+                    "(history, importances, best run against the default; with "
+                    "matplotlib) and DIR/recording.rrd (the best run against the default). "
+                    "Needs pip install \"fadi-mj[tune]\".")
+    tu.add_argument("scenario", help="built-in name or TOML file")
+    tu.add_argument("--controller", metavar="KIND",
+                    help="the controller.kind to tune (default: the scenario's): fadi, abb, "
+                         "ladrc, pid, sta")
+    tu.add_argument("--trials", type=int, default=50,
+                    help="the budget: complete trials in the study, the scenario's own gains "
+                         "the first (default: %(default)s)")
+    tu.add_argument("--out", type=Path,
+                    help="output folder, and the study's (default: runs/tune/<scenario>-"
+                         "<controller>)")
+    tu.add_argument("--sampler", choices=("tpe", "cmaes"), default="tpe",
+                    help="Optuna's TPE (multivariate, seeded) or CMA-ES (default: "
+                         "%(default)s)")
+    tu.add_argument("--storage", metavar="URL",
+                    help="a database shared by several tune processes, e.g. "
+                         "sqlite:////shared/study.db or postgresql://host/db (default: "
+                         "sqlite:///DIR/study.db)")
+    tu.add_argument("--space", action="append", default=[], metavar="KEY=LO:HI[:log]",
+                    help="narrow one gain's range (its key as the space names it, e.g. "
+                         "controller.k[0]=0.5:5:log; repeatable)")
+    tu.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
+                    help="override a scenario value; a gain set here is fixed (repeatable)")
+    tu.add_argument("--objective", default="rms",
+                    choices=("rms", "abs_error:1", "abs_error:2", "abs_error:5",
+                             "abs_error:end", "settling_time", "control_energy"),
+                    help="the metric minimized: RMS error over [2 s, end], |e| at 1, 2, 5 s "
+                         "or the end, the settling time [s] or the control energy "
+                         "(default: %(default)s)")
+    tu.add_argument("--robust", choices=("none", "mean", "worst"), default="none",
+                    help="score the nominal run alone, or the mean or the worst over it and "
+                         "--samples Monte Carlo draws of payload mass and disturbance "
+                         "amplitude (default: %(default)s)")
+    tu.add_argument("--samples", type=int, default=4,
+                    help="Monte Carlo draws of a robust score (default: %(default)s)")
+    tu.add_argument("--holdout", type=int, default=4,
+                    help="draws the study never sees, on which the best and the default "
+                         "gains are scored again (default: %(default)s; 0: none)")
+    tu.add_argument("--seed", type=int, default=0,
+                    help="the sampler's and the draws' seed (default: %(default)s)")
+    tu.add_argument("--max-saturation", type=float, default=1.0, metavar="F",
+                    help="penalize a saturated fraction of the run above F (default: "
+                         "%(default)s, none)")
+    tu.add_argument("--chattering-weight", type=float, default=0.0, metavar="W",
+                    help="add W x the chattering (total variation of the input per second) "
+                         "to the score (default: %(default)s)")
+    tu.add_argument("--jobs", type=int, help="worker processes (default: every core; 1: "
+                                             "in this process)")
+    tu.add_argument("--batch", type=int, default=4,
+                    help="trials asked and told together: a seeded study's trials depend on "
+                         "its seed and batch, not on --jobs or the order runs finish "
+                         "(default: %(default)s)")
+    tu.add_argument("--engine", choices=("local", "dask"), default="local",
+                    help="where the runs go (default: %(default)s)")
+    tu.add_argument("--scheduler", help="dask: a running scheduler's address")
+    tu.add_argument("--no-figures", action="store_true", help="no figures")
+    tu.add_argument("--no-record", action="store_true", help="no recording.rrd")
+    tu.add_argument("--no-progress", action="store_true", help="no progress bar")
+
     sw = sub.add_parser(
         "sweep", help="run a grid or Monte Carlo sweep of a scenario in parallel processes "
                       "or on a Dask cluster",
@@ -809,6 +881,46 @@ def cmd_sampled(args: argparse.Namespace) -> int:
                         args.horizon)
 
 
+def cmd_tune(args: argparse.Namespace) -> int:
+    from .scenario import ScenarioError
+    from .studies import tune as T
+
+    obj = T.Objective(args.objective, args.robust, args.samples, args.seed,
+                      args.max_saturation, args.chattering_weight)
+    try:
+        T.require()
+        st = T.setup(args.scenario, args.controller, args.sets, args.space, obj)
+    except (T.TuneError, ScenarioError) as exc:
+        raise InputError(str(exc)) from None
+    out = args.out or Path("runs") / "tune" / (f"{Path(args.scenario).stem}-"
+                                              f"{st.sc.spec.controller.kind}")
+    prog = Progress(not args.no_progress, "tune ", unit="trials", delay=0.0)
+
+    def warn(msg: str) -> None:
+        print(msg, file=sys.stderr)
+
+    try:
+        res = T.tune(args.scenario, args.controller, args.trials, out, sampler=args.sampler,
+                     storage=args.storage, space=args.space, sets=args.sets, objective=obj,
+                     holdout=args.holdout, jobs=args.jobs, engine=args.engine,
+                     batch=args.batch,
+                     scheduler=args.scheduler, progress=prog, figures=not args.no_figures,
+                     record=not args.no_record, warn=warn,
+                     notify=lambda line: print(line, flush=True))
+    except T.TuneError as exc:
+        raise InputError(str(exc)) from None
+    except KeyboardInterrupt:
+        prog.close()
+        print(f"fadi-mj tune: interrupted ({STOP.last}); the study keeps its trials: the same "
+              f"command goes on from them", file=sys.stderr)
+        return exit_status()
+    finally:
+        prog.close()
+    print(T.table(res, st))
+    print(f"written: {', '.join(str(p) for p in res.files.values())}")
+    return EXIT_OK
+
+
 def cmd_keys(args: argparse.Namespace) -> int:
     from .scenario import schema_table
 
@@ -1218,6 +1330,7 @@ def _num(v: Any) -> str:
 
 COMMANDS = {"bench": cmd_bench, "benchmark": cmd_benchmark, "compare": cmd_compare,
             "report": cmd_report, "sampled": cmd_sampled, "run": cmd_run, "sweep": cmd_sweep,
+            "tune": cmd_tune,
             "list": cmd_list,
             "validate": cmd_validate, "show": cmd_show, "keys": cmd_keys}
 

@@ -45,6 +45,9 @@ class ControllerKind:
         to this kind (``--controller``), the keys of this kind's section that its written
         rule derives from the ADI controller's keys (``{"omega_c": ...}`` from the gains
         k_i), each unless given (:func:`fadi_mj.scenario.files.switch_controller`).
+    space : callable, optional
+        ``space(scenario)``: its gains' search space for ``fadi-mj tune``
+        (:class:`fadi_mj.controllers.space.Space`, centred on the built scenario's values).
     """
 
     name: str
@@ -52,6 +55,7 @@ class ControllerKind:
     section: type
     build: Callable[[Any, Any], Any]
     adopt: Callable[[dict[str, Any]], dict[str, Any]] | None = None
+    space: Callable[[Any], Any] | None = None
 
 
 _KINDS: dict[str, ControllerKind] = {}

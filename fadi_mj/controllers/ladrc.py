@@ -371,5 +371,22 @@ def build(spec: Any, nominal: Any) -> LadrcController:
                            spec.initial.x, c.b0, c.feedforward, spec.initial.u)
 
 
+def space(sc: Any) -> Any:
+    """LADRC's gains: the bandwidth omega_c [rad/s], the observer's k_eso (omega_o / omega_c,
+    1.5 .. 30: an observer faster than the loop) and each chain's input gain b0 (a factor 3
+    either side of the rule's: the ESO absorbs the rest)."""
+    from .space import Dim, Space, around
+
+    ctrl = sc.make_controller()
+    lists = {"controller.b0": tuple(ctrl.b0)}
+    dims = [around("controller.omega_c", ctrl.omega_c, "rad/s"),
+            Dim("controller.k_eso", 1.5, 30.0, True, "-", ctrl.k_eso)]
+    dims += [around(f"controller.b0[{c}]", b, "unit of y / (s^n unit of u)", 3.0)
+             if b > 0 else Dim(f"controller.b0[{c}]", 3.0 * b, b / 3.0, False,
+                               "unit of y / (s^n unit of u)", b)
+             for c, b in enumerate(ctrl.b0)]
+    return Space(tuple(dims), (), lists)
+
+
 KIND = register(ControllerKind("ladrc", "linear ADRC of order n, decentralized (Gao 2003; "
-                               "current-observer ESO)", LadrcSection, build, adopt))
+                               "current-observer ESO)", LadrcSection, build, adopt, space))

@@ -358,5 +358,18 @@ def _cascade(system: Any, x0: Any, c: Any) -> tuple[tuple[Any, Any, Any], list[f
     return (ikp, iki, limit), outer
 
 
+def space(sc: Any) -> Any:
+    """PID's gains per chain, K_p, K_i and K_d (the outer loop's in a cascade), a decade
+    either side of the rule's (or the scenario's)."""
+    from .space import Space, per_entry
+
+    p = sc.make_controller().params
+    lists: dict[str, tuple[float, ...]] = {}
+    dims = (per_entry("controller.kp", p.kp, "unit of u / unit of y", lists)
+            + per_entry("controller.ki", p.ki, "unit of u / (unit of y s)", lists)
+            + per_entry("controller.kd", p.kd, "unit of u s / unit of y", lists))
+    return Space(tuple(dims), (), lists)
+
+
 KIND = register(ControllerKind("pid", "PID in parallel form with anti-windup, decentralized "
-                               "(Astrom & Hagglund)", PidSection, build, adopt))
+                               "(Astrom & Hagglund)", PidSection, build, adopt, space))

@@ -240,6 +240,18 @@ def build(spec: Any, nominal: Any) -> StaController:
     return StaController(system, order, c.omega_c, L, b0)
 
 
+def space(sc: Any) -> Any:
+    """Super-twisting's gains: the surface's pole lambda = omega_c [rad/s] and each chain's
+    bound L (k_1, k_2 follow from it: Moreno & Osorio), a decade either side of the rule's."""
+    from .space import Space, around, per_entry
+
+    g = sc.make_controller().gains
+    lists: dict[str, tuple[float, ...]] = {}
+    dims = [around("controller.omega_c", g["lambda"], "rad/s"),
+            *per_entry("controller.L", g["L"], "unit of s / s^2", lists)]
+    return Space(tuple(dims), (), lists)
+
+
 KIND = register(ControllerKind("sta", "super-twisting sliding mode on s = (d/dt + lambda)^(N-1) e, "
                                "decentralized (Levant 1993; Moreno & Osorio 2012)", StaSection,
-                               build, adopt))
+                               build, adopt, space))

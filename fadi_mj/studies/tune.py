@@ -1,0 +1,1036 @@
+"""``fadi-mj tune``: a controller's gains found by an optimizer (Optuna), with a stored study
+that resumes, the same budget and samples for every controller, and a held-out check
+(docs/TUNING.md).
+
+A trial is one set of gains (the controller's search space:
+:mod:`fadi_mj.controllers.space`), scored on the scenario (``robust = "none"``) or on its
+nominal run and a seeded Monte Carlo of payload mass and disturbance amplitude (the
+benchmark's draws, the same for every trial and every controller: common random numbers),
+by the mean or the worst case. Every run is a sweep point (:func:`~fadi_mj.studies.sweep.
+run_point`) on worker processes of this machine or on a Dask cluster. The study lives in a
+database (SQLite in the output folder by default): a trial is stored when it is scored, so a
+study stopped by Ctrl-C, SIGTERM or a kill goes on from its stored trials when the same
+command runs again; the trials in flight when it stopped are run again.
+
+Optuna is the ``[tune]`` extra (``pip install "fadi-mj[tune]"``), imported only here.
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import json
+import math
+import os
+import socket
+import time
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from ..controllers.space import Space, check_range, space_of, split_key
+
+#: Where the extra is missing: the line that says what to install.
+NEEDS = 'fadi-mj tune needs Optuna: pip install "fadi-mj[tune]"'
+#: The objectives (``--objective``): the run summary's metric each one minimizes, its unit.
+OBJECTIVES = {
+    "rms": ("rms_error", "y"),
+    "abs_error:1": ("abs_error_1", "y"), "abs_error:2": ("abs_error_2", "y"),
+    "abs_error:5": ("abs_error_5", "y"), "abs_error:end": ("abs_error_end", "y"),
+    "settling_time": ("settling_time", "s"),
+    "control_energy": ("control_energy", "u^2 s"),
+}
+ROBUST = ("none", "mean", "worst")
+SAMPLERS = ("tpe", "cmaes")
+#: A run that did not end ``ok`` (diverged, failed) scores PENALTY_DIVERGED (2 - t/T): from
+#: 1000 for one that diverged at its end to 2000 for one that diverged at t = 0, above any
+#: score of a run that tracks, and lower the longer it lasted (the sampler sees which way
+#: is better).
+PENALTY_DIVERGED = 1000.0
+#: Added to a run that ends ``ok`` but lost tracking (RMS error over the scenario's
+#: ``output.tracking_tolerance``: the arm lost).
+PENALTY_LOST = 100.0
+#: Per unit of saturated fraction above ``max_saturation``.
+PENALTY_SATURATION = 100.0
+#: A trial whose gains break a constraint of the space (no run).
+PENALTY_CONSTRAINT = 3000.0
+#: The plant constant that is the payload mass, per system kind (the Monte Carlo scales it).
+PAYLOAD = {"arm": "M0", "two_link": "mp"}
+#: Local worker processes run a point again this many times after losing it (a killed
+#: worker) before the trial fails.
+RETRIES = 2
+
+
+class TuneError(ValueError):
+    """Bad input to a tune: one line (the command line's exit status 2)."""
+
+
+def require() -> Any:
+    """The optuna module, or a :class:`TuneError` saying what to install."""
+    try:
+        import optuna
+    except ImportError:
+        raise TuneError(NEEDS) from None
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    return optuna
+
+
+# ------------------------------------------------------------------------------ the settings
+@dataclass(frozen=True)
+class Objective:
+    """What a trial minimizes: a metric of the run summary (:data:`OBJECTIVES`), with its
+    penalties, on the nominal run or robustly over the Monte Carlo samples.
+
+    Parameters
+    ----------
+    metric : str
+        A key of :data:`OBJECTIVES`.
+    robust : str
+        ``none`` (the scenario as given), ``mean`` or ``worst`` over the nominal run and the
+        ``samples`` draws.
+    samples : int
+        Monte Carlo draws of (payload mass, disturbance amplitude) factors, U[0.5, 1.5] each.
+    seed : int
+        The draws' seed (the held-out draws are another stream of it).
+    max_saturation : float
+        A saturated fraction above it costs PENALTY_SATURATION per unit (1: no penalty).
+    chattering_weight : float
+        Adds this weight times the chattering (total variation of the input per second)
+        [objective's unit / (unit of u / s)] (0: none).
+    """
+
+    metric: str = "rms"
+    robust: str = "none"
+    samples: int = 4
+    seed: int = 0
+    max_saturation: float = 1.0
+    chattering_weight: float = 0.0
+
+    def check(self) -> None:
+        if self.metric not in OBJECTIVES:
+            raise TuneError(f"--objective: {self.metric!r} is not one of "
+                            f"{', '.join(OBJECTIVES)}")
+        if self.robust not in ROBUST:
+            raise TuneError(f"--robust: {self.robust!r} is not one of {', '.join(ROBUST)}")
+        if self.robust != "none" and self.samples < 1:
+            raise TuneError(f"--samples: a robust score needs >= 1 Monte Carlo sample, got "
+                            f"{self.samples}")
+        if not 0.0 <= self.max_saturation <= 1.0:
+            raise TuneError(f"--max-saturation: must be within 0..1 (a fraction of the "
+                            f"run), got {self.max_saturation:g}")
+        if not (self.chattering_weight >= 0 and math.isfinite(self.chattering_weight)):
+            raise TuneError(f"--chattering-weight: must be >= 0, got "
+                            f"{self.chattering_weight:g}")
+
+    def draws(self) -> list[tuple[float, float]]:
+        """(mass factor, disturbance factor) of every scored run: the nominal (1, 1) first,
+        then the draws (robust)."""
+        from .benchmark import _draws
+
+        extra = _draws(self.samples, 2 * self.seed) if self.robust != "none" else []
+        return [(1.0, 1.0), *extra]
+
+    def holdout(self, k: int) -> list[tuple[float, float]]:
+        """``k`` draws the study never sees (the seed's other stream)."""
+        from .benchmark import _draws
+
+        return _draws(k, 2 * self.seed + 1)
+
+    def run_score(self, row: Mapping[str, Any], horizon: float) -> float:
+        """The score of one run (its sweep row), penalties included."""
+        if row.get("status") != "ok":
+            t = row.get("t_end")
+            frac = min(max(float(t) / horizon, 0.0), 1.0) if t is not None else 0.0
+            return PENALTY_DIVERGED * (2.0 - frac)
+        v = row.get(OBJECTIVES[self.metric][0])
+        if v is None and self.metric == "settling_time":
+            v = horizon  # never settled: the whole run
+        if v is None or not math.isfinite(float(v)):
+            return PENALTY_DIVERGED * 2.0
+        score = float(v)
+        if row.get("tracking") == "lost":
+            score += PENALTY_LOST
+        sat = float(row.get("saturated_fraction") or 0.0)
+        if sat > self.max_saturation:
+            score += PENALTY_SATURATION * (sat - self.max_saturation)
+        if self.chattering_weight:
+            score += self.chattering_weight * float(row.get("chattering") or 0.0)
+        return score
+
+    def combine(self, scores: Sequence[float]) -> float:
+        """A trial's score from its runs' (nominal first)."""
+        if self.robust == "worst":
+            return max(scores)
+        if self.robust == "mean":
+            return math.fsum(scores) / len(scores)
+        return scores[0]
+
+
+def parse_space(items: Sequence[str]) -> dict[str, tuple[float, float, bool | None]]:
+    """``--space KEY=LO:HI[:log|lin]`` items -> key -> (lo, hi, log or None)."""
+    out: dict[str, tuple[float, float, bool | None]] = {}
+    for item in items:
+        key, sep, rng = item.partition("=")
+        parts = rng.split(":")
+        if not sep or not key.strip() or len(parts) not in (2, 3):
+            raise TuneError(f"--space {item}: expected KEY=LO:HI or KEY=LO:HI:log")
+        try:
+            lo, hi = float(parts[0]), float(parts[1])
+        except ValueError:
+            raise TuneError(f"--space {item}: LO and HI must be numbers") from None
+        log = None
+        if len(parts) == 3:
+            if parts[2] not in ("log", "lin"):
+                raise TuneError(f"--space {item}: the scale is log or lin, got {parts[2]!r}")
+            log = parts[2] == "log"
+        key = key.strip()
+        try:  # a log scale given here (the dimension's own is checked once known)
+            check_range(key, lo, hi, bool(log))
+        except ValueError as exc:
+            raise TuneError(str(exc)) from None
+        out[key] = (lo, hi, log)
+    return out
+
+
+@dataclass
+class Setup:
+    """A checked tune: the base scenario (the user's ``--set`` and controller applied), the
+    search space, the objective, and what identifies its study."""
+
+    scenario: str
+    sets: list[str]
+    sc: Any
+    space: Space
+    objective: Objective
+    name: str
+    identity: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def horizon(self) -> float:
+        return float(self.sc.horizon)
+
+    def sample_sets(self, draw: tuple[float, float]) -> list[str]:
+        """The overrides of one Monte Carlo draw (the nominal scales by 1.0: the same bits,
+        and one expression shape, so one compiled loop for every run)."""
+        from ..scenario import toml_value
+
+        fm, fd = draw
+        out = []
+        payload = PAYLOAD.get(self.sc.system.kind)
+        if payload is not None and fm != 1.0:
+            mass = getattr(self.sc.true.params, payload)
+            out.append(f"plant.constants.{payload}={mass * fm!r}")
+        dists = list(self.sc.spec.disturbance.d)
+        out.append("disturbance.d=" + toml_value([f"{fd!r}*({d})" for d in dists]))
+        return out
+
+    def task(self, params: Mapping[str, float], draw: tuple[float, float], point: int,
+             sample: int) -> dict[str, Any]:
+        """The sweep task of one run of a trial."""
+        return {"scenario": self.scenario, "sets": [*self.sets, *self.sample_sets(draw),
+                                                    *self.space.overrides(params)],
+                "point": point, "sample": sample, "values": {}, "domain_modules": [],
+                "trust_code": False}
+
+    def scenario_with(self, params: Mapping[str, float]) -> Any:
+        """The base scenario with these gains (what best.toml holds)."""
+        from ..scenario import load
+
+        return load(self.scenario, [*self.sets, *self.space.overrides(params)])
+
+
+def setup(scenario: str, controller: str | None = None, sets: Sequence[str] = (),
+          space: Mapping[str, tuple[float, float, bool | None]] | Sequence[str] = (),
+          objective: Objective | None = None) -> Setup:
+    """Check a tune's input and build its base scenario and space (nothing is written).
+
+    Raises
+    ------
+    TuneError, ScenarioError
+        One line naming what is wrong.
+    """
+    from ..scenario import load
+
+    objective = objective or Objective()
+    objective.check()
+    user = list(sets)
+    base = [*user]
+    if controller is not None:
+        base.insert(0, f"controller.kind={json.dumps(controller)}")
+    # one expression shape per system, plant and controller: a new draw compiles nothing
+    base.append('output.expressions="apart"')
+    sc = load(scenario, base)
+    try:
+        sp = space_of(sc)
+    except ValueError as exc:
+        raise TuneError(str(exc)) from None
+    fixed = [s.partition("=")[0].strip() for s in user]
+    sp = sp.without(fixed)
+    ranges = parse_space(space) if not isinstance(space, Mapping) else dict(space)
+    for key in ranges:
+        if key in fixed or split_key(key)[0] in fixed:
+            raise TuneError(f"--space {key}: also fixed by --set")
+    try:
+        sp = sp.narrowed(ranges)
+        for d in sp.dims:
+            check_range(d.key, d.lo, d.hi, d.log)
+    except ValueError as exc:
+        raise TuneError(str(exc)) from None
+    if not sp.dims:
+        raise TuneError("--set fixes every gain of the space: nothing to tune")
+    kind = sc.spec.controller.kind
+    digest = hashlib.sha256(sc.toml().encode()).hexdigest()[:16]
+    identity = {"scenario": sc.name, "controller": kind, "scenario_sha256": digest,
+                "objective": objective.metric, "robust": objective.robust,
+                "samples": objective.samples if objective.robust != "none" else 0,
+                "seed": objective.seed, "max_saturation": objective.max_saturation,
+                "chattering_weight": objective.chattering_weight,
+                "space": [[d.key, d.lo, d.hi, d.log] for d in sp.dims]}
+    return Setup(scenario, base, sc, sp, objective, f"{sc.name}:{kind}", identity)
+
+
+# ------------------------------------------------------------------------------- the storage
+def open_study(st: Setup, storage: str, sampler: str = "tpe", seed: int = 0,
+               where: str | None = None) -> Any:
+    """The study of ``st`` in ``storage`` (created with the scenario's own gains as its first
+    trial, or loaded to go on); a study of that name made for another scenario, controller,
+    objective or space is a :class:`TuneError`, and the storage is left as it was (``where``
+    names it in the message: default ``--storage URL``)."""
+    optuna = require()
+    where = where or f"--storage {storage}"
+    try:
+        rdb = optuna.storages.RDBStorage(storage, engine_kwargs={
+            "connect_args": {"timeout": 60}} if storage.startswith("sqlite") else None)
+    except Exception as exc:
+        raise TuneError(f"--storage {storage}: cannot be opened ({type(exc).__name__}: "
+                        f"{str(exc).splitlines()[0][:160]})") from None
+    names = {s.study_name: s for s in rdb.get_all_studies()}
+    if sampler == "cmaes":
+        try:
+            import cmaes  # noqa: F401
+        except ImportError:
+            raise TuneError(NEEDS + " (CMA-ES needs the cmaes package it installs)") from None
+        smp = optuna.samplers.CmaEsSampler(seed=seed, warn_independent_sampling=False)
+    else:
+        smp = optuna.samplers.TPESampler(seed=seed, constant_liar=True, multivariate=True)
+    if st.name in names:
+        made = names[st.name].user_attrs.get("fadi_mj", {})
+        for k, v in st.identity.items():
+            if made.get(k) != v:
+                raise TuneError(f"{where}: its study {st.name!r} was made for "
+                                f"{k} = {made.get(k)!r}, not {v!r}: use another --out or "
+                                f"--storage")
+        return optuna.load_study(study_name=st.name, storage=rdb, sampler=smp)
+    study = optuna.create_study(study_name=st.name, storage=rdb, sampler=smp,
+                                direction="minimize")
+    study.set_user_attr("fadi_mj", st.identity)
+    study.enqueue_trial(st.space.defaults(), user_attrs={"role": "default"})
+    return study
+
+
+def _owner() -> str:
+    return f"{socket.gethostname()}:{os.getpid()}"
+
+
+def _alive(owner: str) -> bool:
+    """Whether the tune process ``host:pid`` still runs (another host's: assumed so)."""
+    host, _, pid = owner.rpartition(":")
+    if host != socket.gethostname():
+        return True
+    try:
+        os.kill(int(pid), 0)
+    except (ValueError, ProcessLookupError):
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def recover(study: Any, exclusive: bool) -> int:
+    """Run again the trials a stopped tune left: each RUNNING trial whose process is gone
+    (every one where ``exclusive``: the study's own folder, locked) is failed and its gains
+    queued again; returns how many."""
+    optuna = require()
+    TS = optuna.trial.TrialState
+    n = 0
+    for t in study.get_trials(deepcopy=False, states=(TS.RUNNING,)):
+        owner = t.user_attrs.get("owner", "")
+        if exclusive or not _alive(owner):
+            study.tell(t.number, state=TS.FAIL)
+            study.enqueue_trial(t.params, user_attrs={"retry_of": t.number,
+                                                      **_role(t)})
+            n += 1
+    return n
+
+
+def _role(t: Any) -> dict[str, Any]:
+    return {"role": t.user_attrs["role"]} if "role" in t.user_attrs else {}
+
+
+# ------------------------------------------------------------------------------- the engines
+class _InProcess:
+    """Runs each point here, when asked for the next result (``--jobs 1``: no processes)."""
+
+    def __init__(self) -> None:
+        self.todo: list[dict[str, Any]] = []
+
+    def submit(self, task: dict[str, Any]) -> None:
+        self.todo.append(task)
+
+    def next(self) -> tuple[dict[str, Any], dict[str, Any]]:
+        from .sweep import run_point
+
+        task = self.todo.pop(0)
+        return task, run_point(task)
+
+    @property
+    def busy(self) -> int:
+        return len(self.todo)
+
+    def close(self) -> None:
+        self.todo.clear()
+
+
+class _Pool:
+    """Local worker processes (the sweep's: spawned, SIGINT ignored, gone with this process)
+    fed one point at a time as they finish; a point whose worker died runs again on a fresh
+    one, up to :data:`RETRIES` times, then it is a ``failed`` row."""
+
+    def __init__(self, jobs: int) -> None:
+        import multiprocessing
+        from collections import Counter, deque
+
+        from .sweep.local import _Worker
+
+        self.ctx = multiprocessing.get_context("spawn")
+        self.new = lambda: _Worker(self.ctx)
+        self.workers = [self.new() for _ in range(jobs)]
+        self.todo: deque[dict[str, Any]] = deque()
+        self.tries: Counter[tuple[int, int]] = Counter()
+
+    def submit(self, task: dict[str, Any]) -> None:
+        self.todo.append(task)
+        self._feed()
+
+    def _feed(self) -> None:
+        from .sweep.local import _stop
+
+        for i, w in enumerate(self.workers):
+            while w.task is None and self.todo:
+                if w.give(self.todo[0]):
+                    self.todo.popleft()
+                    break
+                w.task = None
+                _stop([w], now=True)
+                w = self.workers[i] = self.new()  # gone before it took the point
+
+    def next(self) -> tuple[dict[str, Any], dict[str, Any]]:
+        from multiprocessing.connection import wait
+
+        from .sweep import lost_row
+        from .sweep.local import _stop, exit_cause
+
+        while True:
+            busy = [i for i, w in enumerate(self.workers) if w.task is not None]
+            ready = set(wait([self.workers[i].conn for i in busy]
+                             + [self.workers[i].proc.sentinel for i in busy]))
+            for i in busy:
+                w = self.workers[i]
+                if w.conn not in ready and w.proc.sentinel not in ready:
+                    continue
+                row = w.take()
+                task = w.task
+                assert task is not None
+                if row is not None:
+                    w.task = None
+                    self._feed()
+                    return task, row
+                if not w.dead():
+                    continue
+                w.task = None
+                cause = exit_cause(w.proc.exitcode)
+                _stop([w], now=True)
+                self.workers[i] = self.new()
+                k = (task["point"], task["sample"])
+                self.tries[k] += 1
+                if self.tries[k] <= RETRIES:
+                    self.todo.appendleft(task)
+                    self._feed()
+                    continue
+                self._feed()
+                return task, lost_row(task, f"its worker was lost {self.tries[k]} times "
+                                            f"(last: {cause}); not run again")
+
+    @property
+    def busy(self) -> int:
+        return len(self.todo) + sum(w.task is not None for w in self.workers)
+
+    def close(self) -> None:
+        """Stop the workers: at once where points are still running (an interrupt), after
+        their point otherwise."""
+        from .sweep.local import _stop
+
+        now = self.busy > 0
+        self.todo.clear()
+        _stop(self.workers, now=now)
+
+
+class _Dask:
+    """Points as tasks of a Dask cluster (the sweep's connection: a scheduler's address,
+    ``$DASK_SCHEDULER_ADDRESS`` or an embedded LocalCluster)."""
+
+    def __init__(self, jobs: int | None, scheduler: str | None) -> None:
+        from .sweep.dask import _connect, scheduler_address
+        from .sweep.dask import require as dask_require
+
+        try:
+            dask_require()
+        except Exception as exc:
+            raise TuneError(str(exc)) from None
+        try:
+            self.client, self._cluster, self.threads = _connect(scheduler_address(scheduler),
+                                                                jobs or 1)
+        except Exception as exc:  # no scheduler there, or no worker
+            raise TuneError(str(exc)) from None
+        self.futures: dict[Any, dict[str, Any]] = {}
+
+    def submit(self, task: dict[str, Any]) -> None:
+        from .sweep import run_point
+
+        self.futures[self.client.submit(run_point, task, pure=False, retries=RETRIES)] = task
+
+    def next(self) -> tuple[dict[str, Any], dict[str, Any]]:
+        from distributed import wait
+
+        from .sweep import lost_row
+
+        while True:
+            done, _ = wait(list(self.futures), timeout=0.5, return_when="FIRST_COMPLETED")
+            for fut in done:
+                task = self.futures.pop(fut)
+                try:
+                    return task, fut.result()
+                except Exception as exc:  # a worker lost beyond the retries
+                    return task, lost_row(task, f"{type(exc).__name__}: {exc}")
+
+    @property
+    def busy(self) -> int:
+        return len(self.futures)
+
+    def close(self) -> None:
+        for fut in self.futures:
+            fut.cancel()
+        self.client.close()
+        if self._cluster is not None:
+            self._cluster.close()
+
+
+def _engine(engine: str, jobs: int, scheduler: str | None) -> Any:
+    if engine == "dask":
+        return _Dask(jobs, scheduler)
+    return _InProcess() if jobs == 1 else _Pool(jobs)
+
+
+# ------------------------------------------------------------------------------ the optimizer
+#: Trials asked together and told together (``--batch``), in their numbers' order.
+BATCH = 4
+
+
+def optimize(st: Setup, study: Any, trials: int, engine: Any, batch: int = BATCH,
+             progress: Callable[[int, int, str], None] | None = None) -> int:
+    """Ask, run and tell trials until the study has ``trials`` complete ones; returns how
+    many it has.
+
+    Trials go in batches of ``batch``: asked together (TPE's constant liar spreads them),
+    every run of the batch on the engine, then told in their numbers' order. So the trials a
+    seeded study makes depend on its seed and ``batch``, not on how many workers run them
+    or in which order their runs finish. A Ctrl-C (or SIGTERM under
+    :class:`fadi_mj.signals.interrupting`) fails the batch's trials not yet told and queues
+    their gains again, then re-raises: every trial told so far is stored.
+    """
+    optuna = require()
+    from optuna.distributions import FloatDistribution
+
+    TS = optuna.trial.TrialState
+    dists = {d.key: FloatDistribution(d.lo, d.hi, log=d.log) for d in st.space.dims}
+    draws = st.objective.draws()
+
+    def best_note() -> str:
+        try:
+            b = study.best_trial
+        except ValueError:
+            return ""
+        return f", best {b.value:.4g} (trial {b.number})"
+
+    done = len(study.get_trials(deepcopy=False, states=(TS.COMPLETE,)))
+    if progress is not None:
+        progress(done, trials, best_note())
+    pending: list[tuple[Any, dict[str, float]]] = []
+    try:
+        while done < trials:
+            pending = []
+            for _ in range(min(batch, trials - done)):
+                trial = study.ask(dists)
+                trial.set_user_attr("owner", _owner())
+                pending.append((trial, {k: float(trial.params[k]) for k in dists}))
+            rows: dict[int, dict[int, dict[str, Any]]] = {t.number: {} for t, _ in pending}
+            t0 = time.perf_counter()
+            for trial, params in pending:
+                if not st.space.broken(params):
+                    for s, draw in enumerate(draws):
+                        engine.submit(st.task(params, draw, trial.number, s))
+            while engine.busy:
+                task, row = engine.next()
+                if row.get("status") == "interrupted":
+                    raise KeyboardInterrupt
+                rows[task["point"]][task["sample"]] = row
+            wall = time.perf_counter() - t0
+            while pending:
+                trial, params = pending[0]
+                broken = st.space.broken(params)
+                if broken:
+                    trial.set_user_attr("broken", broken)
+                    study.tell(trial, PENALTY_CONSTRAINT)
+                else:
+                    _tell(st, study, trial, [rows[trial.number][s] for s in range(len(draws))],
+                          wall / len(rows))
+                pending.pop(0)
+                done += 1
+                if progress is not None:
+                    progress(done, trials, best_note())
+    except BaseException:
+        for trial, params in pending:
+            try:
+                study.tell(trial, state=TS.FAIL)
+                study.enqueue_trial(params, user_attrs={"retry_of": trial.number,
+                                                        **_role(trial)})
+            except Exception:  # pragma: no cover - the storage itself failed
+                pass
+        raise
+    return done
+
+
+def _tell(st: Setup, study: Any, trial: Any, rows: Sequence[Mapping[str, Any]],
+          wall: float) -> None:
+    """Score a trial from its runs' rows and store it, with each run's score and status."""
+    scores = [st.objective.run_score(r, st.horizon) for r in rows]
+    trial.set_user_attr("scores", scores)
+    trial.set_user_attr("status", [r.get("status") for r in rows])
+    trial.set_user_attr("wall_time_s", wall)
+    for metric in ("rms_error", "saturated_fraction", "chattering"):
+        trial.set_user_attr(metric, rows[0].get(metric))
+    bad = [r.get("message", "") for r in rows if r.get("status") in ("failed", "invalid")]
+    if bad:
+        trial.set_user_attr("message", bad[0])
+    study.tell(trial, st.objective.combine(scores))
+
+
+# ------------------------------------------------------------------------------- the outputs
+def trial_rows(study: Any, st: Setup) -> list[dict[str, Any]]:
+    """One row per trial: number, state, score, each run's score and status, the gains."""
+    rows = []
+    for t in study.get_trials(deepcopy=False):
+        row: dict[str, Any] = {"number": t.number, "state": t.state.name, "score": t.value,
+                               "role": t.user_attrs.get("role", ""),
+                               "retry_of": t.user_attrs.get("retry_of")}
+        for s, v in enumerate(t.user_attrs.get("scores", [])):
+            row[f"score_{s}"] = v
+        for s, v in enumerate(t.user_attrs.get("status", [])):
+            row[f"status_{s}"] = v
+        for k in ("rms_error", "saturated_fraction", "chattering", "wall_time_s"):
+            row[k] = t.user_attrs.get(k)
+        row["broken"] = "; ".join(t.user_attrs.get("broken", []))
+        row.update({d.key: t.params.get(d.key) for d in st.space.dims})
+        rows.append(row)
+    return rows
+
+
+def write_trials(rows: Sequence[Mapping[str, Any]], out: Path) -> list[Path]:
+    """``trials.csv`` (and ``trials.parquet`` where pandas and pyarrow are installed)."""
+    from ..outputs import atomic_write
+
+    cols: list[str] = []
+    for r in rows:
+        cols += [k for k in r if k not in cols]
+
+    def write(fh: Any) -> None:
+        w = csv.DictWriter(fh, fieldnames=cols)
+        w.writeheader()
+        for r in rows:
+            w.writerow({k: "" if r.get(k) is None else r.get(k) for k in cols})
+
+    path = out / "trials.csv"
+    atomic_write(path, write, mode="w")
+    written = [path]
+    try:
+        import pandas as pd
+        import pyarrow  # noqa: F401
+    except ImportError:
+        return written
+    pq = out / "trials.parquet"
+    atomic_write(pq, lambda fh: pd.DataFrame(list(rows), columns=cols).to_parquet(fh))
+    written.append(pq)
+    return written
+
+
+def importances(study: Any) -> dict[str, float]:
+    """Optuna's parameter importances (fANOVA) over the complete trials; empty with fewer
+    than two or where the scores do not vary."""
+    optuna = require()
+    TS = optuna.trial.TrialState
+    ok = study.get_trials(deepcopy=False, states=(TS.COMPLETE,))
+    if len(ok) < 2 or len({t.value for t in ok}) < 2:
+        return {}
+    try:
+        return {k: float(v) for k, v in
+                optuna.importance.get_param_importances(study).items()}
+    except (RuntimeError, ValueError):  # pragma: no cover - too few distinct trials
+        return {}
+
+
+def score_runs(st: Setup, params: Mapping[str, float], draws: Sequence[tuple[float, float]],
+               engine: Any, point: int) -> list[float]:
+    """The scores of ``params`` on ``draws`` (the held-out check)."""
+    for s, d in enumerate(draws):
+        engine.submit(st.task(params, d, point, s))
+    got: dict[int, float] = {}
+    while len(got) < len(draws):
+        task, row = engine.next()
+        if row.get("status") == "interrupted":
+            raise KeyboardInterrupt
+        got[task["sample"]] = st.objective.run_score(row, st.horizon)
+    return [got[s] for s in range(len(draws))]
+
+
+def _unit(st: Setup) -> str:
+    """The objective's SI unit (the output's, s, or the input's squared times s)."""
+    kind = OBJECTIVES[st.objective.metric][1]
+    system = st.sc.nominal.system
+    y = system.state_units[system.cstart[0]] if system.state_units else "1"
+    u = system.input_units[0] if system.input_units else "1"
+    return {"y": y, "s": "s", "u^2 s": f"{u}^2 s"}[kind]
+
+
+@dataclass
+class TuneResult:
+    """What a tune found (``fadi_mj.tune``): the best gains and their scores, the scenario's
+    own, the held-out check, and the files written.
+
+    Attributes
+    ----------
+    best : dict
+        The best trial's gains (scenario key -> value).
+    best_score, default_score : float
+        The study's score of the best trial and of the scenario's own gains (trial 0).
+    best_nominal_score : float
+        The best trial's score on the nominal run alone: what ``fadi-mj run best.toml``
+        scores, bit for bit.
+    holdout : dict
+        ``{"default": [...], "best": [...]}``: the scores on the held-out draws.
+    trials : int
+        Complete trials in the study.
+    files : dict
+        Name -> path of every file written.
+    summary : dict
+        ``tune.json``'s content.
+    """
+
+    best: dict[str, float]
+    best_score: float
+    default_score: float | None
+    best_nominal_score: float
+    holdout: dict[str, list[float]]
+    trials: int
+    files: dict[str, Path]
+    summary: dict[str, Any]
+
+
+def _figures(study: Any, st: Setup, out: Path, pair: Mapping[str, Any],
+             imp: Mapping[str, float]) -> dict[str, Path]:
+    """The optimization history, the importances and the best run against the default, at a
+    journal column's width (:mod:`fadi_mj.plotting`)."""
+    from ..plotting import pyplot, style, subplots
+
+    plt = pyplot("fadi-mj tune's figures")
+    optuna = require()
+    ok = study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,))
+    unit = _unit(st)
+    files = {}
+    with style("column"):
+        fig, ax = subplots(height=1.9)
+        ax = ax.flat[0]
+        xs, ys = [t.number for t in ok], [t.value for t in ok]
+        best, run = [], math.inf
+        for y in ys:
+            run = min(run, y)
+            best.append(run)
+        ax.semilogy(xs, ys, ".", ms=3, color="0.6", label="trial")
+        ax.semilogy(xs, best, "-", color="C0", label="best so far")
+        ax.set_xlabel("trial")
+        ax.set_ylabel(f"score [{unit}]")
+        ax.legend(loc="upper right")
+        files["history"] = out / "tune_history.png"
+        fig.savefig(files["history"])
+        plt.close(fig)
+
+        names = list(imp) or [d.key for d in st.space.dims]
+        fig, ax = subplots(height=0.6 + 0.16 * len(names))
+        ax = ax.flat[0]
+        ax.barh(range(len(names)), [imp.get(k, 0.0) for k in names], color="C0")
+        ax.set_yticks(range(len(names)), [k.split(".", 1)[1] for k in names])
+        ax.invert_yaxis()
+        ax.set_xlabel("importance (fANOVA)" if imp else "importance (too few trials)")
+        files["importances"] = out / "tune_importances.png"
+        fig.savefig(files["importances"])
+        plt.close(fig)
+
+        fig, ax = subplots(height=1.9)
+        ax = ax.flat[0]
+        c = st.sc.nominal.system.cstart[0]
+        for name, res in pair.items():
+            ax.plot(res.t[:, 0], res.x[:, c] - res.y_ref[:, 0], label=name)
+        ax.set_xlabel("t [s]")
+        ax.set_ylabel(f"y - y_r [{unit if st.objective.metric != 'settling_time' else ''}]")
+        ax.legend(loc="upper right")
+        files["best_vs_default"] = out / "tune_best_vs_default.png"
+        fig.savefig(files["best_vs_default"])
+        plt.close(fig)
+    return files
+
+
+def tune(scenario: str, controller: str | None = None, trials: int = 50, out: Path | str
+         = "runs/tune", *, sampler: str = "tpe", storage: str | None = None,
+         space: Sequence[str] | Mapping[str, Any] = (), sets: Sequence[str] = (),
+         objective: Objective | None = None, holdout: int = 4, jobs: int | None = None,
+         engine: str = "local", scheduler: str | None = None, batch: int = BATCH,
+         progress: Callable[[int, int, str], None] | None = None, figures: bool = True,
+         record: bool = True, warn: Callable[[str], None] | None = None,
+         notify: Callable[[str], None] | None = None) -> TuneResult:
+    """Tune a scenario's controller (the API of ``fadi-mj tune``; docs/TUNING.md).
+
+    Parameters
+    ----------
+    scenario : str
+        A built-in name or a TOML file.
+    controller : str, optional
+        ``controller.kind`` to tune (default: the scenario's).
+    trials : int
+        The budget: complete trials in the study (a study that has some goes on to it; the
+        scenario's own gains are trial 0).
+    out : path
+        The output folder (its ``study.db`` is the default storage; the folder is locked
+        while the tune runs).
+    sampler : str
+        ``tpe`` (Optuna's TPE, multivariate, seeded) or ``cmaes``.
+    storage : str, optional
+        A database URL shared by several tune processes (``sqlite:///...``,
+        ``postgresql://...``); default ``sqlite:///OUT/study.db``.
+    space : sequence of ``KEY=LO:HI[:log]`` or mapping key -> (lo, hi, log)
+        Narrowed ranges of the controller's space.
+    sets : sequence of str
+        ``KEY=VALUE`` overrides of the scenario; a gain set here is fixed (out of the space).
+    objective : Objective, optional
+        The metric, penalties and robust score (default: RMS error over [2 s, end] of the
+        nominal run).
+    holdout : int
+        Monte Carlo draws the study never sees, on which the best and the default gains are
+        scored again (0: none).
+    jobs : int, optional
+        Worker processes (default: every core; 1 runs here, in this process).
+    engine, scheduler : str
+        ``local`` or ``dask`` (a scheduler's address, or an embedded cluster).
+    batch : int
+        Trials asked and told together (:func:`optimize`): a seeded study's trials depend
+        on its seed and batch, not on ``jobs``.
+    progress : callable, optional
+        ``progress(done, total, note)`` after every trial.
+    figures, record : bool
+        Write the figures (matplotlib: ``[plots]``) and the Rerun recording of the best run
+        against the default.
+    warn, notify : callable, optional
+        Called with a line: a warning (no matplotlib, trials run again), and what the study
+        is once it is open (its trials stored so far).
+
+    Raises
+    ------
+    TuneError, ScenarioError
+        Bad input (before anything is written).
+    KeyboardInterrupt
+        Ctrl-C or SIGTERM: the study keeps every trial told; the next call goes on.
+    """
+    optuna = require()
+    from ..runner import FolderLock
+    from .sweep import default_jobs
+
+    if not isinstance(trials, int) or trials < 1:
+        raise TuneError(f"--trials: must be >= 1, got {trials}")
+    if holdout < 0:
+        raise TuneError(f"--holdout: must be >= 0 draws, got {holdout}")
+    if sampler not in SAMPLERS:
+        raise TuneError(f"--sampler: {sampler!r} is not one of {', '.join(SAMPLERS)}")
+    if engine not in ("local", "dask"):
+        raise TuneError(f"--engine: {engine!r} is not local or dask")
+    if jobs is not None and jobs < 1:
+        raise TuneError(f"--jobs: must be >= 1, got {jobs}")
+    if batch < 1:
+        raise TuneError(f"--batch: must be >= 1 trial, got {batch}")
+    if scheduler is not None and engine != "dask":
+        raise TuneError("--scheduler needs --engine dask")
+    st = setup(scenario, controller, sets, space, objective)
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise TuneError(f"--out {out}: exists and is not a folder")
+    own = storage is None
+    url = storage or f"sqlite:///{(out / 'study.db').resolve()}"
+    lock = FolderLock(out, "--out ")
+    try:
+        lock.acquire()
+    except BlockingIOError as exc:
+        raise TuneError(str(exc)) from None
+    eng = None
+    t0 = time.perf_counter()
+    try:
+        seed = st.objective.seed
+        study = open_study(st, url, sampler, seed, f"--out {out}" if own else None)
+        retried = recover(study, exclusive=own)
+        if notify is not None:
+            stored = len(study.get_trials(deepcopy=False, states=(
+                optuna.trial.TrialState.COMPLETE,)))
+            notify(f"fadi-mj tune: {st.name}, {len(st.space.dims)} gains, {trials} trials "
+                   f"({st.objective.metric}, robust {st.objective.robust}; {stored} stored) "
+                   f"-> {out}")
+        if retried and warn is not None:
+            warn(f"fadi-mj tune: {retried} trial(s) a stopped tune left running are run "
+                 f"again")
+        jobs = jobs or default_jobs()
+        _warm(st)
+        eng = _engine(engine, jobs, scheduler)
+        optimize(st, study, trials, eng, batch, progress)
+        TS = optuna.trial.TrialState
+        best = study.best_trial
+        bp = {k: float(v) for k, v in best.params.items()}
+        dflt = [t for t in study.get_trials(deepcopy=False, states=(TS.COMPLETE,))
+                if t.user_attrs.get("role") == "default"]
+        dp = st.space.defaults()
+        held = st.objective.holdout(holdout)
+        hold = ({"default": score_runs(st, dp, held, eng, -1),
+                 "best": score_runs(st, bp, held, eng, -2)} if holdout else
+                {"default": [], "best": []})
+        eng.close()
+        eng = None
+        files = _write(st, study, out, bp, dp, hold, best, dflt, figures, record, warn, url,
+                       sampler, t0)
+    finally:
+        if eng is not None:
+            eng.close()
+        lock.release()
+    summary = json.loads(files["summary"].read_text())
+    return TuneResult(bp, float(best.value), dflt[0].value if dflt else None,
+                      float(best.user_attrs.get("scores", [best.value])[0]), hold,
+                      summary["trials"], files, summary)
+
+
+def _warm(st: Setup) -> None:
+    """Compile (or load) the loop once here, before the workers start: they then load it
+    from the cache instead of compiling it side by side."""
+    from ..runner import run_summary
+    from ..scenario import load
+
+    sc = load(st.scenario, [*st.sets, *st.sample_sets((1.0, 1.0)),
+                            f"horizon={2 * float(st.sc.dt)!r}"])
+    run_summary(sc)
+
+
+def _write(st: Setup, study: Any, out: Path, bp: dict[str, float], dp: dict[str, float],
+           hold: dict[str, list[float]], best: Any, dflt: list[Any], figures: bool,
+           record: bool, warn: Callable[[str], None] | None, url: str, sampler: str,
+           t0: float) -> dict[str, Path]:
+    import fadi_mj
+
+    from ..outputs import atomic_write
+
+    files: dict[str, Path] = {}
+    sc_best = st.scenario_with(bp)
+    toml = (f"# fadi-mj tune: the best of {len(trial_rows(study, st))} trials of study "
+            f"{st.name!r} ({st.objective.metric}, robust {st.objective.robust})\n"
+            + sc_best.toml())
+    files["best"] = out / "best.toml"
+    atomic_write(files["best"], lambda fh: fh.write(toml), mode="w")
+    rows = trial_rows(study, st)
+    for p in write_trials(rows, out):
+        files[p.name] = p
+    imp = importances(study)
+    pair = {}
+    if figures or record:
+        sc_default = st.scenario_with(dp)
+        pair = {"default": fadi_mj.run(sc_default, raise_on_divergence=False),
+                "best": fadi_mj.run(sc_best, raise_on_divergence=False)}
+    if figures:
+        try:
+            files.update(_figures(study, st, out, pair, imp))
+        except ImportError:
+            if warn is not None:
+                warn('fadi-mj tune: no figures without matplotlib: pip install '
+                     '"fadi-mj[plots]"')
+    if record:
+        from ..recording import write_recording
+        from ..runner import scene_of
+
+        files["recording"] = out / "recording.rrd"
+        write_recording(pair, files["recording"], sc_best.toml(), name=f"tune {st.name}",
+                        scene=scene_of(sc_best))
+    optuna = require()
+    TS = optuna.trial.TrialState
+    ok = study.get_trials(deepcopy=False, states=(TS.COMPLETE,))
+
+    def stats(v: Sequence[float]) -> dict[str, float | None]:
+        return {"mean": math.fsum(v) / len(v) if v else None, "worst": max(v) if v else None}
+
+    summary = {
+        "study": st.name, "storage": url, "sampler": sampler, "identity": st.identity,
+        "trials": len(ok), "unit": _unit(st),
+        "penalties": {"diverged": PENALTY_DIVERGED, "lost": PENALTY_LOST,
+                      "saturation": PENALTY_SATURATION, "constraint": PENALTY_CONSTRAINT},
+        "space": [{"key": d.key, "lo": d.lo, "hi": d.hi, "log": d.log, "unit": d.unit,
+                   "default": d.default} for d in st.space.dims],
+        "best": {"number": best.number, "score": best.value, "params": bp,
+                 "scores": best.user_attrs.get("scores")},
+        "default": ({"number": dflt[0].number, "score": dflt[0].value, "params": dp,
+                     "scores": dflt[0].user_attrs.get("scores")} if dflt else None),
+        "holdout": {k: {"scores": v, **stats(v)} for k, v in hold.items()},
+        "importances": imp, "wall_time_s": time.perf_counter() - t0,
+        "history": [[t.number, t.value] for t in ok],
+        "files": {k: p.name for k, p in files.items()},
+    }
+    files["summary"] = out / "tune.json"
+    summary["files"]["summary"] = "tune.json"
+    text = json.dumps(summary, indent=2, default=str) + "\n"
+    atomic_write(files["summary"], lambda fh: fh.write(text), mode="w")
+    return files
+
+
+
+def table(res: TuneResult, st: Setup) -> str:
+    """The printed result: every gain, the scenario's and the best; the scores on the study's
+    samples and on the held-out ones."""
+    unit = res.summary.get("unit", "")
+    lines = [f"{'gain':<22} {'unit':<22} {'default':>12} {'best':>12}"]
+    for d in st.space.dims:
+        lines.append(f"{d.key:<22} {d.unit[:22]:<22} {d.default:>12.5g} "
+                     f"{res.best[d.key]:>12.5g}")
+    h = res.summary["holdout"]
+
+    def f(v: float | None) -> str:
+        return f"{v:>12.5g}" if v is not None else f"{'-':>12}"
+
+    lines += [f"{'score [' + unit + ']':<45} {'default':>12} {'best':>12}",
+              f"{'  the study (' + st.objective.robust + ')':<45} {f(res.default_score)} "
+              f"{f(res.best_score)}"]
+    if h["best"]["scores"]:
+        n = len(h["best"]["scores"])
+        lines += [f"{'  held out, mean of ' + str(n):<45} {f(h['default']['mean'])} "
+                  f"{f(h['best']['mean'])}",
+                  f"{'  held out, worst of ' + str(n):<45} {f(h['default']['worst'])} "
+                  f"{f(h['best']['worst'])}"]
+    return "\n".join(lines)
