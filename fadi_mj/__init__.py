@@ -25,6 +25,7 @@ from .api import (  # noqa: E402
     load_result,
     run,
     sweep,
+    tune,
 )
 from .core import (  # noqa: E402
     ADIController,
@@ -61,6 +62,7 @@ __all__ = [
     "load_result",
     "run",
     "sweep",
+    "tune",
     "AnalyticPlant",
     "AntiWindup",
     "ArmParameters",

@@ -274,6 +274,45 @@ def benchmark(out: str | os.PathLike[str], *, samples: int = 3, seed: int = 0,
     return res
 
 
+def tune(scenario: str | os.PathLike[str], controller: str | None = None, trials: int = 50,
+         out: str | os.PathLike[str] | None = None, *, progress: bool = True,
+         **kw: Any) -> Any:
+    """Tune a scenario's controller with Optuna (``fadi-mj tune``; docs/TUNING.md): its
+    search space, a stored study in ``out`` (default ``runs/tune/<scenario>-<controller>``,
+    as the command's) that the same call goes on from, ``best.toml`` and the held-out check.
+    ``kw``: :func:`fadi_mj.studies.tune.tune`'s (``sampler``, ``storage``, ``space``,
+    ``sets``, ``objective``, ``holdout``, ``jobs``, ``engine``, ``scheduler``, ``batch``,
+    ``figures``, ``record``). Its warnings go to :mod:`warnings`. Needs the ``[tune]``
+    extra.
+
+    Returns
+    -------
+    fadi_mj.studies.tune.TuneResult
+        ``best`` (the gains), ``best_score``, ``default_score``, ``holdout``, ``files``.
+
+    Raises
+    ------
+    fadi_mj.studies.tune.TuneError
+        Bad input, or Optuna missing (one line saying what to install).
+    """
+    import warnings
+
+    from .progress import Progress
+    from .studies import tune as T
+
+    if out is None:
+        kind = controller or T.setup(str(scenario), None, kw.get("sets", ())).sc.spec.\
+            controller.kind
+        out = Path("runs") / "tune" / f"{Path(str(scenario)).stem}-{kind}"
+    bar = Progress(True, "tune ", unit="trials", delay=0.0, force=True) if progress else None
+    kw.setdefault("warn", lambda msg: warnings.warn(msg, stacklevel=3))
+    try:
+        return T.tune(str(scenario), controller, trials, Path(out), progress=bar, **kw)
+    finally:
+        if bar is not None:
+            bar.close()
+
+
 def sweep(target: Any, *, grid: Mapping[str, Any] | None = None,
           ranges: Mapping[str, Any] | None = None, samples: int | None = None,
           seed: int | None = None, sets: Overrides = None, metrics: Sequence[str] | None = None,

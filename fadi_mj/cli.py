@@ -68,6 +68,13 @@ class _Parser(argparse.ArgumentParser):
             out.flush()
 
 
+def _tune_choices(name: str) -> tuple[str, ...]:
+    """The choices of a tune option, from fadi_mj.studies.tune (which imports no Optuna)."""
+    from .studies import tune as T
+
+    return tuple(getattr(T, name))
+
+
 def _parser() -> argparse.ArgumentParser:
     from ._version import __version__
 
@@ -229,6 +236,10 @@ def _parser() -> argparse.ArgumentParser:
                          "(default: %(default)s)")
     rp.add_argument("--no-sampled", action="store_true",
                     help="the paper's report only, not the sampled-data study")
+    rp.add_argument("--tuning", type=Path, metavar="FILE",
+                    help="then also the tuning study (fadi-mj tuning, its studies in "
+                         "runs/tuning) into FILE, e.g. docs/TUNING.md (about 35 minutes on 2 "
+                         "cores; needs pip install \"fadi-mj[tune]\")")
 
     sa = sub.add_parser(
         "sampled", help="the sampled-data study: FADI, ABB and the baselines at a drive's "
@@ -254,9 +265,10 @@ def _parser() -> argparse.ArgumentParser:
     tu = sub.add_parser(
         "tune", help="tune a controller's gains with Optuna: a stored study that resumes, "
                      "best.toml, a held-out check (docs/TUNING.md)",
-        description="Search the controller's gains (its declared space: every gain a "
-                    "decade either side of the scenario's value, log-scaled, with its "
-                    "constraints) for the lowest score, Optuna's TPE sampler by default. "
+        description="Search the controller's gains (its declared space: each gain around "
+                    "the scenario's value, mostly a decade either side on a log scale, with "
+                    "its constraints; FADI's eps as its ratio to eps1) for the lowest score, "
+                    "Optuna's TPE sampler by default. "
                     "The study is stored in DIR/study.db (or --storage): the same command "
                     "again goes on from its stored trials, also after Ctrl-C, SIGTERM or a "
                     "kill (the trials in flight then run again). Writes DIR/best.toml (a "
@@ -275,7 +287,7 @@ def _parser() -> argparse.ArgumentParser:
     tu.add_argument("--out", type=Path,
                     help="output folder, and the study's (default: runs/tune/<scenario>-"
                          "<controller>)")
-    tu.add_argument("--sampler", choices=("tpe", "cmaes"), default="tpe",
+    tu.add_argument("--sampler", choices=_tune_choices("SAMPLERS"), default="tpe",
                     help="Optuna's TPE (multivariate, seeded) or CMA-ES (default: "
                          "%(default)s)")
     tu.add_argument("--storage", metavar="URL",
@@ -283,13 +295,12 @@ def _parser() -> argparse.ArgumentParser:
                          "sqlite:////shared/study.db or postgresql://host/db (default: "
                          "sqlite:///DIR/study.db)")
     tu.add_argument("--space", action="append", default=[], metavar="KEY=LO:HI[:log]",
-                    help="narrow one gain's range (its key as the space names it, e.g. "
-                         "controller.k[0]=0.5:5:log; repeatable)")
+                    help="set one gain's range, its name as tune.json's space has it, e.g. "
+                         "controller.k[0]=0.5:5:log (:lin for a linear scale; default the "
+                         "gain's own; repeatable)")
     tu.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
                     help="override a scenario value; a gain set here is fixed (repeatable)")
-    tu.add_argument("--objective", default="rms",
-                    choices=("rms", "abs_error:1", "abs_error:2", "abs_error:5",
-                             "abs_error:end", "settling_time", "control_energy"),
+    tu.add_argument("--objective", default="rms", choices=_tune_choices("OBJECTIVES"),
                     help="the metric minimized: RMS error over [2 s, end], |e| at 1, 2, 5 s "
                          "or the end, the settling time [s] or the control energy "
                          "(default: %(default)s)")
@@ -305,11 +316,12 @@ def _parser() -> argparse.ArgumentParser:
     tu.add_argument("--seed", type=int, default=0,
                     help="the sampler's and the draws' seed (default: %(default)s)")
     tu.add_argument("--max-saturation", type=float, default=1.0, metavar="F",
-                    help="penalize a saturated fraction of the run above F (default: "
-                         "%(default)s, none)")
+                    help="add 100 per unit of the saturated fraction of the run above F "
+                         "(default: %(default)s, none)")
     tu.add_argument("--chattering-weight", type=float, default=0.0, metavar="W",
-                    help="add W x the chattering (total variation of the input per second) "
-                         "to the score (default: %(default)s)")
+                    help="add W x the chattering (total variation of the input per second, "
+                         "V/s on the arms; W in the objective's unit per unit of it) to the "
+                         "score (default: %(default)s)")
     tu.add_argument("--jobs", type=int, help="worker processes (default: every core; 1: "
                                              "in this process)")
     tu.add_argument("--batch", type=int, default=4,
@@ -322,6 +334,30 @@ def _parser() -> argparse.ArgumentParser:
     tu.add_argument("--no-figures", action="store_true", help="no figures")
     tu.add_argument("--no-record", action="store_true", help="no recording.rrd")
     tu.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+    tg = sub.add_parser(
+        "tuning", help="the tuning study: every controller tuned with the same budget on the "
+                       "arm and on ex. 1, scored on held-out draws (docs/TUNING.md)",
+        description="Tune FADI, ABB, LADRC, PID and super-twisting on the one-link arm "
+                    "(MuJoCo, printed constants) and on ex. 1, each with the same budget "
+                    "(100 trials in batches of 4), seed, objective (RMS error, the mean over "
+                    "the nominal run and 2 Monte Carlo draws of payload mass and disturbance "
+                    "amplitude), then score the default and the tuned gains on 4 draws no "
+                    "study saw, and rewrite the generated blocks of --docs. Each study is "
+                    "stored under --out: a stopped study goes on from its trials. Needs pip "
+                    "install \"fadi-mj[tune,plots]\".")
+    tg.add_argument("--docs", type=Path, default=Path("docs/TUNING.md"), metavar="FILE",
+                    help="the document to rewrite (default: %(default)s)")
+    tg.add_argument("--out", type=Path, default=Path("runs/tuning"),
+                    help="the studies' folder (default: %(default)s; with --trials N "
+                         "runs/tuning-N-trials)")
+    tg.add_argument("--trials", type=int,
+                    help="trials per study (a short check: prints, writes no document)")
+    tg.add_argument("--jobs", type=int, help="worker processes (default: every core)")
+    tg.add_argument("--engine", choices=("local", "dask"), default="local",
+                    help="where the runs go (default: %(default)s)")
+    tg.add_argument("--scheduler", help="dask: a running scheduler's address")
+    tg.add_argument("--no-progress", action="store_true", help="no progress bar")
 
     sw = sub.add_parser(
         "sweep", help="run a grid or Monte Carlo sweep of a scenario in parallel processes "
@@ -781,6 +817,18 @@ def cmd_report(args: argparse.Namespace) -> int:
             raise InputError("report: the sampled-data study draws figures; add --no-sampled "
                              "with --no-figures")
         _sampled_checks(args.sampled, None, "local", None)
+    if args.tuning is not None:
+        from .studies import tune as T
+        from .studies import tuning_study as S
+
+        if args.no_figures:
+            raise InputError("report: the tuning study draws a figure; --tuning needs the "
+                             "figures")
+        try:
+            T.require()
+        except T.TuneError as exc:
+            raise InputError(str(exc)) from None
+        _check_docs(S._doc().check, args.tuning)
     from .studies.report import claims, write_report
 
     bar = Progress(not args.no_progress, unit="runs", delay=0.0)
@@ -800,9 +848,14 @@ def cmd_report(args: argparse.Namespace) -> int:
     print(f"written: {args.out}" + ("" if args.no_figures else
                                      f" and {args.out.parent / 'figures'}/fig01-18."
                                      f"{args.format}"))
-    if args.no_sampled:
+    if not args.no_sampled:
+        code = _sampled_run(args.sampled, None, "local", None, not args.no_progress)
+        if code != EXIT_OK or args.tuning is None:
+            return code
+    if args.tuning is None:
         return EXIT_OK
-    return _sampled_run(args.sampled, None, "local", None, not args.no_progress)
+    return _tuning_run(args.tuning, Path("runs/tuning"), None, None, "local", None,
+                       not args.no_progress)
 
 
 def _check_docs(check: Any, doc: Path) -> None:
@@ -889,7 +942,7 @@ def cmd_tune(args: argparse.Namespace) -> int:
                       args.max_saturation, args.chattering_weight)
     try:
         T.require()
-        st = T.setup(args.scenario, args.controller, args.sets, args.space, obj)
+        st = T.setup(args.scenario, args.controller, args.sets, args.space, obj, args.sampler)
     except (T.TuneError, ScenarioError) as exc:
         raise InputError(str(exc)) from None
     out = args.out or Path("runs") / "tune" / (f"{Path(args.scenario).stem}-"
@@ -919,6 +972,55 @@ def cmd_tune(args: argparse.Namespace) -> int:
     print(T.table(res, st))
     print(f"written: {', '.join(str(p) for p in res.files.values())}")
     return EXIT_OK
+
+
+def _tuning_run(docs: Path | None, out: Path, trials: int | None, jobs: int | None,
+                engine: str, scheduler: str | None, progress: bool) -> int:
+    from .studies import tune as T
+    from .studies import tuning_study as S
+
+    if trials is not None and trials < 1:
+        raise InputError(f"--trials: must be >= 1, got {trials}")
+    if jobs is not None and jobs < 1:
+        raise InputError(f"--jobs must be >= 1, got {jobs}")
+    if scheduler is not None and engine != "dask":
+        raise InputError("--scheduler needs --engine dask")
+    try:
+        T.require()
+    except T.TuneError as exc:
+        raise InputError(str(exc)) from None
+    if docs is not None:
+        _check_docs(S._doc().check, docs)
+    n = trials or S.TRIALS
+    if trials is not None and out == Path("runs/tuning"):  # a short check: its own studies
+        out = Path(f"runs/tuning-{n}-trials")
+    print(f"fadi-mj tuning: {len(S.CASES) * len(S.CONTROLLERS)} studies of {n} trials in "
+          f"{out}" + (f" -> {docs}" if docs else ""), flush=True)
+    prog = Progress(progress, "tuning ", unit="trials", delay=0.0)
+    try:
+        res = S.run_study(out, n, jobs, engine, scheduler, prog)
+    except T.TuneError as exc:
+        raise InputError(str(exc)) from None
+    except KeyboardInterrupt:
+        prog.close()
+        print(f"fadi-mj tuning: interrupted ({STOP.last}); the studies in {out} keep their "
+              f"trials, {docs or 'nothing'} not rewritten", file=sys.stderr)
+        return exit_status()
+    finally:
+        prog.close()
+    for q, m, v in S.claims(S.numbers(res)):
+        print(f"- {q}\n    measured: {m}\n    verdict: {v}")
+    if docs is not None:
+        written = S.write_docs(docs, res)
+        print(f"written: {written[0]} and {len(written) - 1} figure in "
+              f"{written[0].parent / 'figures'} ({res['wall_time_s']:.0f} s)")
+    return EXIT_OK
+
+
+def cmd_tuning(args: argparse.Namespace) -> int:
+    docs = None if args.trials is not None else args.docs
+    return _tuning_run(docs, args.out, args.trials, args.jobs, args.engine, args.scheduler,
+                       not args.no_progress)
 
 
 def cmd_keys(args: argparse.Namespace) -> int:
@@ -1330,7 +1432,7 @@ def _num(v: Any) -> str:
 
 COMMANDS = {"bench": cmd_bench, "benchmark": cmd_benchmark, "compare": cmd_compare,
             "report": cmd_report, "sampled": cmd_sampled, "run": cmd_run, "sweep": cmd_sweep,
-            "tune": cmd_tune,
+            "tune": cmd_tune, "tuning": cmd_tuning,
             "list": cmd_list,
             "validate": cmd_validate, "show": cmd_show, "keys": cmd_keys}
 

@@ -24,6 +24,7 @@ import math
 import os
 import socket
 import time
+import zlib
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -58,8 +59,10 @@ PENALTY_CONSTRAINT = 3000.0
 #: The plant constant that is the payload mass, per system kind (the Monte Carlo scales it).
 PAYLOAD = {"arm": "M0", "two_link": "mp"}
 #: Local worker processes run a point again this many times after losing it (a killed
-#: worker) before the trial fails.
+#: worker) before its trial fails (and its gains are queued once more).
 RETRIES = 2
+#: Seeds are within 0 .. SEEDS - 1 (numpy's).
+SEEDS = 2 ** 32
 
 
 class TuneError(ValueError):
@@ -122,6 +125,8 @@ class Objective:
         if not (self.chattering_weight >= 0 and math.isfinite(self.chattering_weight)):
             raise TuneError(f"--chattering-weight: must be >= 0, got "
                             f"{self.chattering_weight:g}")
+        if not 0 <= self.seed < SEEDS:
+            raise TuneError(f"--seed: must be within 0 .. 2^32 - 1, got {self.seed}")
 
     def draws(self) -> list[tuple[float, float]]:
         """(mass factor, disturbance factor) of every scored run: the nominal (1, 1) first,
@@ -146,7 +151,7 @@ class Objective:
         v = row.get(OBJECTIVES[self.metric][0])
         if v is None and self.metric == "settling_time":
             v = horizon  # never settled: the whole run
-        if v is None or not math.isfinite(float(v)):
+        if v is None or not math.isfinite(float(v)):  # an ok run has them: never in practice
             return PENALTY_DIVERGED * 2.0
         score = float(v)
         if row.get("tracking") == "lost":
@@ -168,7 +173,8 @@ class Objective:
 
 
 def parse_space(items: Sequence[str]) -> dict[str, tuple[float, float, bool | None]]:
-    """``--space KEY=LO:HI[:log|lin]`` items -> key -> (lo, hi, log or None)."""
+    """``--space NAME=LO:HI[:log|lin]`` items -> name -> (lo, hi, log or None: the gain's
+    own scale)."""
     out: dict[str, tuple[float, float, bool | None]] = {}
     for item in items:
         key, sep, rng = item.partition("=")
@@ -185,7 +191,7 @@ def parse_space(items: Sequence[str]) -> dict[str, tuple[float, float, bool | No
                 raise TuneError(f"--space {item}: the scale is log or lin, got {parts[2]!r}")
             log = parts[2] == "log"
         key = key.strip()
-        try:  # a log scale given here (the dimension's own is checked once known)
+        try:  # a log scale given here (a gain's own is checked once it is known)
             check_range(key, lo, hi, bool(log))
         except ValueError as exc:
             raise TuneError(str(exc)) from None
@@ -227,10 +233,14 @@ class Setup:
 
     def task(self, params: Mapping[str, float], draw: tuple[float, float], point: int,
              sample: int) -> dict[str, Any]:
-        """The sweep task of one run of a trial."""
+        """The sweep task of one run of a trial (with the modules that register the user's
+        domains and controllers, which a worker imports)."""
+        from .. import controllers, domains
+
         return {"scenario": self.scenario, "sets": [*self.sets, *self.sample_sets(draw),
                                                     *self.space.overrides(params)],
-                "point": point, "sample": sample, "values": {}, "domain_modules": [],
+                "point": point, "sample": sample, "values": {},
+                "domain_modules": [*domains.modules(), *controllers.modules()],
                 "trust_code": False}
 
     def scenario_with(self, params: Mapping[str, float]) -> Any:
@@ -242,8 +252,20 @@ class Setup:
 
 def setup(scenario: str, controller: str | None = None, sets: Sequence[str] = (),
           space: Mapping[str, tuple[float, float, bool | None]] | Sequence[str] = (),
-          objective: Objective | None = None) -> Setup:
+          objective: Objective | None = None, sampler: str = "tpe") -> Setup:
     """Check a tune's input and build its base scenario and space (nothing is written).
+
+    Parameters
+    ----------
+    scenario, controller, sets, space, objective, sampler
+        As :func:`tune`'s.
+
+    Returns
+    -------
+    Setup
+        The base scenario (``controller.kind``, ``sets`` and one expression shape for every
+        draw), its space (``--set`` gains out, ``space`` ranges in) and the study's name
+        and identity.
 
     Raises
     ------
@@ -251,9 +273,13 @@ def setup(scenario: str, controller: str | None = None, sets: Sequence[str] = ()
         One line naming what is wrong.
     """
     from ..scenario import load
+    from ..scenario.files import in_folder
 
     objective = objective or Objective()
     objective.check()
+    if sampler not in SAMPLERS:
+        raise TuneError(f"--sampler: {sampler!r} is not one of {', '.join(SAMPLERS)}")
+    scenario = in_folder(str(scenario), Path.cwd())
     user = list(sets)
     base = [*user]
     if controller is not None:
@@ -261,6 +287,11 @@ def setup(scenario: str, controller: str | None = None, sets: Sequence[str] = ()
     # one expression shape per system, plant and controller: a new draw compiles nothing
     base.append('output.expressions="apart"')
     sc = load(scenario, base)
+    metric = OBJECTIVES[objective.metric][0]
+    needs = {"rms_error": 2.0, "abs_error_1": 1.0, "abs_error_2": 2.0, "abs_error_5": 5.0}
+    if metric in needs and not sc.horizon >= needs[metric]:
+        raise TuneError(f"--objective {objective.metric}: needs a horizon of at least "
+                        f"{needs[metric]:g} s (the scenario's is {sc.horizon:g} s)")
     try:
         sp = space_of(sc)
     except ValueError as exc:
@@ -273,8 +304,6 @@ def setup(scenario: str, controller: str | None = None, sets: Sequence[str] = ()
             raise TuneError(f"--space {key}: also fixed by --set")
     try:
         sp = sp.narrowed(ranges)
-        for d in sp.dims:
-            check_range(d.key, d.lo, d.hi, d.log)
     except ValueError as exc:
         raise TuneError(str(exc)) from None
     if not sp.dims:
@@ -285,47 +314,79 @@ def setup(scenario: str, controller: str | None = None, sets: Sequence[str] = ()
                 "objective": objective.metric, "robust": objective.robust,
                 "samples": objective.samples if objective.robust != "none" else 0,
                 "seed": objective.seed, "max_saturation": objective.max_saturation,
-                "chattering_weight": objective.chattering_weight,
-                "space": [[d.key, d.lo, d.hi, d.log] for d in sp.dims]}
+                "chattering_weight": objective.chattering_weight, "sampler": sampler,
+                "space": [[d.name, d.lo, d.hi, d.log] for d in sp.dims]}
     return Setup(scenario, base, sc, sp, objective, f"{sc.name}:{kind}", identity)
 
 
 # ------------------------------------------------------------------------------- the storage
-def open_study(st: Setup, storage: str, sampler: str = "tpe", seed: int = 0,
-               where: str | None = None) -> Any:
-    """The study of ``st`` in ``storage`` (created with the scenario's own gains as its first
-    trial, or loaded to go on); a study of that name made for another scenario, controller,
-    objective or space is a :class:`TuneError`, and the storage is left as it was (``where``
-    names it in the message: default ``--storage URL``)."""
+def connect(storage: str) -> Any:
+    """Optuna's storage at the URL ``storage`` (SQLite waits up to 60 s for a lock another
+    tune process holds), or a :class:`TuneError` naming it."""
     optuna = require()
-    where = where or f"--storage {storage}"
     try:
-        rdb = optuna.storages.RDBStorage(storage, engine_kwargs={
+        return optuna.storages.RDBStorage(storage, engine_kwargs={
             "connect_args": {"timeout": 60}} if storage.startswith("sqlite") else None)
     except Exception as exc:
         raise TuneError(f"--storage {storage}: cannot be opened ({type(exc).__name__}: "
                         f"{str(exc).splitlines()[0][:160]})") from None
-    names = {s.study_name: s for s in rdb.get_all_studies()}
-    if sampler == "cmaes":
-        try:
-            import cmaes  # noqa: F401
-        except ImportError:
-            raise TuneError(NEEDS + " (CMA-ES needs the cmaes package it installs)") from None
-        smp = optuna.samplers.CmaEsSampler(seed=seed, warn_independent_sampling=False)
-    else:
-        smp = optuna.samplers.TPESampler(seed=seed, constant_liar=True, multivariate=True)
-    if st.name in names:
-        made = names[st.name].user_attrs.get("fadi_mj", {})
+
+
+def sampler_of(name: str, seed: int) -> Any:
+    """The sampler ``name`` (``tpe``: multivariate, with the constant liar that spreads a
+    batch; ``cmaes``), seeded."""
+    optuna = require()
+    if name == "cmaes":
+        return optuna.samplers.CmaEsSampler(seed=seed, warn_independent_sampling=False)
+    return optuna.samplers.TPESampler(seed=seed, constant_liar=True, multivariate=True)
+
+
+def open_study(st: Setup, rdb: Any, where: str, own: bool) -> Any:
+    """The study of ``st`` in the storage ``rdb``: created (its first trial queued: the
+    scenario's own gains) or loaded to go on.
+
+    Parameters
+    ----------
+    st : Setup
+        What the study is for; its identity must match a stored study of its name.
+    rdb : optuna storage
+        :func:`connect`'s.
+    where : str
+        How a message names the storage (``--out DIR`` or ``--storage URL``).
+    own : bool
+        The storage is the output folder's own: it holds this one study (a study of
+        another name there is refused).
+
+    Raises
+    ------
+    TuneError
+        A study of that name made for another scenario, controller, objective, sampler or
+        space, or (``own``) a study of another name: the storage is left as it was.
+    """
+    optuna = require()
+    for _ in range(50):
+        names = {s.study_name: s for s in rdb.get_all_studies()}
+        others = sorted(n for n in names if n != st.name)
+        if own and others:
+            raise TuneError(f"{where}: its study.db holds the study {others[0]!r}, not "
+                            f"{st.name!r}: use another --out")
+        if st.name not in names:
+            break
+        made = names[st.name].user_attrs.get("fadi_mj")
+        if made is None:  # another process is creating it: read it again
+            time.sleep(0.1)
+            continue
         for k, v in st.identity.items():
             if made.get(k) != v:
-                raise TuneError(f"{where}: its study {st.name!r} was made for "
-                                f"{k} = {made.get(k)!r}, not {v!r}: use another --out or "
-                                f"--storage")
-        return optuna.load_study(study_name=st.name, storage=rdb, sampler=smp)
-    study = optuna.create_study(study_name=st.name, storage=rdb, sampler=smp,
-                                direction="minimize")
-    study.set_user_attr("fadi_mj", st.identity)
-    study.enqueue_trial(st.space.defaults(), user_attrs={"role": "default"})
+                raise TuneError(f"{where}: its study {st.name!r} was made for {k} = "
+                                f"{made.get(k)!r}, not {v!r}: use another --out or --storage")
+        return optuna.load_study(study_name=st.name, storage=rdb)
+    study = optuna.create_study(study_name=st.name, storage=rdb, direction="minimize",
+                                load_if_exists=True)
+    if "fadi_mj" not in study.user_attrs:
+        study.set_user_attr("fadi_mj", st.identity)
+        if not study.get_trials(deepcopy=False):
+            study.enqueue_trial(st.space.defaults(), user_attrs={"role": "default"})
     return study
 
 
@@ -334,8 +395,11 @@ def _owner() -> str:
 
 
 def _alive(owner: str) -> bool:
-    """Whether the tune process ``host:pid`` still runs (another host's: assumed so)."""
+    """Whether the tune process ``host:pid`` still runs (one on another host: assumed so;
+    no owner: the trial was asked by a process stopped before it said who it is)."""
     host, _, pid = owner.rpartition(":")
+    if not owner:
+        return False
     if host != socket.gethostname():
         return True
     try:
@@ -347,20 +411,32 @@ def _alive(owner: str) -> bool:
     return True
 
 
-def recover(study: Any, exclusive: bool) -> int:
-    """Run again the trials a stopped tune left: each RUNNING trial whose process is gone
-    (every one where ``exclusive``: the study's own folder, locked) is failed and its gains
+def requeue(study: Any, trial: Any, names: Sequence[str], once: bool = False) -> bool:
+    """Fail a stopped trial and queue its gains again (not gains it never got all of;
+    ``once``: not a retry's, for a trial whose runs were lost, which may lose them again);
+    True if they were queued. Held from signals: both writes or neither."""
+    from ..signals import deferred_signals
+
+    optuna = require()
+    params = dict(trial.params)
+    again = set(params) == set(names) and not (once and "retry_of" in trial.user_attrs)
+    first = trial.user_attrs.get("retry_of", trial.number)
+    with deferred_signals():
+        if again:
+            study.enqueue_trial(params, user_attrs={"retry_of": first, **_role(trial)})
+        study.tell(trial.number, state=optuna.trial.TrialState.FAIL)
+    return again
+
+
+def recover(study: Any, names: Sequence[str]) -> int:
+    """Run again the trials a stopped tune left running: each RUNNING trial whose process is
+    gone (on this host; one of another host is assumed alive) is failed and its gains
     queued again; returns how many."""
     optuna = require()
-    TS = optuna.trial.TrialState
     n = 0
-    for t in study.get_trials(deepcopy=False, states=(TS.RUNNING,)):
-        owner = t.user_attrs.get("owner", "")
-        if exclusive or not _alive(owner):
-            study.tell(t.number, state=TS.FAIL)
-            study.enqueue_trial(t.params, user_attrs={"retry_of": t.number,
-                                                      **_role(t)})
-            n += 1
+    for t in study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.RUNNING,)):
+        if not _alive(t.user_attrs.get("owner", "")):
+            n += requeue(study, t, names)
     return n
 
 
@@ -459,8 +535,8 @@ class _Pool:
                     self._feed()
                     continue
                 self._feed()
-                return task, lost_row(task, f"its worker was lost {self.tries[k]} times "
-                                            f"(last: {cause}); not run again")
+                return task, {**lost_row(task, f"its worker was lost {self.tries[k]} times "
+                                               f"(last: {cause})"), "lost": True}
 
     @property
     def busy(self) -> int:
@@ -489,8 +565,7 @@ class _Dask:
         except Exception as exc:
             raise TuneError(str(exc)) from None
         try:
-            self.client, self._cluster, self.threads = _connect(scheduler_address(scheduler),
-                                                                jobs or 1)
+            self.client, self._cluster, _ = _connect(scheduler_address(scheduler), jobs or 1)
         except Exception as exc:  # no scheduler there, or no worker
             raise TuneError(str(exc)) from None
         self.futures: dict[Any, dict[str, Any]] = {}
@@ -506,13 +581,17 @@ class _Dask:
         from .sweep import lost_row
 
         while True:
-            done, _ = wait(list(self.futures), timeout=0.5, return_when="FIRST_COMPLETED")
+            try:  # a timeout, so that a Ctrl-C lands between two waits
+                done, _ = wait(list(self.futures), timeout=0.5, return_when="FIRST_COMPLETED")
+            except TimeoutError:
+                continue
             for fut in done:
                 task = self.futures.pop(fut)
                 try:
                     return task, fut.result()
                 except Exception as exc:  # a worker lost beyond the retries
-                    return task, lost_row(task, f"{type(exc).__name__}: {exc}")
+                    return task, {**lost_row(task, f"{type(exc).__name__}: {exc}"),
+                                  "lost": True}
 
     @property
     def busy(self) -> int:
@@ -538,48 +617,80 @@ BATCH = 4
 
 
 def optimize(st: Setup, study: Any, trials: int, engine: Any, batch: int = BATCH,
+             sampler: str = "tpe", seed: int = 0,
              progress: Callable[[int, int, str], None] | None = None) -> int:
-    """Ask, run and tell trials until the study has ``trials`` complete ones; returns how
-    many it has.
+    """Ask, run and tell trials until the study has ``trials`` complete ones.
 
     Trials go in batches of ``batch``: asked together (TPE's constant liar spreads them),
-    every run of the batch on the engine, then told in their numbers' order. So the trials a
-    seeded study makes depend on its seed and ``batch``, not on how many workers run them
-    or in which order their runs finish. A Ctrl-C (or SIGTERM under
-    :class:`fadi_mj.signals.interrupting`) fails the batch's trials not yet told and queues
-    their gains again, then re-raises: every trial told so far is stored.
+    every run of the batch on the engine, then told in their numbers' order, by a sampler
+    seeded anew for each batch from ``seed`` and the complete trials so far. So the trials a
+    seeded study makes depend on its seed and ``batch``, not on how many workers run them,
+    in which order their runs finish, or where a stopped study was taken up again. A
+    Ctrl-C (or SIGTERM under :class:`fadi_mj.signals.interrupting`) fails the batch's
+    trials not yet told and queues their gains again, then re-raises: every trial told so
+    far is stored. A trial whose worker was lost :data:`RETRIES` + 1 times fails, its gains
+    queued once more.
+
+    Parameters
+    ----------
+    st : Setup
+        What is tuned.
+    study : optuna.Study
+        :func:`open_study`'s.
+    trials : int
+        The complete trials the study is to have.
+    engine
+        Where the runs go (``submit``, ``next``, ``busy``).
+    batch, sampler, seed
+        As :func:`tune`'s.
+    progress : callable, optional
+        ``progress(done, total, note)`` after each trial told: done and total count this
+        call's trials (a resumed study's stored ones are in the note).
+
+    Returns
+    -------
+    int
+        The study's complete trials.
     """
+    from ..signals import deferred_signals
+
     optuna = require()
     from optuna.distributions import FloatDistribution
 
     TS = optuna.trial.TrialState
-    dists = {d.key: FloatDistribution(d.lo, d.hi, log=d.log) for d in st.space.dims}
+    names = [d.name for d in st.space.dims]
+    dists = {d.name: FloatDistribution(d.lo, d.hi, log=d.log) for d in st.space.dims}
     draws = st.objective.draws()
 
-    def best_note() -> str:
+    def complete() -> int:
+        return len(study.get_trials(deepcopy=False, states=(TS.COMPLETE,)))
+
+    def note(done: int) -> str:
         try:
             b = study.best_trial
         except ValueError:
             return ""
-        return f", best {b.value:.4g} (trial {b.number})"
+        return f", {done}/{trials} in the study, best {b.value:.4g} (trial {b.number})"
 
-    done = len(study.get_trials(deepcopy=False, states=(TS.COMPLETE,)))
+    start = done = complete()
     if progress is not None:
-        progress(done, trials, best_note())
-    pending: list[tuple[Any, dict[str, float]]] = []
+        progress(0, max(trials - start, 0), note(done))
+    pending: list[Any] = []
     try:
         while done < trials:
+            study.sampler = sampler_of(sampler, (seed * 1_000_003 + done) % SEEDS)
             pending = []
-            for _ in range(min(batch, trials - done)):
-                trial = study.ask(dists)
-                trial.set_user_attr("owner", _owner())
-                pending.append((trial, {k: float(trial.params[k]) for k in dists}))
-            rows: dict[int, dict[int, dict[str, Any]]] = {t.number: {} for t, _ in pending}
+            with deferred_signals():  # a trial is asked whole, with its owner, or not at all
+                for _ in range(min(batch, trials - done)):
+                    trial = study.ask(dists)
+                    trial.set_user_attr("owner", _owner())
+                    pending.append(trial)
+            rows: dict[int, dict[int, dict[str, Any]]] = {t.number: {} for t in pending}
             t0 = time.perf_counter()
-            for trial, params in pending:
-                if not st.space.broken(params):
+            for trial in pending:
+                if not st.space.broken(trial.params):
                     for s, draw in enumerate(draws):
-                        engine.submit(st.task(params, draw, trial.number, s))
+                        engine.submit(st.task(trial.params, draw, trial.number, s))
             while engine.busy:
                 task, row = engine.next()
                 if row.get("status") == "interrupted":
@@ -587,24 +698,28 @@ def optimize(st: Setup, study: Any, trials: int, engine: Any, batch: int = BATCH
                 rows[task["point"]][task["sample"]] = row
             wall = time.perf_counter() - t0
             while pending:
-                trial, params = pending[0]
-                broken = st.space.broken(params)
-                if broken:
-                    trial.set_user_attr("broken", broken)
-                    study.tell(trial, PENALTY_CONSTRAINT)
-                else:
-                    _tell(st, study, trial, [rows[trial.number][s] for s in range(len(draws))],
-                          wall / len(rows))
-                pending.pop(0)
-                done += 1
+                trial = pending[0]
+                got = [rows[trial.number][s] for s in range(len(draws))
+                       if s in rows[trial.number]]
+                with deferred_signals():
+                    broken = st.space.broken(trial.params)
+                    if broken:
+                        trial.set_user_attr("broken", broken)
+                        study.tell(trial, PENALTY_CONSTRAINT)
+                    elif any(r.get("lost") for r in got):
+                        trial.set_user_attr("message", next(r["message"] for r in got
+                                                            if r.get("lost")))
+                        requeue(study, trial, names, once=True)
+                    else:
+                        _tell(st, study, trial, got, wall / len(rows))
+                    pending.pop(0)
+                done = complete()
                 if progress is not None:
-                    progress(done, trials, best_note())
+                    progress(done - start, max(trials - start, 0), note(done))
     except BaseException:
-        for trial, params in pending:
+        for trial in pending:
             try:
-                study.tell(trial, state=TS.FAIL)
-                study.enqueue_trial(params, user_attrs={"retry_of": trial.number,
-                                                        **_role(trial)})
+                requeue(study, trial, names)
             except Exception:  # pragma: no cover - the storage itself failed
                 pass
         raise
@@ -641,7 +756,7 @@ def trial_rows(study: Any, st: Setup) -> list[dict[str, Any]]:
         for k in ("rms_error", "saturated_fraction", "chattering", "wall_time_s"):
             row[k] = t.user_attrs.get(k)
         row["broken"] = "; ".join(t.user_attrs.get("broken", []))
-        row.update({d.key: t.params.get(d.key) for d in st.space.dims})
+        row.update({d.name: t.params.get(d.name) for d in st.space.dims})
         rows.append(row)
     return rows
 
@@ -674,17 +789,24 @@ def write_trials(rows: Sequence[Mapping[str, Any]], out: Path) -> list[Path]:
     return written
 
 
+#: How the parameters' importances are computed: Optuna's PED-ANOVA (Watanabe et al.
+#: 2023: how much each parameter's distribution differs between the best trials and all;
+#: deterministic, and it needs no scikit-learn, which Optuna's fANOVA does).
+IMPORTANCE = "PED-ANOVA"
+
+
 def importances(study: Any) -> dict[str, float]:
-    """Optuna's parameter importances (fANOVA) over the complete trials; empty with fewer
-    than two or where the scores do not vary."""
+    """The parameters' importances (:data:`IMPORTANCE`) over the complete trials; empty with
+    fewer than two or where the scores do not vary."""
     optuna = require()
     TS = optuna.trial.TrialState
     ok = study.get_trials(deepcopy=False, states=(TS.COMPLETE,))
     if len(ok) < 2 or len({t.value for t in ok}) < 2:
         return {}
     try:
+        ev = optuna.importance.PedAnovaImportanceEvaluator()
         return {k: float(v) for k, v in
-                optuna.importance.get_param_importances(study).items()}
+                optuna.importance.get_param_importances(study, evaluator=ev).items()}
     except (RuntimeError, ValueError):  # pragma: no cover - too few distinct trials
         return {}
 
@@ -720,7 +842,9 @@ class TuneResult:
     Attributes
     ----------
     best : dict
-        The best trial's gains (scenario key -> value).
+        The best trial's gains (scenario key -> value: what best.toml sets).
+    params : dict
+        The best trial's sampled parameters (name -> value: a ratio by its name).
     best_score, default_score : float
         The study's score of the best trial and of the scenario's own gains (trial 0).
     best_nominal_score : float
@@ -737,6 +861,7 @@ class TuneResult:
     """
 
     best: dict[str, float]
+    params: dict[str, float]
     best_score: float
     default_score: float | None
     best_nominal_score: float
@@ -774,13 +899,13 @@ def _figures(study: Any, st: Setup, out: Path, pair: Mapping[str, Any],
         fig.savefig(files["history"])
         plt.close(fig)
 
-        names = list(imp) or [d.key for d in st.space.dims]
+        names = list(imp) or [d.name for d in st.space.dims]
         fig, ax = subplots(height=0.6 + 0.16 * len(names))
         ax = ax.flat[0]
         ax.barh(range(len(names)), [imp.get(k, 0.0) for k in names], color="C0")
         ax.set_yticks(range(len(names)), [k.split(".", 1)[1] for k in names])
         ax.invert_yaxis()
-        ax.set_xlabel("importance (fANOVA)" if imp else "importance (too few trials)")
+        ax.set_xlabel(f"importance ({IMPORTANCE})" if imp else "importance (too few trials)")
         files["importances"] = out / "tune_importances.png"
         fig.savefig(files["importances"])
         plt.close(fig)
@@ -791,7 +916,8 @@ def _figures(study: Any, st: Setup, out: Path, pair: Mapping[str, Any],
         for name, res in pair.items():
             ax.plot(res.t[:, 0], res.x[:, c] - res.y_ref[:, 0], label=name)
         ax.set_xlabel("t [s]")
-        ax.set_ylabel(f"y - y_r [{unit if st.objective.metric != 'settling_time' else ''}]")
+        system = st.sc.nominal.system
+        ax.set_ylabel(f"y - y_r [{system.state_units[c] if system.state_units else '1'}]")
         ax.legend(loc="upper right")
         files["best_vs_default"] = out / "tune_best_vs_default.png"
         fig.savefig(files["best_vs_default"])
@@ -867,8 +993,6 @@ def tune(scenario: str, controller: str | None = None, trials: int = 50, out: Pa
         raise TuneError(f"--trials: must be >= 1, got {trials}")
     if holdout < 0:
         raise TuneError(f"--holdout: must be >= 0 draws, got {holdout}")
-    if sampler not in SAMPLERS:
-        raise TuneError(f"--sampler: {sampler!r} is not one of {', '.join(SAMPLERS)}")
     if engine not in ("local", "dask"):
         raise TuneError(f"--engine: {engine!r} is not local or dask")
     if jobs is not None and jobs < 1:
@@ -877,12 +1001,19 @@ def tune(scenario: str, controller: str | None = None, trials: int = 50, out: Pa
         raise TuneError(f"--batch: must be >= 1 trial, got {batch}")
     if scheduler is not None and engine != "dask":
         raise TuneError("--scheduler needs --engine dask")
-    st = setup(scenario, controller, sets, space, objective)
+    st = setup(scenario, controller, sets, space, objective, sampler)
+    if sampler == "cmaes":
+        try:
+            import cmaes  # noqa: F401
+        except ImportError:
+            raise TuneError(NEEDS + " (CMA-ES needs the cmaes package it installs)") from None
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise TuneError(f"--out {out}: exists and is not a folder")
     own = storage is None
     url = storage or f"sqlite:///{(out / 'study.db').resolve()}"
+    where = f"--out {out}" if own else f"--storage {storage}"
+    written = out / "tune.json"
     lock = FolderLock(out, "--out ")
     try:
         lock.acquire()
@@ -891,22 +1022,33 @@ def tune(scenario: str, controller: str | None = None, trials: int = 50, out: Pa
     eng = None
     t0 = time.perf_counter()
     try:
-        seed = st.objective.seed
-        study = open_study(st, url, sampler, seed, f"--out {out}" if own else None)
-        retried = recover(study, exclusive=own)
+        lock.clean()  # a killed tune's temporaries
+        if written.is_file():  # the folder's files are another study's
+            try:
+                other = json.loads(written.read_text()).get("study")
+            except (OSError, ValueError):
+                other = None
+            if other is not None and other != st.name:
+                raise TuneError(f"--out {out}: holds the results of the study {other!r}, "
+                                f"not {st.name!r}: use another --out")
+        jobs = jobs or default_jobs()
+        eng = _engine(engine, jobs, scheduler)  # a scheduler that cannot be reached: here
+        _warm(st)
+        study = open_study(st, connect(url), where, own)
+        retried = recover(study, st.space.keys)
+        stored = len(study.get_trials(deepcopy=False, states=(
+            optuna.trial.TrialState.COMPLETE,)))
         if notify is not None:
-            stored = len(study.get_trials(deepcopy=False, states=(
-                optuna.trial.TrialState.COMPLETE,)))
             notify(f"fadi-mj tune: {st.name}, {len(st.space.dims)} gains, {trials} trials "
                    f"({st.objective.metric}, robust {st.objective.robust}; {stored} stored) "
                    f"-> {out}")
         if retried and warn is not None:
             warn(f"fadi-mj tune: {retried} trial(s) a stopped tune left running are run "
                  f"again")
-        jobs = jobs or default_jobs()
-        _warm(st)
-        eng = _engine(engine, jobs, scheduler)
-        optimize(st, study, trials, eng, batch, progress)
+        # with a shared storage each process samples its own trials
+        seed = st.objective.seed if own else zlib.crc32(f"{st.objective.seed}:{_owner()}"
+                                                        .encode())
+        optimize(st, study, trials, eng, batch, sampler, seed, progress)
         TS = optuna.trial.TrialState
         best = study.best_trial
         bp = {k: float(v) for k, v in best.params.items()}
@@ -920,13 +1062,14 @@ def tune(scenario: str, controller: str | None = None, trials: int = 50, out: Pa
         eng.close()
         eng = None
         files = _write(st, study, out, bp, dp, hold, best, dflt, figures, record, warn, url,
-                       sampler, t0)
+                       sampler, t0, stored)
     finally:
         if eng is not None:
             eng.close()
         lock.release()
     summary = json.loads(files["summary"].read_text())
-    return TuneResult(bp, float(best.value), dflt[0].value if dflt else None,
+    return TuneResult(st.space.resolve(bp), bp, float(best.value),
+                      dflt[0].value if dflt else None,
                       float(best.user_attrs.get("scores", [best.value])[0]), hold,
                       summary["trials"], files, summary)
 
@@ -939,26 +1082,30 @@ def _warm(st: Setup) -> None:
 
     sc = load(st.scenario, [*st.sets, *st.sample_sets((1.0, 1.0)),
                             f"horizon={2 * float(st.sc.dt)!r}"])
-    run_summary(sc)
+    final, _ = run_summary(sc)
+    if final.get("status") == "interrupted":  # the run kept the interrupt: the tune ends
+        raise KeyboardInterrupt
 
 
 def _write(st: Setup, study: Any, out: Path, bp: dict[str, float], dp: dict[str, float],
            hold: dict[str, list[float]], best: Any, dflt: list[Any], figures: bool,
            record: bool, warn: Callable[[str], None] | None, url: str, sampler: str,
-           t0: float) -> dict[str, Path]:
+           t0: float, stored: int = 0) -> dict[str, Path]:
     import fadi_mj
 
     from ..outputs import atomic_write
 
+    optuna = require()
+    TS = optuna.trial.TrialState
+    ok = study.get_trials(deepcopy=False, states=(TS.COMPLETE,))
     files: dict[str, Path] = {}
     sc_best = st.scenario_with(bp)
-    toml = (f"# fadi-mj tune: the best of {len(trial_rows(study, st))} trials of study "
-            f"{st.name!r} ({st.objective.metric}, robust {st.objective.robust})\n"
+    toml = (f"# fadi-mj tune: the best of {len(ok)} trials of the study {st.name!r} "
+            f"(trial {best.number}: {st.objective.metric}, robust {st.objective.robust})\n"
             + sc_best.toml())
     files["best"] = out / "best.toml"
     atomic_write(files["best"], lambda fh: fh.write(toml), mode="w")
-    rows = trial_rows(study, st)
-    for p in write_trials(rows, out):
+    for p in write_trials(trial_rows(study, st), out):
         files[p.name] = p
     imp = importances(study)
     pair = {}
@@ -980,26 +1127,25 @@ def _write(st: Setup, study: Any, out: Path, bp: dict[str, float], dp: dict[str,
         files["recording"] = out / "recording.rrd"
         write_recording(pair, files["recording"], sc_best.toml(), name=f"tune {st.name}",
                         scene=scene_of(sc_best))
-    optuna = require()
-    TS = optuna.trial.TrialState
-    ok = study.get_trials(deepcopy=False, states=(TS.COMPLETE,))
-
     def stats(v: Sequence[float]) -> dict[str, float | None]:
         return {"mean": math.fsum(v) / len(v) if v else None, "worst": max(v) if v else None}
 
     summary = {
         "study": st.name, "storage": url, "sampler": sampler, "identity": st.identity,
-        "trials": len(ok), "unit": _unit(st),
+        "trials": len(ok), "stored_at_start": stored, "unit": _unit(st),
         "penalties": {"diverged": PENALTY_DIVERGED, "lost": PENALTY_LOST,
-                      "saturation": PENALTY_SATURATION, "constraint": PENALTY_CONSTRAINT},
-        "space": [{"key": d.key, "lo": d.lo, "hi": d.hi, "log": d.log, "unit": d.unit,
+                      "saturation": PENALTY_SATURATION, "constraint": PENALTY_CONSTRAINT,
+                      "no_metric": 2 * PENALTY_DIVERGED},
+        "space": [{"key": d.name, "lo": d.lo, "hi": d.hi, "log": d.log, "unit": d.unit,
                    "default": d.default} for d in st.space.dims],
         "best": {"number": best.number, "score": best.value, "params": bp,
-                 "scores": best.user_attrs.get("scores")},
+                 "values": st.space.resolve(bp), "scores": best.user_attrs.get("scores")},
         "default": ({"number": dflt[0].number, "score": dflt[0].value, "params": dp,
+                     "values": st.space.resolve(dp),
                      "scores": dflt[0].user_attrs.get("scores")} if dflt else None),
         "holdout": {k: {"scores": v, **stats(v)} for k, v in hold.items()},
-        "importances": imp, "wall_time_s": time.perf_counter() - t0,
+        "importances": imp, "importance_method": IMPORTANCE,
+        "wall_time_s": time.perf_counter() - t0,
         "history": [[t.number, t.value] for t in ok],
         "files": {k: p.name for k, p in files.items()},
     }
@@ -1017,8 +1163,8 @@ def table(res: TuneResult, st: Setup) -> str:
     unit = res.summary.get("unit", "")
     lines = [f"{'gain':<22} {'unit':<22} {'default':>12} {'best':>12}"]
     for d in st.space.dims:
-        lines.append(f"{d.key:<22} {d.unit[:22]:<22} {d.default:>12.5g} "
-                     f"{res.best[d.key]:>12.5g}")
+        lines.append(f"{d.name:<22} {d.unit[:22]:<22} {d.default:>12.5g} "
+                     f"{res.params[d.name]:>12.5g}")
     h = res.summary["holdout"]
 
     def f(v: float | None) -> str:
