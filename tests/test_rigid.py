@@ -1,0 +1,89 @@
+"""The analytic twin's rigid-body dynamics (fadi_mj/core/rigid.py: RNEA and CRBA over a
+compiled MJCF's serial chain of hinges, fadi_mj/plants/mujoco_tree.py) against MuJoCo's own:
+the mass matrix, the bias and the forward dynamics at random states, on a chain built to
+exercise every convention (offset frames, tilted axes, hinge anchors off the origin, a joint
+reference, full inertia tensors, armature, gravity off the vertical)."""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+import pytest
+
+from fadi_mj.core import rigid
+from fadi_mj.plants.mujoco_common import ModelError
+from fadi_mj.plants.mujoco_tree import tree_of
+
+CHAIN = """
+<mujoco model="chain">
+  <option gravity="0.3 -0.2 -9.81"/>
+  <worldbody>
+    <body name="l1" pos="0.1 0.2 0.3" quat="0.9 0.1 0.3 0.2">
+      <joint name="j1" axis="0 0 1" pos="0.01 0.02 0" armature="0.05" ref="0.3"/>
+      <inertial pos="0.05 0.01 0.2" mass="2" fullinertia="0.03 0.025 0.02 0.001 0.002 0.003"/>
+      <body name="l2" pos="0 0.1 0.4" euler="0.3 -0.5 1">
+        <joint name="j2" axis="0.3 1 0.2" pos="0 0 0.05" armature="0.1"/>
+        <inertial pos="0.2 0 0.03" mass="1.5" diaginertia="0.01 0.04 0.03"
+                  quat="0.8 0.2 0.1 0.4"/>
+        <body name="l3" pos="0.4 0 0" euler="1 0.2 0">
+          <joint name="j3" axis="1 0 0"/>
+          <inertial pos="0.1 0.05 0" mass="0.7" diaginertia="0.002 0.003 0.004"/>
+          <body name="l4" pos="0.15 0 0.02">
+            <joint name="j4" axis="0 1 0" pos="0.02 0 0"/>
+            <inertial pos="0.05 0 0" mass="0.3" diaginertia="0.0005 0.0006 0.0007"/>
+          </body>
+        </body>
+      </body>
+    </body>
+  </worldbody>
+</mujoco>"""
+
+
+def test_the_twin_has_mujocos_mass_matrix_bias_and_accelerations():
+    m = mujoco.MjModel.from_xml_string(CHAIN)
+    d = mujoco.MjData(m)
+    tree = tree_of(m)
+    rng = np.random.default_rng(0)
+    M = np.zeros((m.nv, m.nv))
+    for _ in range(100):
+        q, qd, tau = (rng.uniform(-3, 3, m.nq), rng.uniform(-5, 5, m.nv),
+                      rng.uniform(-3, 3, m.nv))
+        d.qpos[:], d.qvel[:], d.qfrc_applied[:] = q, qd, tau
+        mujoco.mj_forward(m, d)
+        mujoco.mj_fullM(m, d, M)
+        # two algorithms over the same numbers: round-off of a few operations per body,
+        # 1e-12 relative (measured: 2e-15 for M and the bias, 3e-14 for the accelerations)
+        np.testing.assert_allclose(rigid.mass_matrix(tree, q), M, rtol=0,
+                                   atol=1e-12 * np.max(np.abs(M)))
+        np.testing.assert_allclose(rigid.bias(tree, q, qd), d.qfrc_bias, rtol=0,
+                                   atol=1e-12 * np.max(np.abs(d.qfrc_bias)))
+        np.testing.assert_allclose(rigid.forward(tree, q, qd, tau), d.qacc, rtol=0,
+                                   atol=1e-11 * np.max(np.abs(d.qacc)))
+
+
+def test_the_inverse_dynamics_inverts_the_forward():
+    tree = tree_of(mujoco.MjModel.from_xml_string(CHAIN))
+    rng = np.random.default_rng(1)
+    q, qd, qdd = rng.uniform(-2, 2, 4), rng.uniform(-2, 2, 4), rng.uniform(-2, 2, 4)
+    tau = rigid.rnea(tree, q, qd, qdd) + tree.armature * qdd
+    np.testing.assert_allclose(rigid.forward(tree, q, qd, tau), qdd, rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize("body,words", [
+    ('<body name="b"><joint name="s" type="ball"/><geom size="0.1" mass="1"/></body>',
+     "joint 's': a ball joint; a serial chain has hinges only"),
+    ('<body name="b"><freejoint name="f"/><geom size="0.1" mass="1"/></body>',
+     "joint 'f': a free joint; a serial chain has hinges only"),
+    ('<body name="b"><joint name="h1"/><joint name="h2" axis="1 0 0"/>'
+     '<geom size="0.1" mass="1"/></body>',
+     "body 'b': has 2 joints; each body of a serial chain turns about one hinge"),
+    ('<body name="a"><joint name="h1"/><geom size="0.1" mass="1"/>'
+     '<body name="b"><joint name="h2"/><geom size="0.1" mass="1"/></body></body>'
+     '<body name="c"><joint name="h3"/><geom size="0.1" mass="1"/></body>',
+     "body 'c': its parent is body 'world', not the body before it: a branch"),
+])
+def test_what_is_not_a_serial_chain_of_hinges_is_named(body, words):
+    m = mujoco.MjModel.from_xml_string(f"<mujoco><worldbody>{body}</worldbody></mujoco>")
+    with pytest.raises(ModelError, match=None) as err:
+        tree_of(m)
+    assert words in str(err.value)
