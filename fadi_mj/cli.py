@@ -934,6 +934,23 @@ def cmd_sampled(args: argparse.Namespace) -> int:
                         args.horizon)
 
 
+def _tuned(prog: Progress, call: Any, stopped: str) -> Any:
+    """``call()`` with its bar closed after; a TuneError is bad input; an interrupt prints
+    ``stopped`` (``{}``: the signal) and gives None (the studies keep their trials)."""
+    from .studies import tune as T
+
+    try:
+        return call()
+    except T.TuneError as exc:
+        raise InputError(str(exc)) from None
+    except KeyboardInterrupt:
+        prog.close()
+        print(stopped.format(STOP.last), file=sys.stderr)
+        return None
+    finally:
+        prog.close()
+
+
 def cmd_tune(args: argparse.Namespace) -> int:
     from .scenario import ScenarioError
     from .studies import tune as T
@@ -952,23 +969,16 @@ def cmd_tune(args: argparse.Namespace) -> int:
     def warn(msg: str) -> None:
         print(msg, file=sys.stderr)
 
-    try:
-        res = T.tune(args.scenario, args.controller, args.trials, out, sampler=args.sampler,
-                     storage=args.storage, space=args.space, sets=args.sets, objective=obj,
-                     holdout=args.holdout, jobs=args.jobs, engine=args.engine,
-                     batch=args.batch,
-                     scheduler=args.scheduler, progress=prog, figures=not args.no_figures,
-                     record=not args.no_record, warn=warn,
-                     notify=lambda line: print(line, flush=True))
-    except T.TuneError as exc:
-        raise InputError(str(exc)) from None
-    except KeyboardInterrupt:
-        prog.close()
-        print(f"fadi-mj tune: interrupted ({STOP.last}); the study keeps its trials: the same "
-              f"command goes on from them", file=sys.stderr)
+    res = _tuned(prog, lambda: T.tune(
+        args.scenario, args.controller, args.trials, out, sampler=args.sampler,
+        storage=args.storage, space=args.space, sets=args.sets, objective=obj,
+        holdout=args.holdout, jobs=args.jobs, engine=args.engine, batch=args.batch,
+        scheduler=args.scheduler, progress=prog, figures=not args.no_figures,
+        record=not args.no_record, warn=warn, notify=lambda line: print(line, flush=True)),
+        "fadi-mj tune: interrupted ({}); the study keeps its trials: the same command goes "
+        "on from them")
+    if res is None:
         return exit_status()
-    finally:
-        prog.close()
     print(T.table(res, st))
     print(f"written: {', '.join(str(p) for p in res.files.values())}")
     return EXIT_OK
@@ -997,17 +1007,11 @@ def _tuning_run(docs: Path | None, out: Path, trials: int | None, jobs: int | No
     print(f"fadi-mj tuning: {len(S.CASES) * len(S.CONTROLLERS)} studies of {n} trials in "
           f"{out}" + (f" -> {docs}" if docs else ""), flush=True)
     prog = Progress(progress, "tuning ", unit="trials", delay=0.0)
-    try:
-        res = S.run_study(out, n, jobs, engine, scheduler, prog)
-    except T.TuneError as exc:
-        raise InputError(str(exc)) from None
-    except KeyboardInterrupt:
-        prog.close()
-        print(f"fadi-mj tuning: interrupted ({STOP.last}); the studies in {out} keep their "
-              f"trials, {docs or 'nothing'} not rewritten", file=sys.stderr)
+    res = _tuned(prog, lambda: S.run_study(out, n, jobs, engine, scheduler, prog),
+                 f"fadi-mj tuning: interrupted ({{}}); the studies in {out} keep their trials, "
+                 f"{docs or 'nothing'} not rewritten")
+    if res is None:
         return exit_status()
-    finally:
-        prog.close()
     for q, m, v in S.claims(S.numbers(res)):
         print(f"- {q}\n    measured: {m}\n    verdict: {v}")
     if docs is not None:

@@ -76,6 +76,20 @@ def _machine() -> str:
     return ", ".join(parts)
 
 
+def study_numbers(result: dict[str, Any], *keys: str) -> dict[str, Any]:
+    """What a study's document is generated from: ``result``'s ``keys``, and ``run`` (how
+    this run went: wall time, workers, engine, date, machine; not checked), JSON-safe."""
+    import datetime
+
+    from .benchmark import _json_safe
+
+    return _json_safe({**{k: result[k] for k in keys},
+                       "run": {"wall_time_s": result["wall_time_s"], "jobs": result["jobs"],
+                               "engine": result["engine"],
+                               "date": datetime.date.today().isoformat(),
+                               "machine": _machine()}})
+
+
 class _Table:
     """The table's lines by (family, plant, controller)."""
 

@@ -410,16 +410,9 @@ def _doc() -> Any:
 
 def numbers(result: dict[str, Any]) -> dict[str, Any]:
     """What the document is generated from (``run``: how this run went, not checked)."""
-    import datetime
+    from .benchmark_doc import study_numbers
 
-    from .benchmark import _json_safe
-    from .benchmark_doc import _machine
-
-    return _json_safe({"rows": result["rows"], "amplification": result["amplification"],
-                       "run": {"wall_time_s": result["wall_time_s"], "jobs": result["jobs"],
-                               "engine": result["engine"],
-                               "date": datetime.date.today().isoformat(),
-                               "machine": _machine()}})
+    return study_numbers(result, "rows", "amplification")
 
 
 def measured_block(n: dict[str, Any]) -> str:

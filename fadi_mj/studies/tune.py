@@ -111,6 +111,7 @@ class Objective:
     chattering_weight: float = 0.0
 
     def check(self) -> None:
+        """A :class:`TuneError` naming the option at fault, if any."""
         if self.metric not in OBJECTIVES:
             raise TuneError(f"--objective: {self.metric!r} is not one of "
                             f"{', '.join(OBJECTIVES)}")
@@ -214,6 +215,7 @@ class Setup:
 
     @property
     def horizon(self) -> float:
+        """The runs' horizon [s]."""
         return float(self.sc.horizon)
 
     def sample_sets(self, draw: tuple[float, float]) -> list[str]:
@@ -952,8 +954,8 @@ def tune(scenario: str, controller: str | None = None, trials: int = 50, out: Pa
     storage : str, optional
         A database URL shared by several tune processes (``sqlite:///...``,
         ``postgresql://...``); default ``sqlite:///OUT/study.db``.
-    space : sequence of ``KEY=LO:HI[:log]`` or mapping key -> (lo, hi, log)
-        Narrowed ranges of the controller's space.
+    space : sequence of ``NAME=LO:HI[:log|lin]`` or mapping name -> (lo, hi, log or None)
+        Ranges of the controller's space set by the user (a gain's own scale where None).
     sets : sequence of str
         ``KEY=VALUE`` overrides of the scenario; a gain set here is fixed (out of the space).
     objective : Objective, optional
@@ -978,10 +980,15 @@ def tune(scenario: str, controller: str | None = None, trials: int = 50, out: Pa
         Called with a line: a warning (no matplotlib, trials run again), and what the study
         is once it is open (its trials stored so far).
 
+    Returns
+    -------
+    TuneResult
+
     Raises
     ------
     TuneError, ScenarioError
-        Bad input (before anything is written).
+        Bad input, a scheduler that cannot be reached, a storage that cannot be opened or
+        holds another study: before the storage is written.
     KeyboardInterrupt
         Ctrl-C or SIGTERM: the study keeps every trial told; the next call goes on.
     """
@@ -1091,6 +1098,8 @@ def _write(st: Setup, study: Any, out: Path, bp: dict[str, float], dp: dict[str,
            hold: dict[str, list[float]], best: Any, dflt: list[Any], figures: bool,
            record: bool, warn: Callable[[str], None] | None, url: str, sampler: str,
            t0: float, stored: int = 0) -> dict[str, Path]:
+    """Write the tune's files into ``out`` (best.toml, trials, figures, recording, and last
+    tune.json, which names them all); returns name -> path."""
     import fadi_mj
 
     from ..outputs import atomic_write

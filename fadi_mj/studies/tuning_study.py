@@ -90,16 +90,9 @@ def _doc() -> Any:
 
 def numbers(result: dict[str, Any]) -> dict[str, Any]:
     """What the document is generated from (``run``: how this run went, not checked)."""
-    import datetime
+    from .benchmark_doc import study_numbers
 
-    from .benchmark import _json_safe
-    from .benchmark_doc import _machine
-
-    return _json_safe({"rows": result["rows"], "settings": result["settings"],
-                       "run": {"wall_time_s": result["wall_time_s"], "jobs": result["jobs"],
-                               "engine": result["engine"],
-                               "date": datetime.date.today().isoformat(),
-                               "machine": _machine()}})
+    return study_numbers(result, "rows", "settings")
 
 
 def _row(n: dict[str, Any], case: str, ctrl: str) -> dict[str, Any] | None:
