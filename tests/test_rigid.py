@@ -87,3 +87,30 @@ def test_what_is_not_a_serial_chain_of_hinges_is_named(body, words):
     with pytest.raises(ModelError, match=None) as err:
         tree_of(m)
     assert words in str(err.value)
+
+
+@pytest.mark.extras
+def test_the_twin_agrees_with_pinocchio(tmp_path):
+    # Pinocchio's own algorithms over the same MJCF (its parser; the [pinocchio] extra): the
+    # issue's 1e-9 relative at 100 random states (measured: 1e-15). Pinocchio's parser
+    # leaves MuJoCo's <option gravity> out: it is set from the compiled model.
+    pin = pytest.importorskip("pinocchio", reason='pip install "fadi-mj[pinocchio]"')
+    path = tmp_path / "chain.xml"
+    path.write_text(CHAIN)
+    model = pin.buildModelFromMJCF(str(path))
+    m = mujoco.MjModel.from_xml_string(CHAIN)
+    model.gravity.linear = np.array(m.opt.gravity)
+    data = model.createData()
+    tree = tree_of(m)
+    rng = np.random.default_rng(2)
+    for _ in range(100):
+        q, qd, tau = (rng.uniform(-3, 3, 4), rng.uniform(-5, 5, 4), rng.uniform(-3, 3, 4))
+        M = pin.crba(model, data, q)
+        M = np.triu(M) + np.triu(M, 1).T  # Pinocchio fills the upper triangle
+        for mine, theirs in ((rigid.mass_matrix(tree, q), M),
+                             (rigid.bias(tree, q, qd), pin.rnea(model, data, q, qd,
+                                                                np.zeros(4))),
+                             (rigid.forward(tree, q, qd, tau), pin.aba(model, data, q, qd,
+                                                                       tau))):
+            np.testing.assert_allclose(mine, theirs, rtol=0,
+                                       atol=1e-9 * np.max(np.abs(theirs)))
