@@ -173,6 +173,21 @@ def _rank(n: dict[str, Any], case: str, which: str) -> list[str]:
         rows, key=lambda r: r["holdout"][which]["mean"])]
 
 
+def bought(default: Sequence[float], tuned: Sequence[float], unit: str) -> str:
+    """The verdict on what tuning bought: a ratio of the held-out means where both track on
+    every draw (scores without penalties), else how many draws each tracks on."""
+    d, t = _held(default), _held(tuned)
+    if d == t == len(default):
+        md, mt = sum(default) / len(default), sum(tuned) / len(tuned)
+        return (f"{md / mt:.3g}x lower mean RMS error" if mt < md else
+                "nothing: the paper's gains score as well or better")
+    if t > d:
+        return (f"the paper's gains lose the output on {len(default) - d} of {len(default)} "
+                f"held-out draws, the tuned gains on {len(tuned) - t}")
+    return (f"no more tracked draws: {d} -> {t} of {len(default)} (the scores are "
+            f"penalized: docs/TUNING.md)")
+
+
 def claims(n: dict[str, Any]) -> list[tuple[str, str, str]]:
     """(question, what the study measures, verdict), computed from the numbers."""
     out = []
@@ -182,13 +197,14 @@ def claims(n: dict[str, Any]) -> list[tuple[str, str, str]]:
             continue
         u = f["unit"]
         d, b = f["holdout"]["default"]["mean"], f["holdout"]["best"]["mean"]
+        hd, hb = f["holdout"]["default"]["scores"], f["holdout"]["best"]["scores"]
         out.append((f"{case.title}: what tuning bought FADI over the paper's gains, on the "
                     "held-out draws",
                     f"mean score {_f(d, u)} -> {_f(b, u)}; worst "
                     f"{_f(f['holdout']['default']['worst'], u)} -> "
-                    f"{_f(f['holdout']['best']['worst'], u)}",
-                    f"{d / b:.3g}x lower" if b < d else "nothing: the paper's gains score "
-                                                         "as well or better"))
+                    f"{_f(f['holdout']['best']['worst'], u)}; runs that track: "
+                    f"{_held(hd)}/{len(hd)} -> {_held(hb)}/{len(hb)}",
+                    bought(hd, hb, u)))
         before, after = _rank(n, case.name, "default"), _rank(n, case.name, "best")
         out.append((f"{case.title}: does the ranking of the controllers (held-out mean) "
                     "change after tuning?",
