@@ -292,7 +292,7 @@ def _parser() -> argparse.ArgumentParser:
                          "%(default)s)")
     tu.add_argument("--storage", metavar="URL",
                     help="a database shared by several tune processes, e.g. "
-                         "sqlite:////shared/study.db or postgresql://host/db (default: "
+                         "sqlite:////data/study.db or postgresql://host/db (default: "
                          "sqlite:///DIR/study.db)")
     tu.add_argument("--space", action="append", default=[], metavar="KEY=LO:HI[:log]",
                     help="set one gain's range, its name as tune.json's space has it, e.g. "
