@@ -1170,22 +1170,26 @@ def table(res: TuneResult, st: Setup) -> str:
     """The printed result: every gain, the scenario's and the best; the scores on the study's
     samples and on the held-out ones."""
     unit = res.summary.get("unit", "")
-    lines = [f"{'gain':<22} {'unit':<22} {'default':>12} {'best':>12}"]
+    w = max(22, *(len(d.name) for d in st.space.dims))
+    lines = [f"{'gain':<{w}} {'unit':<22} {'default':>12} {'best':>12}"]
     for d in st.space.dims:
-        lines.append(f"{d.name:<22} {d.unit[:22]:<22} {d.default:>12.5g} "
+        lines.append(f"{d.name:<{w}} {d.unit[:22]:<22} {d.default:>12.5g} "
                      f"{res.params[d.name]:>12.5g}")
     h = res.summary["holdout"]
 
     def f(v: float | None) -> str:
         return f"{v:>12.5g}" if v is not None else f"{'-':>12}"
 
-    lines += [f"{'score [' + unit + ']':<45} {'default':>12} {'best':>12}",
-              f"{'  the study (' + st.objective.robust + ')':<45} {f(res.default_score)} "
+    c = w + 23
+    lines += [f"{'score [' + unit + ']':<{c}} {'default':>12} {'best':>12}",
+              f"{'  the study (' + st.objective.robust + ')':<{c}} {f(res.default_score)} "
               f"{f(res.best_score)}"]
     if h["best"]["scores"]:
         n = len(h["best"]["scores"])
-        lines += [f"{'  held out, mean of ' + str(n):<45} {f(h['default']['mean'])} "
+        lines += [f"{'  held out, mean of ' + str(n):<{c}} {f(h['default']['mean'])} "
                   f"{f(h['best']['mean'])}",
-                  f"{'  held out, worst of ' + str(n):<45} {f(h['default']['worst'])} "
+                  f"{'  held out, worst of ' + str(n):<{c}} {f(h['default']['worst'])} "
                   f"{f(h['best']['worst'])}"]
+    lines.append(f"(a score of {PENALTY_LOST:g} or more: a lost or diverged run; "
+                 f"docs/TUNING.md)")
     return "\n".join(lines)
