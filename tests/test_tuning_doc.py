@@ -97,3 +97,18 @@ def test_the_verdicts_follow_the_numbers(committed):
         else:
             assert f"on {lost_d} of {len(hd)} held-out draws, the tuned gains on {lost_b}" in v
     assert T.PENALTY_LOST == committed["settings"]["penalties"]["lost"]
+
+
+@pytest.mark.extras
+def test_a_new_document_and_its_figures_folder_are_made(tmp_path, committed):
+    # an installed package's run in a folder without docs/: the document from a skeleton of
+    # its blocks, the figure in a new figures/ beside it, the blocks those of the numbers
+    pytest.importorskip("matplotlib", reason='pip install "fadi-mj[plots]"')
+    run = committed["run"]
+    result = {"rows": committed["rows"], "settings": committed["settings"],
+              "wall_time_s": run["wall_time_s"], "jobs": run["jobs"], "engine": run["engine"]}
+    doc = tmp_path / "docs" / "TUNING.md"
+    written = S.write_docs(doc, result)
+    assert written == [doc, tmp_path / "docs" / "figures" / "tuning_history.png"]
+    assert written[1].stat().st_size > 10_000
+    assert S.read_numbers(doc)["rows"] == committed["rows"]

@@ -84,3 +84,19 @@ class Blocks:
         """The numbers embedded in a written document."""
         a, b = self._data
         return json.loads(Path(path).read_text().split(a, 1)[1].split(b, 1)[0])
+
+
+def write_study(D: Blocks, doc: Path | str, title: str, n: Mapping[str, Any],
+                draw: Any, render: Any) -> list[Path]:
+    """Write a study's document ``doc`` (its blocks ``D``, a new one under ``title`` where
+    there is none) from its numbers ``n``: ``draw(n, folder)`` draws the figures into the
+    document's ``figures/`` and ``render(n, rel)`` gives every block's text from the numbers
+    and the figures' relative paths; returns the files written."""
+    doc = Path(doc)
+    text = D.read(doc, title)
+    D.check(text, doc)
+    (doc.parent / "figures").mkdir(parents=True, exist_ok=True)  # a new document's too
+    paths = draw(n, doc.parent / "figures")
+    doc.write_text(D.fill(text, render(n, [f"figures/{p.name}" for p in paths])))
+    return [doc, *paths]
+

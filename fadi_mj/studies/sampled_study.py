@@ -485,17 +485,9 @@ def blocks(n: dict[str, Any], rel: Sequence[str]) -> dict[str, str]:
 def write_docs(doc: Any, result: dict[str, Any]) -> list[Any]:
     """Fill ``doc``'s blocks from a study's ``result`` (:func:`run_study`) and draw its
     figures into ``doc``'s folder's ``figures/``; returns the files written."""
-    from pathlib import Path
+    from .docblocks import write_study
 
-    doc = Path(doc)
-    D = _doc()
-    text = D.read(doc, TITLE)
-    D.check(text, doc)
-    n = numbers(result)
-    paths = figures(n, doc.parent / "figures")
-    rel = [f"figures/{p.name}" for p in paths]
-    doc.write_text(D.fill(text, blocks(n, rel)))
-    return [doc, *paths]
+    return write_study(_doc(), doc, TITLE, numbers(result), figures, blocks)
 
 
 def render_again(doc: Any) -> list[Any]:

@@ -273,14 +273,9 @@ def blocks(n: dict[str, Any], rel: Sequence[str]) -> dict[str, str]:
 def write_docs(doc: Any, result: dict[str, Any]) -> list[Any]:
     """Fill ``doc``'s blocks from a study's ``result`` (:func:`run_study`) and draw its
     figure into ``doc``'s folder's ``figures/``; returns the files written."""
-    doc = Path(doc)
-    D = _doc()
-    text = D.read(doc, TITLE)
-    D.check(text, doc)
-    n = numbers(result)
-    paths = figures(n, doc.parent / "figures")
-    doc.write_text(D.fill(text, blocks(n, [f"figures/{p.name}" for p in paths])))
-    return [doc, *paths]
+    from .docblocks import write_study
+
+    return write_study(_doc(), doc, TITLE, numbers(result), figures, blocks)
 
 
 def check_document(doc: Any) -> None:
