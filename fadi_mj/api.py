@@ -301,8 +301,9 @@ def tune(scenario: str | os.PathLike[str], controller: str | None = None, trials
     from .studies import tune as T
 
     if out is None:
-        kind = controller or T.setup(str(scenario), None, kw.get("sets", ())).sc.spec.\
-            controller.kind
+        kind = controller or T.setup(str(scenario), None, kw.get("sets", ()),
+                                     objective=kw.get("objective"),
+                                     sampler=kw.get("sampler", "tpe")).sc.spec.controller.kind
         out = Path("runs") / "tune" / f"{Path(str(scenario)).stem}-{kind}"
     bar = Progress(True, "tune ", unit="trials", delay=0.0, force=True) if progress else None
     kw.setdefault("warn", lambda msg: warnings.warn(msg, stacklevel=3))

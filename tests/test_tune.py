@@ -155,3 +155,23 @@ def test_the_runs_go_to_a_dask_cluster_too(tmp_path):
     a = _tune(tmp_path / "a", 2, batch=2)
     b = _tune(tmp_path / "b", 2, batch=2, engine="dask", jobs=1)
     assert a.summary["history"] == b.summary["history"]
+
+
+def test_the_folders_own_study_takes_over_every_running_trial(tmp_path):
+    # a trial left running by a tune in this folder, whatever its owner says (another host's
+    # name after a container restart, a pid used again): the folder is locked, so it is a
+    # stopped tune's, run again
+    from optuna.distributions import FloatDistribution
+
+    _tune(tmp_path, 1)
+    study = optuna.load_study(study_name=f"{ARM}:fadi", storage=f"sqlite:///{tmp_path}/study.db")
+    space = T.setup(ARM, None, SETS).space
+    trial = study.ask({d.name: FloatDistribution(d.lo, d.hi, log=d.log) for d in space.dims})
+    trial.set_user_attr("owner", "a-host-that-is-gone:1")
+    _tune(tmp_path, 3)
+    TS = optuna.trial.TrialState
+    trials = _trials(tmp_path)
+    assert trials[trial.number].state == TS.FAIL
+    again = [t for t in trials if t.user_attrs.get("retry_of") == trial.number]
+    assert len(again) == 1 and again[0].state == TS.COMPLETE
+    assert again[0].params == trials[trial.number].params

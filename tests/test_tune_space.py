@@ -78,7 +78,8 @@ def test_narrowing_and_fixing_the_space_and_their_errors():
         (["controller.eps1=0:0.1:log"], "--space controller.eps1: a log scale needs LO > 0 "
                                         "(the range 0:0.1 includes 0 or less)"),
         (["controller.eps1=0:0.1"], "--space controller.eps1: a log scale needs LO > 0"),
-        (["controller.eps1"], "--space controller.eps1: expected KEY=LO:HI or KEY=LO:HI:log"),
+        (["controller.eps1"], "--space controller.eps1: expected NAME=LO:HI or "
+                             "NAME=LO:HI:log|lin"),
         (["controller.eps1=1:2:cubic"], "the scale is log or lin, got 'cubic'"),
     ]:
         with pytest.raises(T.TuneError, match=None) as err:
@@ -94,6 +95,12 @@ def test_narrowing_and_fixing_the_space_and_their_errors():
         T.setup(ARM, None, ["horizon=1.0"])
     with pytest.raises(T.TuneError, match=r"--seed: must be within 0 .. 2\^32 - 1, got -1"):
         T.setup(ARM, objective=T.Objective(seed=-1))
+    # a ratio stays within (0, 1); a scenario's own ratio above 1/2 stays inside its range
+    with pytest.raises(T.TuneError, match=r"keeps 0 < ratio < 1 \(eq. 31\), got 0.1:1"):
+        T.setup(ARM, None, (), ["controller.eps/controller.eps1=0.1:1"])
+    st = T.setup(ARM, None, ["controller.eps1=0.05"])  # eps/eps1 = 2/3
+    r = [d for d in st.space.dims if d.of is not None][0]
+    assert r.lo < r.default < r.hi < 1 and r.hi == pytest.approx(5 / 6)
 
 
 def test_the_score_and_its_penalties():

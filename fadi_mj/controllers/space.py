@@ -135,6 +135,9 @@ class Space:
             if d.name in ranges:
                 lo, hi, log = ranges[d.name]
                 check_range(d.name, lo, hi, d.log if log is None else log)
+                if d.of is not None and not (lo > 0 and hi < 1):
+                    raise ValueError(f"--space {d.name}: a ratio of {d.key} to {d.of} keeps "
+                                     f"0 < ratio < 1 (eq. 31), got {lo:g}:{hi:g}")
                 d = replace(d, lo=lo, hi=hi, log=d.log if log is None else log)
             dims.append(d)
         return replace(self, dims=tuple(dims))
@@ -198,9 +201,10 @@ def adi_space(sc: Any) -> Space:
     if c.kind == "fadi":
         dims.append(around("controller.eps1", c.eps1, "s (normalized)"))
         r0 = c.eps / c.eps1
-        hi = min(DECADE * r0, MAX_EPS_RATIO)
-        dims.append(Dim("controller.eps", r0 / DECADE, hi if hi > r0 / DECADE else DECADE * r0,
-                        True, "1 (eps/eps1)", r0, of="controller.eps1"))
+        # up to MAX_EPS_RATIO, or halfway to 1 for a scenario whose own ratio is above it
+        hi = min(DECADE * r0, MAX_EPS_RATIO) if r0 < MAX_EPS_RATIO else 0.5 * (1.0 + r0)
+        dims.append(Dim("controller.eps", r0 / DECADE, hi, True, "1 (eps/eps1)", r0,
+                        of="controller.eps1"))
         cons.append(Constraint("controller.eps < controller.eps1 (0 < eps << eps1, eq. 31)",
                                lambda v: v["controller.eps"] < v["controller.eps1"]))
         dims += per_entry("observer.L", sc.spec.observer.L, "unit of d_i / s^r_i", lists)

@@ -181,7 +181,7 @@ def parse_space(items: Sequence[str]) -> dict[str, tuple[float, float, bool | No
         key, sep, rng = item.partition("=")
         parts = rng.split(":")
         if not sep or not key.strip() or len(parts) not in (2, 3):
-            raise TuneError(f"--space {item}: expected KEY=LO:HI or KEY=LO:HI:log")
+            raise TuneError(f"--space {item}: expected NAME=LO:HI or NAME=LO:HI:log|lin")
         try:
             lo, hi = float(parts[0]), float(parts[1])
         except ValueError:
@@ -383,12 +383,13 @@ def open_study(st: Setup, rdb: Any, where: str, own: bool) -> Any:
                 raise TuneError(f"{where}: its study {st.name!r} was made for {k} = "
                                 f"{made.get(k)!r}, not {v!r}: use another --out or --storage")
         return optuna.load_study(study_name=st.name, storage=rdb)
-    study = optuna.create_study(study_name=st.name, storage=rdb, direction="minimize",
-                                load_if_exists=True)
-    if "fadi_mj" not in study.user_attrs:
-        study.set_user_attr("fadi_mj", st.identity)
-        if not study.get_trials(deepcopy=False):
-            study.enqueue_trial(st.space.defaults(), user_attrs={"role": "default"})
+    try:
+        study = optuna.create_study(study_name=st.name, storage=rdb, direction="minimize")
+    except optuna.exceptions.DuplicatedStudyError:  # another process made it just now
+        time.sleep(0.5)
+        return open_study(st, rdb, where, own)
+    study.set_user_attr("fadi_mj", st.identity)
+    study.enqueue_trial(st.space.defaults(), user_attrs={"role": "default"})
     return study
 
 
@@ -413,31 +414,35 @@ def _alive(owner: str) -> bool:
     return True
 
 
-def requeue(study: Any, trial: Any, names: Sequence[str], once: bool = False) -> bool:
-    """Fail a stopped trial and queue its gains again (not gains it never got all of;
-    ``once``: not a retry's, for a trial whose runs were lost, which may lose them again);
-    True if they were queued. Held from signals: both writes or neither."""
+def requeue(study: Any, trial: Any, names: Sequence[str], lost: bool = False) -> bool:
+    """Fail a stopped trial and queue its gains again (not gains it never got all of; a
+    trial whose runs lost their workers (``lost``) once only: it may lose them again); True
+    if they were queued. Held from signals: both writes or neither."""
     from ..signals import deferred_signals
 
     optuna = require()
     params = dict(trial.params)
-    again = set(params) == set(names) and not (once and "retry_of" in trial.user_attrs)
+    again = set(params) == set(names) and not (lost and trial.user_attrs.get("lost"))
     first = trial.user_attrs.get("retry_of", trial.number)
+    attrs = {"retry_of": first, **_role(trial), **({"lost": True} if lost else {})}
     with deferred_signals():
         if again:
-            study.enqueue_trial(params, user_attrs={"retry_of": first, **_role(trial)})
+            study.enqueue_trial(params, user_attrs=attrs)
         study.tell(trial.number, state=optuna.trial.TrialState.FAIL)
     return again
 
 
-def recover(study: Any, names: Sequence[str]) -> int:
-    """Run again the trials a stopped tune left running: each RUNNING trial whose process is
-    gone (on this host; one of another host is assumed alive) is failed and its gains
-    queued again; returns how many."""
+def recover(study: Any, names: Sequence[str], own: bool) -> int:
+    """Run again the trials a stopped tune left running, failed and their gains queued
+    again; returns how many. In the folder's own storage (``own``: the folder is locked, no
+    other tune uses it) every RUNNING trial is a stopped tune's; in a shared one, those whose
+    process is gone (on this host: one of another host is assumed alive), or of this
+    process's own host and pid (a pid used again: the trial's process is gone)."""
     optuna = require()
     n = 0
     for t in study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.RUNNING,)):
-        if not _alive(t.user_attrs.get("owner", "")):
+        owner = t.user_attrs.get("owner", "")
+        if own or owner == _owner() or not _alive(owner):
             n += requeue(study, t, names)
     return n
 
@@ -678,8 +683,12 @@ def optimize(st: Setup, study: Any, trials: int, engine: Any, batch: int = BATCH
     if progress is not None:
         progress(0, max(trials - start, 0), note(done))
     pending: list[Any] = []
+    lost_here, lost_msg = 0, ""
     try:
         while done < trials:
+            if lost_here > max(2 * batch, trials - start):  # every run kills its worker
+                raise TuneError(f"{lost_here} trials lost their runs' workers (last: "
+                                f"{lost_msg}): stopped; the study keeps its trials")
             study.sampler = sampler_of(sampler, (seed * 1_000_003 + done) % SEEDS)
             pending = []
             with deferred_signals():  # a trial is asked whole, with its owner, or not at all
@@ -709,9 +718,10 @@ def optimize(st: Setup, study: Any, trials: int, engine: Any, batch: int = BATCH
                         trial.set_user_attr("broken", broken)
                         study.tell(trial, PENALTY_CONSTRAINT)
                     elif any(r.get("lost") for r in got):
-                        trial.set_user_attr("message", next(r["message"] for r in got
-                                                            if r.get("lost")))
-                        requeue(study, trial, names, once=True)
+                        lost_msg = next(r["message"] for r in got if r.get("lost"))
+                        trial.set_user_attr("message", lost_msg)
+                        requeue(study, trial, names, lost=True)
+                        lost_here += 1
                     else:
                         _tell(st, study, trial, got, wall / len(rows))
                     pending.pop(0)
@@ -905,7 +915,8 @@ def _figures(study: Any, st: Setup, out: Path, pair: Mapping[str, Any],
         fig, ax = subplots(height=0.6 + 0.16 * len(names))
         ax = ax.flat[0]
         ax.barh(range(len(names)), [imp.get(k, 0.0) for k in names], color="C0")
-        ax.set_yticks(range(len(names)), [k.split(".", 1)[1] for k in names])
+        ax.set_yticks(range(len(names)), [k.replace("controller.", "").replace(
+            "observer.", "") for k in names])
         ax.invert_yaxis()
         ax.set_xlabel(f"importance ({IMPORTANCE})" if imp else "importance (too few trials)")
         files["importances"] = out / "tune_importances.png"
@@ -1042,7 +1053,7 @@ def tune(scenario: str, controller: str | None = None, trials: int = 50, out: Pa
         eng = _engine(engine, jobs, scheduler)  # a scheduler that cannot be reached: here
         _warm(st)
         study = open_study(st, connect(url), where, own)
-        retried = recover(study, st.space.keys)
+        retried = recover(study, st.space.keys, own)
         stored = len(study.get_trials(deepcopy=False, states=(
             optuna.trial.TrialState.COMPLETE,)))
         if notify is not None:
