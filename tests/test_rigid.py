@@ -114,3 +114,52 @@ def test_the_twin_agrees_with_pinocchio(tmp_path):
                                                                        tau))):
             np.testing.assert_allclose(mine, theirs, rtol=0,
                                        atol=1e-9 * np.max(np.abs(theirs)))
+
+
+def _kernel_cases(n_states=50):
+    from fadi_mj.core import rigid_kernels as RK
+
+    tree = tree_of(mujoco.MjModel.from_xml_string(CHAIN))
+    rng = np.random.default_rng(3)
+    states = [(rng.uniform(-3, 3, 4), rng.uniform(-5, 5, 4), rng.uniform(-3, 3, 4),
+               rng.uniform(-3, 3, 4)) for _ in range(n_states)]
+    return tree, RK.tree_constants(tree), RK.tree_scratch(4), states
+
+
+def test_the_kernels_compute_what_the_reference_does():
+    # fadi_mj/core/rigid_kernels.py (flat constants, scratch, no allocation: a compiled
+    # loop's) on the uncompiled path against fadi_mj/core/rigid.py: the same algorithms in
+    # another arrangement of the sums, 1e-13 relative (measured: 3e-15)
+    from fadi_mj.core import rigid_kernels as RK
+    from fadi_mj.core.jit import pure
+
+    tree, p, K, states = _kernel_cases()
+    H, out = np.zeros((4, 4)), np.zeros(4)
+    rnea, crba, forward = (pure(f) for f in (RK.tree_rnea, RK.tree_crba, RK.tree_forward))
+    def close(got, want):
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-13 * np.max(np.abs(want)))
+
+    for q, qd, qdd, tau in states:
+        rnea(p, q, qd, qdd, 1.0, K, out)
+        close(out, rigid.rnea(tree, q, qd, qdd))
+        rnea(p, q, qd, qdd, 0.0, K, out)
+        close(out, rigid.rnea(tree, q, qd, qdd, gravity=False))
+        crba(p, q, K, H)
+        close(H, rigid.mass_matrix(tree, q))
+        forward(p, q, qd, tau, K, H, out)
+        close(out, rigid.forward(tree, q, qd, tau))
+    with pytest.raises(ValueError, match="the kernels take a serial chain"):
+        RK.tree_constants(rigid.Tree(**{**vars(tree), "parent": np.array([-1, -1, 1, 2])}))
+
+
+@pytest.mark.slow  # compiles the three kernels (numba)
+def test_the_compiled_kernels_give_the_uncompiled_bits():
+    from fadi_mj.core import rigid_kernels as RK
+    from fadi_mj.core.jit import pure
+
+    _, p, K, states = _kernel_cases()
+    a, b, H = np.zeros(4), np.zeros(4), np.zeros((4, 4))
+    for q, qd, _, tau in states:
+        RK.tree_forward(p, q, qd, tau, K, H, a)
+        pure(RK.tree_forward)(p, q, qd, tau, K, H, b)
+        np.testing.assert_array_equal(a, b)
