@@ -163,3 +163,28 @@ def test_the_compiled_kernels_give_the_uncompiled_bits():
         RK.tree_forward(p, q, qd, tau, K, H, a)
         pure(RK.tree_forward)(p, q, qd, tau, K, H, b)
         np.testing.assert_array_equal(a, b)
+
+
+@pytest.mark.slow  # compiles the step (numba) and takes 20000 of them on both sides
+def test_the_twins_trajectory_is_mujocos():
+    # MuJoCo's RK4 and the twin's (tree_rk4_step) under the same joint torques, held over
+    # each 1e-4 s step: the issue asks 1e-6 rad over 2 s (with the motors, which come with
+    # the serial_arm domain); measured 4e-14 rad, round-off of two RK4s of the same dynamics
+    from fadi_mj.core import rigid_kernels as RK
+
+    m = mujoco.MjModel.from_xml_string(CHAIN.replace(
+        '<option gravity="0.3 -0.2 -9.81"/>',
+        '<option gravity="0.3 -0.2 -9.81" timestep="1e-4" integrator="RK4"/>'))
+    d = mujoco.MjData(m)
+    p = RK.tree_constants(tree_of(m))
+    K, S = RK.tree_scratch(4), RK.step_scratch(4)
+    q, qd = d.qpos.copy(), d.qvel.copy()
+    worst = 0.0
+    for k in range(20000):
+        t = k * 1e-4
+        tau = np.array([2.0 * np.sin(3.0 * t), np.cos(2.0 * t), 0.3 * np.sin(5.0 * t), 0.1])
+        d.qfrc_applied[:] = tau
+        mujoco.mj_step(m, d)
+        RK.tree_rk4_step(p, q, qd, tau, 1e-4, K, S)
+        worst = max(worst, float(np.max(np.abs(q - d.qpos))))
+    assert worst < 1e-9

@@ -335,3 +335,39 @@ def tree_forward(p, q, qd, tau, K, H, acc):
             s -= H[k, i] * acc[k]
         acc[i] = s / H[i, i]
     return 0
+
+
+#: The scratch of :func:`tree_rk4_step`: the stages' rates ``kq``, ``kv`` (4, n) and the
+#: stage state ``qs``, ``vs`` (n each), and the accelerations ``acc`` (n).
+StepScratch = namedtuple("StepScratch", ["kq", "kv", "qs", "vs", "acc", "H"])
+
+
+def step_scratch(n: int) -> StepScratch:
+    """Scratch of :func:`tree_rk4_step` for n bodies."""
+    return StepScratch(np.zeros((4, n)), np.zeros((4, n)), np.zeros(n), np.zeros(n),
+                       np.zeros(n), np.zeros((n, n)))
+
+
+@kernel
+def tree_rk4_step(p, q, qd, tau, dt, K, S):
+    """One classical RK4 step of dt [s] of the chain, in place on (q, qd), the joint torques
+    ``tau`` held over it (as MuJoCo's RK4 holds ``qfrc_applied``)."""
+    n = int(p[0])
+    for i in range(n):
+        S.qs[i] = q[i]
+        S.vs[i] = qd[i]
+    for stage in range(4):
+        tree_forward(p, S.qs, S.vs, tau, K, S.H, S.acc)
+        for i in range(n):
+            S.kq[stage, i] = S.vs[i]
+            S.kv[stage, i] = S.acc[i]
+        if stage < 3:
+            h = 0.5 * dt if stage < 2 else dt
+            for i in range(n):
+                S.qs[i] = q[i] + h * S.kq[stage, i]
+                S.vs[i] = qd[i] + h * S.kv[stage, i]
+    h6 = dt / 6.0
+    for i in range(n):
+        q[i] += h6 * (S.kq[0, i] + 2.0 * S.kq[1, i] + 2.0 * S.kq[2, i] + S.kq[3, i])
+        qd[i] += h6 * (S.kv[0, i] + 2.0 * S.kv[1, i] + 2.0 * S.kv[2, i] + S.kv[3, i])
+    return 0
