@@ -188,3 +188,46 @@ def test_the_twins_trajectory_is_mujocos():
         RK.tree_rk4_step(p, q, qd, tau, 1e-4, K, S)
         worst = max(worst, float(np.max(np.abs(q - d.qpos))))
     assert worst < 1e-9
+
+
+def _dh(q):
+    """The PUMA 560's link frames 1..6 (standard DH of models/puma560.xml's table) at q:
+    (origin, rotation) of each, in the world."""
+    d = (0.0, 0.0, 0.15005, 0.4318, 0.0, 0.0)
+    a = (0.0, 0.4318, 0.0203, 0.0, 0.0, 0.0)
+    alpha = (np.pi / 2, 0.0, -np.pi / 2, np.pi / 2, -np.pi / 2, 0.0)
+    T, out = np.eye(4), []
+    for i in range(6):
+        c, s, ca, sa = np.cos(q[i]), np.sin(q[i]), np.cos(alpha[i]), np.sin(alpha[i])
+        A = np.array([[c, -s * ca, s * sa, a[i] * c], [s, c * ca, -c * sa, a[i] * s],
+                      [0.0, sa, ca, d[i]], [0.0, 0.0, 0.0, 1.0]])
+        T = T @ A
+        out.append((T[:3, 3].copy(), T[:3, :3].copy()))
+    return out
+
+
+def test_the_puma_560_is_its_dh_table():
+    # the shipped MJCF against the DH product at random angles: every link's COG and inertia
+    # tensor in the world and the tool's frame, to round-off (1e-12)
+    from fadi_mj.data import model
+
+    m = mujoco.MjModel.from_xml_path(str(model("puma560.xml")))
+    d = mujoco.MjData(m)
+    r = ((0, 0, 0), (-0.3638, 0.006, 0.2275), (-0.0203, -0.0141, 0.070), (0, 0.019, 0),
+         (0, 0, 0), (0, 0, 0.032))
+    inertia = ((0.175, 0.35, 0.175), (0.13, 0.524, 0.539), (0.066, 0.0785, 0.0125),
+               (1.8e-3, 1.3e-3, 1.8e-3), (0.3e-3, 0.4e-3, 0.3e-3), (0.15e-3, 0.15e-3, 0.04e-3))
+    assert tree_of(m).n == 6
+    rng = np.random.default_rng(4)
+    for _ in range(20):
+        q = rng.uniform(-np.pi, np.pi, 6)
+        d.qpos[:] = q
+        mujoco.mj_kinematics(m, d)
+        frames = _dh(q)
+        for i, (o, R) in enumerate(frames):
+            np.testing.assert_allclose(d.xipos[i + 1], o + R @ np.array(r[i]), atol=1e-12)
+            got = d.ximat[i + 1].reshape(3, 3)
+            np.testing.assert_allclose(got @ np.diag(m.body_inertia[i + 1]) @ got.T,
+                                       R @ np.diag(inertia[i]) @ R.T, atol=1e-12)
+        np.testing.assert_allclose(d.site_xpos[0], frames[5][0], atol=1e-12)
+        np.testing.assert_allclose(d.site_xmat[0].reshape(3, 3), frames[5][1], atol=1e-12)
