@@ -907,12 +907,16 @@ def _sampled_run(docs: Path | None, jobs: int | None, engine: str, scheduler: st
         print(f"fadi-mj sampled: interrupted; {docs or 'nothing'} not rewritten",
               file=sys.stderr)
         return exit_status()
-    numbers = S.numbers(res)
-    for q, m, v in S.claims(numbers):
+    return _study_written(S, res, docs)
+
+
+def _study_written(S: Any, res: dict[str, Any], docs: Path | None) -> int:
+    """A study's verdicts printed, and its document (``S.write_docs``) written where asked."""
+    for q, m, v in S.claims(S.numbers(res)):
         print(f"- {q}\n    measured: {m}\n    verdict: {v}")
     if docs is not None:
         written = S.write_docs(docs, res)
-        print(f"written: {written[0]} and {len(written) - 1} figures in "
+        print(f"written: {written[0]} and {len(written) - 1} figure(s) in "
               f"{written[0].parent / 'figures'} ({res['wall_time_s']:.0f} s)")
     return EXIT_OK
 
@@ -1012,13 +1016,7 @@ def _tuning_run(docs: Path | None, out: Path, trials: int | None, jobs: int | No
                  f"{docs or 'nothing'} not rewritten")
     if res is None:
         return exit_status()
-    for q, m, v in S.claims(S.numbers(res)):
-        print(f"- {q}\n    measured: {m}\n    verdict: {v}")
-    if docs is not None:
-        written = S.write_docs(docs, res)
-        print(f"written: {written[0]} and {len(written) - 1} figure in "
-              f"{written[0].parent / 'figures'} ({res['wall_time_s']:.0f} s)")
-    return EXIT_OK
+    return _study_written(S, res, docs)
 
 
 def cmd_tuning(args: argparse.Namespace) -> int:
