@@ -2,7 +2,7 @@
 compiled MJCF's serial chain of hinges, fadi_mj/plants/mujoco_tree.py) against MuJoCo's own:
 the mass matrix, the bias and the forward dynamics at random states, on a chain built to
 exercise every convention (offset frames, tilted axes, hinge anchors off the origin, a joint
-reference, full inertia tensors, armature, gravity off the vertical)."""
+reference, full inertia tensors, armature, joint damping, gravity off the vertical)."""
 
 from __future__ import annotations
 
@@ -22,14 +22,14 @@ CHAIN = """
       <joint name="j1" axis="0 0 1" pos="0.01 0.02 0" armature="0.05" ref="0.3"/>
       <inertial pos="0.05 0.01 0.2" mass="2" fullinertia="0.03 0.025 0.02 0.001 0.002 0.003"/>
       <body name="l2" pos="0 0.1 0.4" euler="0.3 -0.5 1">
-        <joint name="j2" axis="0.3 1 0.2" pos="0 0 0.05" armature="0.1"/>
+        <joint name="j2" axis="0.3 1 0.2" pos="0 0 0.05" armature="0.1" damping="0.2"/>
         <inertial pos="0.2 0 0.03" mass="1.5" diaginertia="0.01 0.04 0.03"
                   quat="0.8 0.2 0.1 0.4"/>
         <body name="l3" pos="0.4 0 0" euler="1 0.2 0">
           <joint name="j3" axis="1 0 0"/>
           <inertial pos="0.1 0.05 0" mass="0.7" diaginertia="0.002 0.003 0.004"/>
           <body name="l4" pos="0.15 0 0.02">
-            <joint name="j4" axis="0 1 0" pos="0.02 0 0"/>
+            <joint name="j4" axis="0 1 0" pos="0.02 0 0" damping="0.05"/>
             <inertial pos="0.05 0 0" mass="0.3" diaginertia="0.0005 0.0006 0.0007"/>
           </body>
         </body>
@@ -65,7 +65,7 @@ def test_the_inverse_dynamics_inverts_the_forward():
     tree = tree_of(mujoco.MjModel.from_xml_string(CHAIN))
     rng = np.random.default_rng(1)
     q, qd, qdd = rng.uniform(-2, 2, 4), rng.uniform(-2, 2, 4), rng.uniform(-2, 2, 4)
-    tau = rigid.rnea(tree, q, qd, qdd) + tree.armature * qdd
+    tau = rigid.rnea(tree, q, qd, qdd) + tree.armature * qdd + tree.damping * qd
     np.testing.assert_allclose(rigid.forward(tree, q, qd, tau), qdd, rtol=1e-12, atol=1e-12)
 
 
@@ -110,8 +110,9 @@ def test_the_twin_agrees_with_pinocchio(tmp_path):
         for mine, theirs in ((rigid.mass_matrix(tree, q), M),
                              (rigid.bias(tree, q, qd), pin.rnea(model, data, q, qd,
                                                                 np.zeros(4))),
-                             (rigid.forward(tree, q, qd, tau), pin.aba(model, data, q, qd,
-                                                                       tau))):
+                             # Pinocchio's ABA has no joint damping: its torque given
+                             (rigid.forward(tree, q, qd, tau),
+                              pin.aba(model, data, q, qd, tau - tree.damping * qd))):
             np.testing.assert_allclose(mine, theirs, rtol=0,
                                        atol=1e-9 * np.max(np.abs(theirs)))
 

@@ -121,7 +121,7 @@ def available() -> bool:
 
 
 def kernel(fn: Callable[..., Any] | None = None, *, pure: Callable[..., Any] | None = None,
-           cache: bool = True, noalias: bool = False) -> Any:
+           cache: bool = True, noalias: bool = False, inline: bool = True) -> Any:
     """Compile ``fn`` with numba where it is installed (``@kernel`` or ``@kernel(...)``).
 
     Parameters
@@ -139,12 +139,18 @@ def kernel(fn: Callable[..., Any] | None = None, *, pure: Callable[..., Any] | N
         calls reaches them by another way (so LLVM may keep their values in registers across
         stores to other arrays and compute equal calls once). Only for a function whose
         arrays are all its own, never for one that hands memory to C (MuJoCo).
+    inline : bool
+        Inline the function into its callers (the default). False compiles it once, as a
+        function of its own that its callers call: for a large body called from many places
+        of the loop (a serial arm's dynamics), whose copies would multiply the compile time.
     """
 
     def wrap(f: Callable[..., Any]) -> Any:
         if numba is None:
             return pure if pure is not None else f
         opts = {**JIT_OPTIONS, "cache": cache}
+        if not inline:
+            opts["inline"] = "never"
         if noalias and NOALIAS:
             opts["noalias"] = True
         d = numba.njit(**opts)(f)

@@ -52,6 +52,9 @@ class Tree:
     ref : (n,) float
         Each hinge's angle at which the body's frame is ``pos``, ``rot`` (MuJoCo's
         ``qpos0``, the joint's ``ref``) [rad].
+    damping : (n,) float, optional
+        Each hinge's viscous damping (MuJoCo's ``dof_damping``): the passive torque
+        -damping qd [N m s/rad]; default zero.
     """
 
     parent: np.ndarray
@@ -65,6 +68,11 @@ class Tree:
     armature: np.ndarray
     gravity: np.ndarray
     ref: np.ndarray
+    damping: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        if self.damping is None:
+            object.__setattr__(self, "damping", np.zeros(self.parent.shape[0]))
 
     @property
     def n(self) -> int:
@@ -184,5 +192,8 @@ def mass_matrix(tree: Tree, q: np.ndarray) -> np.ndarray:
 
 
 def forward(tree: Tree, q: np.ndarray, qd: np.ndarray, tau: np.ndarray) -> np.ndarray:
-    """The accelerations [rad/s^2] under the joint torques ``tau``: M^-1 (tau - bias)."""
-    return np.linalg.solve(mass_matrix(tree, q), tau - bias(tree, q, qd))
+    """The accelerations [rad/s^2] under the joint torques ``tau``: M^-1 (tau - bias -
+    damping qd), MuJoCo's ``qacc`` under ``qfrc_applied`` = tau (its passive force is the
+    damping's)."""
+    return np.linalg.solve(mass_matrix(tree, q), tau - bias(tree, q, qd)
+                           - np.asarray(tree.damping) * np.asarray(qd))

@@ -22,10 +22,10 @@ from .jit import kernel
 
 #: One body's block in :func:`tree_constants`: frame origin (3) and rotation (9, row-major)
 #: in its parent at q = ref, hinge anchor (3) and axis (3), mass, centre of mass (3), inertia
-#: about it (9, row-major), ref, armature.
-O_POS, O_ROT, O_ANCHOR, O_AXIS, O_MASS, O_COM, O_INERTIA, O_REF, O_ARM = (
-    0, 3, 12, 15, 18, 19, 22, 31, 32)
-BODY = 33
+#: about it (9, row-major), ref, armature, the hinge's viscous damping.
+O_POS, O_ROT, O_ANCHOR, O_AXIS, O_MASS, O_COM, O_INERTIA, O_REF, O_ARM, O_DAMP = (
+    0, 3, 12, 15, 18, 19, 22, 31, 32, 33)
+BODY = 34
 #: Before the blocks: n, then gravity (3) [m/s^2].
 HEAD = 4
 
@@ -57,6 +57,7 @@ def tree_constants(tree: Any) -> np.ndarray:
         p[b + O_INERTIA:b + O_INERTIA + 9] = np.asarray(tree.inertia[i]).ravel()
         p[b + O_REF] = tree.ref[i]
         p[b + O_ARM] = tree.armature[i]
+        p[b + O_DAMP] = tree.damping[i]
     return p
 
 
@@ -305,13 +306,14 @@ def tree_crba(p, q, K, H):
 @kernel
 def tree_forward(p, q, qd, tau, K, H, acc):
     """The accelerations [rad/s^2] under the joint torques ``tau`` into ``acc``: M^-1 (tau -
-    bias) by a Cholesky factorization of M in ``H`` (its lower triangle)."""
+    bias - damping qd) by a Cholesky factorization of M in ``H`` (its lower triangle):
+    :func:`fadi_mj.core.rigid.forward`."""
     n = int(p[0])
     for i in range(n):
         K.rhs[i] = 0.0
     tree_rnea(p, q, qd, K.rhs, 1.0, K, acc)  # the bias into acc (qdd = 0: rhs is zero)
     for i in range(n):
-        K.rhs[i] = tau[i] - acc[i]
+        K.rhs[i] = tau[i] - acc[i] - p[HEAD + BODY * i + O_DAMP] * qd[i]
     tree_crba(p, q, K, H)
     for j in range(n):  # H = L L^T, L in the lower triangle
         d = H[j, j]

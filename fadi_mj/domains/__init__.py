@@ -18,7 +18,7 @@ from .base import Domain, Model, Stream, View
 __all__ = ["Domain", "Model", "Stream", "View", "all_domains", "get",
            "modules", "names", "register"]
 
-_BUILTIN = ("numerical", "arm", "two_link", "expressions", "python")
+_BUILTIN = ("numerical", "arm", "two_link", "serial_arm", "expressions", "python")
 _REGISTRY: dict[str, Domain] = {}
 _MODULES: list[str] = []
 _LOADED = [False]

@@ -113,6 +113,11 @@ class Domain:
         raise ValueError(f"plant.kind: {kind!r} is not available for system "
                          f"{self.name!r} (it runs on {', '.join(self.plants)})")
 
+    def analytic_plant(self, scenario: Any) -> Any:
+        """The domain's own ``analytic`` plant, or None for the general one (RK4 on the true
+        system's f_i, :class:`fadi_mj.plants.analytic.AnalyticPlant`)."""
+        return None
+
     def analytic_extras(self, true: Model) -> tuple[dict[str, tuple[str, ...]], Any,
                                                     Sequence[float]] | None:
         """Extra streams of the analytic plant: (labels, template, constants) or None."""

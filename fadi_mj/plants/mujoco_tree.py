@@ -25,7 +25,8 @@ def _name(model: Any, obj: Any, i: int) -> str:
 def check_chain(model: Any) -> None:
     """A :class:`ModelError` naming the element unless ``model`` is a serial chain of hinge
     joints: every body below the world has one hinge, its parent the body before it, and
-    the model has no tendon."""
+    the model has no tendon, no joint spring, frictionloss or nonlinear damping and no
+    gravity compensation (what the twin of :func:`tree_of` does not model)."""
     body, joint = mujoco.mjtObj.mjOBJ_BODY, mujoco.mjtObj.mjOBJ_JOINT
     if model.ntendon:
         raise ModelError(f"tendon {_name(model, mujoco.mjtObj.mjOBJ_TENDON, 0)}: a serial "
@@ -35,6 +36,15 @@ def check_chain(model: Any) -> None:
             kind = mujoco.mjtJoint(model.jnt_type[j]).name[6:].lower()
             raise ModelError(f"joint {_name(model, joint, j)}: a {kind} joint; a serial chain "
                              f"has hinges only")
+        if model.jnt_stiffness[j] != 0.0:
+            raise ModelError(f"joint {_name(model, joint, j)}: has a spring (stiffness "
+                             f"{model.jnt_stiffness[j]:g} N m/rad), which the analytic twin "
+                             f"does not model: remove it")
+        d = int(model.jnt_dofadr[j])
+        if np.any(model.dof_dampingpoly[d] != 0.0) or model.dof_frictionloss[d] != 0.0:
+            raise ModelError(f"joint {_name(model, joint, j)}: has nonlinear damping or "
+                             f"frictionloss, which the analytic twin does not model (give "
+                             f"the Coulomb friction in the motor table: T_c)")
     for b in range(1, model.nbody):
         if model.body_jntnum[b] != 1:
             raise ModelError(f"body {_name(model, body, b)}: has {model.body_jntnum[b]} "
@@ -43,6 +53,10 @@ def check_chain(model: Any) -> None:
             raise ModelError(f"body {_name(model, body, b)}: its parent is body "
                              f"{_name(model, body, int(model.body_parentid[b]))}, not the body "
                              f"before it: a branch (a serial chain has none)")
+        if model.body_gravcomp[b] != 0.0:
+            raise ModelError(f"body {_name(model, body, b)}: has gravcomp "
+                             f"{model.body_gravcomp[b]:g}, which the analytic twin does not "
+                             f"model: remove it")
 
 
 def tree_of(model: Any) -> Tree:
@@ -75,4 +89,6 @@ def tree_of(model: Any) -> Tree:
                           dtype=float),
         gravity=np.array(model.opt.gravity, dtype=float),
         ref=np.array([model.qpos0[model.jnt_qposadr[j]] for j in joints], dtype=float),
+        damping=np.array([model.dof_damping[model.jnt_dofadr[j]] for j in joints],
+                         dtype=float),
     )

@@ -331,6 +331,9 @@ Sampling`; inactive by default: the controller at every physics step, exact)."""
                              f"{self.system.kind!r} (it runs on "
                              f"{', '.join(self.domain.plants)})")
         if kind == "analytic":
+            own = self.domain.analytic_plant(self)
+            if own is not None:
+                return own
             return AnalyticPlant(self.true.system, self.disturbance_exprs, self.initial.x,
                                  self.noise_exprs, self.domain.analytic_extras(self.true),
                                  noise_seed=self.noise.seed)

@@ -73,12 +73,14 @@ def in_folder(name: str, folder: Path) -> str:
 
 
 def _paths_of_file(raw: dict[str, Any], folder: Path) -> None:
-    """A file's own relative paths (``plant.model``) made absolute against its folder, so
-    that a file another one extends keeps meaning its own neighbours."""
-    plant = raw.get("plant")
-    if isinstance(plant, dict) and isinstance(plant.get("model"), str) and plant["model"]:
-        if not Path(plant["model"]).is_absolute():
-            plant["model"] = str(folder / plant["model"])
+    """A file's own relative paths (``plant.model``, ``plant.motors``, ``system.model``) made
+    absolute against its folder, so that a file another one extends keeps meaning its own
+    neighbours."""
+    for section, key in (("plant", "model"), ("plant", "motors"), ("system", "model")):
+        table = raw.get(section)
+        if isinstance(table, dict) and isinstance(table.get(key), str) and table[key]:
+            if not Path(table[key]).is_absolute():
+                table[key] = str(folder / table[key])
 
 
 def read_text(path: Path, what: str = "scenario file") -> str:

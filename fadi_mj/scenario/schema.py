@@ -58,7 +58,9 @@ class _Section:
 class SystemSection(_Section):
     kind: str = key("str", REQUIRED, "-",
                     "The system: `numerical` (eq. 46), `arm` (eq. 51), `two_link` (the two-link "
-                    "arm of docs/MIMO.md), `expressions` (its f_i given in this table) or "
+                    "arm of docs/MIMO.md), `serial_arm` (any serial chain of hinges given as MJCF "
+                    "with a motor table; docs/ARMS.md), `expressions` (its f_i given in this "
+                    "table) or "
                     "`module:function` (a Python function returning a PureFeedbackSystem; "
                     "runs only with --trust-code).")
     constants: Mapping[str, Any] = key(

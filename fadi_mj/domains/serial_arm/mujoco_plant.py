@@ -1,0 +1,284 @@
+"""The serial arm on MuJoCo physics, and its MJCF read into the analytic twin's tree.
+
+MuJoCo plant code (with :mod:`fadi_mj.plants.mujoco_common`, where the package imports
+``mujoco``). :func:`compile_arm` turns a user's MJCF into the model the plant steps: the
+payload added at the tool site (plant only), the table's viscous friction added to each
+joint's damping, the file's actuators removed (the motors are the plant's: it applies their
+torques as ``qfrc_applied``), and constraints off (contacts, joint limits: the twin has
+none). :class:`MujocoSerialPlant` steps it with the templates of
+:mod:`fadi_mj.domains.serial_arm.loop`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import mujoco
+import numpy as np
+
+from ...plants.mujoco_common import INTEGRATORS, ModelError, compile_spec, entry_points, load_spec
+from ...plants.mujoco_common import instability as mj_instability
+from ...plants.mujoco_common import warnings as mj_warnings
+from ...plants.mujoco_tree import check_chain, tree_of
+from .loop import (
+    MujocoSerialData,
+    serial_mujoco_extras,
+    serial_mujoco_read,
+    serial_mujoco_step,
+)
+from .model import Motor, arm_constants, check_motors, extra_labels
+from .twin import step_constants
+
+
+@dataclass(frozen=True)
+class Payload:
+    """A solid sphere fixed at a site of the arm (the plant's only: the nominal model does not
+    know it): mass [kg], radius [m] (inertia 2 m r^2 / 5), the site's name."""
+
+    mass: float = 0.0
+    radius: float = 0.05
+    site: str = "tool"
+
+
+def joint_names(model: Any) -> tuple[str, ...]:
+    """The chain's joints, in its order (joint i turns body i + 1)."""
+    return tuple(mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_JOINT,
+                                   int(model.body_jntadr[b])) or f"#{b - 1}"
+                 for b in range(1, model.nbody))
+
+
+def _quat_of(R: np.ndarray) -> np.ndarray:
+    q = np.zeros(4)
+    mujoco.mju_mat2Quat(q, np.ascontiguousarray(R).ravel())
+    return q
+
+
+def _add_payload(spec: Any, model: Any, payload: Payload, path: Any) -> None:
+    """The payload's mass and inertia combined into the inertial of the body that holds the
+    site (parallel axes), and a sphere drawn there (no mass of its own)."""
+    sid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, payload.site)
+    if sid < 0:
+        raise ModelError(f"plant.payload_site: {path}: no site {payload.site!r} to hold the "
+                         f"payload")
+    b = int(model.site_bodyid[sid])
+    m1, c1 = float(model.body_mass[b]), np.array(model.body_ipos[b])
+    R = np.zeros(9)
+    mujoco.mju_quat2Mat(R, model.body_iquat[b])
+    R = R.reshape(3, 3)
+    I1 = R @ np.diag(model.body_inertia[b]) @ R.T
+    m2, c2 = payload.mass, np.array(model.site_pos[sid])
+    I2 = 0.4 * m2 * payload.radius**2 * np.eye(3)
+    m = m1 + m2
+    c = (m1 * c1 + m2 * c2) / m
+
+    def shift(mass: float, d: np.ndarray) -> np.ndarray:
+        return mass * (float(d @ d) * np.eye(3) - np.outer(d, d))
+
+    I = I1 + shift(m1, c1 - c) + I2 + shift(m2, c2 - c)
+    w, V = np.linalg.eigh(I)
+    if np.linalg.det(V) < 0:
+        V[:, 0] = -V[:, 0]
+    body = spec.body(mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, b))
+    body.mass = m
+    body.ipos = c
+    body.iquat = _quat_of(V)
+    body.inertia = w
+    body.explicitinertial = True
+    body.add_geom(name="payload", type=mujoco.mjtGeom.mjGEOM_SPHERE,
+                  size=[payload.radius, 0, 0], pos=c2, rgba=[0.9, 0.45, 0.1, 1.0],
+                  contype=0, conaffinity=0, mass=0.0, density=0.0)
+
+
+def compile_arm(path: Path | str, motors: tuple[Motor, ...], dt: float = 1e-4,
+                integrator: str = "rk4", payload: Payload | None = None) -> Any:
+    """The MuJoCo model of the arm in ``path`` driven by ``motors``: a serial chain of hinges
+    (:func:`~fadi_mj.plants.mujoco_tree.check_chain`), one motor per joint in the chain's
+    order, each joint's armature J_m N^2 (:func:`~fadi_mj.domains.serial_arm.model.\
+check_motors`); then the payload, the table's B_m N^2 added to each joint's damping, the
+    actuators removed and the constraints off. Every fault a one-line ModelError or
+    ValueError naming the element."""
+    spec = load_spec(path)
+    first = compile_spec(spec, path, dt, integrator)
+    check_chain(first)
+    names = joint_names(first)
+    check_motors(motors, names, first.dof_armature[first.jnt_dofadr[
+        [int(first.body_jntadr[b]) for b in range(1, first.nbody)]]], "plant.motors")
+    if payload is not None and payload.mass > 0:
+        _add_payload(spec, first, payload, path)
+    for name, m in zip(names, motors, strict=True):
+        j = spec.joint(name)
+        d = np.array(j.damping, dtype=float)
+        d[0] += m.viscous
+        j.damping = d
+    for a in list(spec.actuators):
+        spec.delete(a)
+    spec.option.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONSTRAINT)
+    return compile_spec(spec, path, dt, integrator)
+
+
+def read_tree(path: Path | str, motors: tuple[Motor, ...], payload: Payload | None = None
+              ) -> tuple[Any, tuple[str, ...], Any]:
+    """(tree, joint names, compiled model) of the arm as :func:`compile_arm` makes it. The
+    tree's damping is MuJoCo's (the MJCF's and the table's); the kernels add the table's
+    once more (:func:`~fadi_mj.domains.serial_arm.model.arm_constants`), so it is taken out
+    here."""
+    model = compile_arm(path, motors, payload=payload)
+    tree = tree_of(model)
+    own = np.array(tree.damping) - np.array([m.viscous for m in motors])
+    from dataclasses import replace
+
+    return replace(tree, damping=own), joint_names(model), model
+
+
+def same_kinematics(a: Any, b: Any, names: tuple[str, ...], where: str) -> None:
+    """A ModelError naming the first joint where the trees ``a`` (the plant's) and ``b``
+    (the nominal model's) differ in structure: frames, anchors, axes, refs (masses may
+    differ: that is the model's mismatch)."""
+    if a.n != b.n:
+        raise ModelError(f"{where}: the nominal model has {b.n} joints, the plant's "
+                         f"{a.n}: its tree differs from the plant's")
+    for j in range(a.n):
+        for what, u, v in (("body frame", a.pos[j], b.pos[j]), ("orientation", a.rot[j],
+                                                                 b.rot[j]),
+                           ("hinge anchor", a.anchor[j], b.anchor[j]),
+                           ("hinge axis", a.axis[j], b.axis[j]), ("ref", a.ref[j], b.ref[j])):
+            if not np.allclose(u, v, rtol=0, atol=1e-9):
+                raise ModelError(f"{where}: joint {names[j]!r}: its {what} differs from the "
+                                 f"plant's ({np.round(np.ravel(v), 6).tolist()} against "
+                                 f"{np.round(np.ravel(u), 6).tolist()}): the nominal tree "
+                                 f"must be the plant's")
+
+
+class MujocoSerialPlant:
+    """The serial arm stepped by MuJoCo, its motor currents by exact steps (the loop's
+    templates, :mod:`fadi_mj.domains.serial_arm.loop`).
+
+    Parameters
+    ----------
+    path : Path
+        The arm's MJCF.
+    motors : tuple of Motor
+        One per joint, in the chain's order.
+    x0 : sequence of 3n
+        Initial state (q_j, w_j, i_j).
+    disturbances : sequence of 3n
+        d_k(t, x) per channel (parsed expressions): d_q [rad/s], d_w [rad/s^2] (as joint
+        torques M(q) d_w), d_i [A/s] (as voltages L d_i).
+    dt : float
+        Step [s] (MuJoCo's ``opt.timestep``).
+    integrator : str
+        MuJoCo integrator (``rk4`` is the twin's).
+    payload : Payload, optional
+    noise, noise_seed
+        The loop's measurement noise.
+    """
+
+    name = "mujoco"
+
+    def __init__(self, path: Path | str, motors: tuple[Motor, ...], x0: Sequence[float],
+                 disturbances: Sequence[Any], dt: float = 1e-4, integrator: str = "rk4",
+                 payload: Payload | None = None, noise: Sequence[Any] | None = None,
+                 noise_seed: int = 0) -> None:
+        from ...core.rigid_kernels import tree_scratch
+
+        if integrator not in INTEGRATORS:
+            raise ValueError(f"integrator must be one of {tuple(INTEGRATORS)}, got {integrator!r}")
+        self.model = compile_arm(path, motors, dt, integrator, payload)
+        self.data = mujoco.MjData(self.model)
+        m, d = self.model, self.data
+        tree, names, _ = read_tree(path, motors, payload)
+        n = tree.n
+        self.m = n
+        self.dt = dt
+        self.extra_labels = extra_labels(n)
+        self.disturbances = tuple(disturbances)
+        self.noise = tuple(noise) if noise is not None else None
+        self.noise_seed = noise_seed
+        joints = [m.joint(nm) for nm in names]
+        qadr = np.array([j.qposadr[0] for j in joints], dtype=np.int64)
+        dadr = np.array([j.dofadr[0] for j in joints], dtype=np.int64)
+        sid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, payload.site if payload else
+                                "tool")
+        decay, mean = step_constants(motors, dt)
+        p = arm_constants(tree, motors, np.ones(n))
+        step, kin = entry_points()
+        self._data = MujocoSerialData(
+            mp=m._address, dp=d._address, fn_step=step, fn_kin=kin, qpos=d.qpos, qvel=d.qvel,
+            qfrc=d.qfrc_applied, site_xpos=d.site_xpos, xpos=d.xpos, qadr=qadr, dadr=dadr,
+            tool=np.array([sid, m.nbody - 1], dtype=np.int64), p=p, aux=np.zeros(n),
+            tau=np.zeros(n), q=np.zeros(n), K=tree_scratch(n), H=np.zeros((n, n)),
+            decay=decay, mean=mean, xp=np.zeros(3 * n), dp2=np.zeros(3 * n))
+        self._standalone: Any = None
+        self.reset(x0)
+
+    def reset(self, x0: Sequence[float]) -> None:
+        """To the state ``x0`` (3n entries)."""
+        m, d, D = self.model, self.data, self._data
+        n = D.aux.shape[0]
+        if len(x0) != 3 * n:
+            raise ValueError(f"x0 needs {3 * n} entries, got {len(x0)}")
+        mujoco.mj_resetData(m, d)
+        for j in range(n):
+            d.qpos[D.qadr[j]] = float(x0[3 * j])
+            d.qvel[D.dadr[j]] = float(x0[3 * j + 1])
+            D.aux[j] = float(x0[3 * j + 2])
+        mujoco.mj_forward(m, d)
+
+    def state(self) -> np.ndarray:
+        """The true state (q_j, w_j, i_j)."""
+        D = self._data
+        x = np.zeros(3 * D.aux.shape[0])
+        for j in range(D.aux.shape[0]):
+            x[3 * j] = D.qpos[D.qadr[j]]
+            x[3 * j + 1] = D.qvel[D.dadr[j]]
+            x[3 * j + 2] = D.aux[j]
+        return x
+
+    def warnings(self) -> dict[str, int]:
+        """MuJoCo's warning counters that are non-zero."""
+        return mj_warnings(self.data)
+
+    def instability(self) -> str | None:
+        """MuJoCo's words where it found its state unstable, else None."""
+        return mj_instability(self.data)
+
+    def loop_code(self) -> Any:
+        """The templates this plant adds to the closed loop."""
+        from ...kernel import PlantCode
+
+        return PlantCode((serial_mujoco_read, serial_mujoco_step, serial_mujoco_extras), None)
+
+    def loop_data(self) -> MujocoSerialData:
+        """MjData's arrays, the currents and the scratch the templates read and advance."""
+        return self._data
+
+    def open_loop(self) -> Any:
+        """This plant driven through the loop's own templates
+        (:class:`fadi_mj.plants.base.OpenLoop`)."""
+        if self._standalone is None:
+            from ...plants.base import OpenLoop
+
+            self._standalone = OpenLoop(self)
+        return self._standalone
+
+
+
+def tool_of(model: Any, site: str) -> tuple[int, tuple[float, float, float]]:
+    """(body, point) of the tool: the site's body (0-based in the chain) and position in it,
+    or the last body's origin where the model has no such site."""
+    sid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, site)
+    if sid < 0:
+        return model.nbody - 2, (0.0, 0.0, 0.0)
+    return int(model.site_bodyid[sid]) - 1, tuple(float(v) for v in model.site_pos[sid])
+
+
+def body_of_site(path: Path | str, site: str) -> str:
+    """The name of the body that holds ``site`` in the MJCF ``path`` (the last body where
+    there is no such site)."""
+    model = mujoco.MjModel.from_xml_path(str(path))
+    sid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, site)
+    b = int(model.site_bodyid[sid]) if sid >= 0 else model.nbody - 1
+    return mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, b) or ""

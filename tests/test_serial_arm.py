@@ -1,0 +1,190 @@
+"""The serial arm (issue 32): any MJCF chain of hinges with a motor table. Its model's f_k
+against the recursive dynamics, its two plants against each other, and every bad input one
+line naming the element."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fadi_mj import data, expr
+from fadi_mj.scenario import load
+
+MODEL = data.model("puma560.xml")
+MOTORS = data.model("puma560_motors.toml")
+
+
+def _table(tmp_path: Path, edit=None, drop: int | None = None) -> Path:
+    """The PUMA's motor table with one line edited (``edit`` = (joint, column, value)) or
+    one motor dropped."""
+    import tomllib
+
+    rows = tomllib.loads(MOTORS.read_text())["motor"]
+    if drop is not None:
+        rows = [r for k, r in enumerate(rows) if k != drop]
+    if edit is not None:
+        for r in rows:
+            if r["joint"] == edit[0]:
+                r[edit[1]] = edit[2]
+    text = "".join("[[motor]]\n" + "".join(f"{k} = {v!r}\n".replace("'", '"')
+                                          for k, v in r.items()) + "\n" for r in rows)
+    f = tmp_path / "motors.toml"
+    f.write_text(text)
+    return f
+
+
+def _load(**keys):
+    return load("puma_track", [f"{k}={v}" for k, v in keys.items()])
+
+
+@pytest.mark.parametrize("edit,drop,words", [
+    (None, 5, "plant.motors: the table has 5 motors, the chain 6 joints (j1, j2, j3, j4, j5, "
+              "j6)"),
+    (("j2", "R", -2.1), None, "plant.motors: motor 2 (joint 'j2'): R must be > 0, got -2.1"),
+    (("j1", "L", -1e-3), None, "plant.motors: motor 1 (joint 'j1'): L must be > 0, got -0.001"),
+    (("j4", "N", -76.0364), None, "plant.motors: motor 4 (joint 'j4'): N must be > 0, got "
+                                  "-76.0364"),
+    (("j5", "J_m", -33e-6), None, "plant.motors: motor 5 (joint 'j5'): J_m must be >= 0, got "
+                                  "-3.3e-05"),
+    (("j3", "J_m", 210e-6), None, "joint 'j3': armature 0.576873331938 kg m^2 in the MJCF, but "
+                                  "the motor table's J_m N^2 = 0.605716998535 kg m^2"),
+    (("j6", "joint", "wrist"), None, "plant.motors: motor 6 drives joint 'wrist', but joint 6 "
+                                     "of the chain is 'j6'"),
+    (("j1", "Kt", 0.2), None, "plant.motors: motor 1 (joint 'j1'): unknown column 'Kt'"),
+])
+def test_a_bad_motor_table_is_named(tmp_path, edit, drop, words):
+    with pytest.raises(ValueError) as err:
+        _load(**{"plant.motors": str(_table(tmp_path, edit, drop))})
+    assert words in str(err.value) and "\n" not in str(err.value)
+
+
+def _edited_model(tmp_path: Path, old: str, new: str) -> Path:
+    text = MODEL.read_text()
+    assert old in text
+    f = tmp_path / "arm.xml"
+    f.write_text(text.replace(old, new, 1))
+    return f
+
+
+def test_a_nominal_model_of_another_tree_is_refused(tmp_path):
+    # masses may differ (the model's mismatch), the kinematics may not
+    heavier = _edited_model(tmp_path, 'mass="4.8"', 'mass="5.8"')
+    sc = _load(**{"system.model": str(heavier)})
+    assert sc.nominal.params.tree.mass[2] == 5.8 and sc.true.params.tree.mass[2] == 4.8
+    other = _edited_model(tmp_path, '<body name="link3" pos="0.4318 0 0">',
+                          '<body name="link3" pos="0.45 0 0">')
+    with pytest.raises(ValueError, match=re.escape(
+            "system.model: joint 'j3': its body frame differs from the plant's")):
+        _load(**{"system.model": str(other)})
+
+
+def test_what_is_no_chain_of_hinges_is_named(tmp_path):
+    ball = _edited_model(tmp_path, '<joint name="j4" armature="0.19079062612368"/>',
+                         '<joint name="j4" type="ball"/>')
+    with pytest.raises(ValueError, match=re.escape(
+            "joint 'j4': a ball joint; a serial chain has hinges only")):
+        _load(**{"plant.model": str(ball), "plant.motors": str(MOTORS)})
+    with pytest.raises(ValueError, match=re.escape(
+            "plant.motors: a model of your own needs its motor table")):
+        _load(**{"plant.model": str(ball)})
+
+
+def test_the_cli_refuses_a_bad_table_in_one_line_and_writes_nothing(tmp_path, capsys):
+    from fadi_mj import cli
+
+    out = tmp_path / "run"
+    bad = _table(tmp_path, ("j2", "R", -2.1))
+    assert cli.main(["run", "puma_track", "--set", f"plant.motors={bad}", "--out",
+                     str(out), "--no-progress"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "motor 2 (joint 'j2'): R must be > 0" in err
+    assert not out.exists()
+
+
+def test_the_coupled_model_is_the_recursive_dynamics():
+    # f of a rate channel is [M^-1 (K i - c - B w - T_c tanh(w/w_s))]_j of the MJCF's tree
+    # (fadi_mj.core.rigid, held to MuJoCo to 1e-12 in tests/test_rigid.py); the memo gives
+    # the same at a state seen before (round-off of two algorithms: 1e-12 relative).
+    from dataclasses import replace
+
+    from fadi_mj.core import rigid
+    from fadi_mj.core.jit import pure
+
+    sc = load("puma_track")
+    arm, kern = sc.nominal.params, sc.nominal.system.kernel
+    f, dfds, dfdsj = (pure(g) for g in (kern.f, kern.dfds, kern.dfdsj))
+    p = np.array(kern.params)
+    tree = replace(arm.tree, damping=arm.tree.damping + [m.viscous for m in arm.motors])
+    K = np.array([m.torque_gain for m in arm.motors])
+    Tc = np.array([m.coulomb for m in arm.motors])
+    rng = np.random.default_rng(4)
+    for _ in range(10):
+        x, s = rng.uniform(-2, 2, 18), rng.uniform(-2, 2, 18)
+        q, w, i = x[0::3], x[1::3], s[1::3]
+        want = rigid.forward(tree, q, w, K * i - Tc * np.tanh(w / 0.01))
+        got = np.array([f(3 * j + 1, x, s, p) for j in range(6)])
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-12 * np.max(np.abs(want)))
+        Minv = np.linalg.inv(rigid.mass_matrix(tree, q))
+        for j in range(6):
+            assert f(3 * j, x, s, p) == s[3 * j]
+            m = arm.motors[j]
+            assert f(3 * j + 2, x, s, p) == pytest.approx(
+                (s[3 * j + 2] - m.R * x[3 * j + 2] - m.emf_gain * w[j]) / m.L, rel=1e-14)
+            assert dfds(3 * j + 1, x, s, p) == pytest.approx(Minv[j, j] * K[j], rel=1e-12)
+            for L in range(6):
+                assert dfdsj(3 * j + 1, 3 * L + 1, x, s, p) == pytest.approx(
+                    Minv[j, L] * K[L], rel=1e-10, abs=1e-12 * abs(Minv[j, j] * K[j]))
+        assert np.array_equal(got, [f(3 * j + 1, x, s, p) for j in range(6)])  # memo hit
+
+
+def _plants(x0, dist, payload=2.0):
+    from fadi_mj.domains.serial_arm.model import read_motors
+    from fadi_mj.domains.serial_arm.mujoco_plant import (
+        MujocoSerialPlant,
+        Payload,
+        read_tree,
+        tool_of,
+    )
+    from fadi_mj.domains.serial_arm.twin import TwinPlant
+
+    motors = read_motors(MOTORS, "plant.motors")
+    pay = Payload(payload, 0.05, "tool")
+    tree, _, model = read_tree(MODEL, motors, pay)
+    return (MujocoSerialPlant(MODEL, motors, x0, dist, 1e-4, "rk4", pay),
+            TwinPlant(tree, motors, x0, dist, 1e-4, tool_of(model, "tool")))
+
+
+def _drive(mj, tw, steps, check_every=100):
+    a, b = mj.open_loop(), tw.open_loop()
+    worst = 0.0
+    t = 0.0
+    for k in range(steps):
+        v = [10.0 * np.sin(2.0 * t + j) for j in range(6)]
+        a.step(t, 1e-4, v)
+        b.step(t, 1e-4, v)
+        t += 1e-4
+        if k % check_every == 0 or k == steps - 1:
+            worst = max(worst, float(np.max(np.abs(mj.state() - tw.state()))))
+    return worst
+
+
+@pytest.mark.slow
+def test_the_twin_follows_mujoco_under_the_same_voltages():
+    # The issue's check: the PUMA with a 2 kg payload at the tool, every motor driven by its
+    # own 10 V sinusoid, 2 s at 1e-4 s: the same motors, torques and held friction, RK4 of the
+    # project's dynamics against MuJoCo's RK4. The issue asks 1e-6 rad; measured 2e-16 rad
+    # (and 9e-16 over every state: the two agree to round-off), with disturbances of every
+    # kind (an angle offset, a joint torque M(q) d_w, a voltage) as without.
+    x0 = np.zeros(18)
+    x0[3] = 0.3
+    zero = [expr.parse(0)] * 18
+    some = list(zero)
+    some[0], some[4], some[8] = (expr.parse("0.1*cos(t)"), expr.parse("2*sin(3*t)"),
+                                 expr.parse("50*sin(t)"))
+    for dist in (zero, some):
+        mj, tw = _plants(x0, dist)
+        assert _drive(mj, tw, 20000) < 1e-12
+        assert abs(mj.state()[3] - 0.3) > 0.05  # it moved
