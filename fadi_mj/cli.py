@@ -262,6 +262,27 @@ def _parser() -> argparse.ArgumentParser:
     sa.add_argument("--scheduler", help="dask: a running scheduler's address")
     sa.add_argument("--no-progress", action="store_true", help="no progress bar")
 
+    ar = sub.add_parser(
+        "arms", help="the serial-arm study: the PUMA 560 under FADI, ABB and the baselines, "
+                     "MuJoCo against the analytic twin (docs/ARMS.md)",
+        description="Run the PUMA 560's scenarios (puma_track, puma_payload_mismatch, "
+                    "puma_saturating) on MuJoCo under FADI with the coupled and the "
+                    "decentralized nominal model, ABB, LADRC, PID and super-twisting at "
+                    "their rules' gains, then each scenario under coupled FADI on MuJoCo and "
+                    "on the analytic twin, and rewrite the generated blocks of --docs "
+                    "(verdicts, tables, figure, numbers); parallel on the sweep engines. "
+                    "Every loop of six joints compiles once (about 1-2 minutes each, cached "
+                    "after). Needs matplotlib for the figure.")
+    ar.add_argument("--docs", type=Path, default=Path("docs/ARMS.md"), metavar="FILE",
+                    help="the document to rewrite (default: %(default)s)")
+    ar.add_argument("--horizon", type=float,
+                    help="every run's horizon [s] (a short check: prints, writes nothing)")
+    ar.add_argument("--jobs", type=int, help="worker processes (default: every core)")
+    ar.add_argument("--engine", choices=("local", "dask"), default="local",
+                    help="where the runs go (default: %(default)s)")
+    ar.add_argument("--scheduler", help="dask: a running scheduler's address")
+    ar.add_argument("--no-progress", action="store_true", help="no progress bar")
+
     tu = sub.add_parser(
         "tune", help="tune a controller's gains with Optuna: a stored study that resumes, "
                      "best.toml, a held-out check (docs/TUNING.md)",
@@ -938,6 +959,41 @@ def cmd_sampled(args: argparse.Namespace) -> int:
                         args.horizon)
 
 
+def cmd_arms(args: argparse.Namespace) -> int:
+    from .studies import arms_study as S
+
+    if args.horizon is not None and not args.horizon > 0:
+        raise InputError(f"--horizon: must be > 0 s, got {args.horizon:g}")
+    if args.jobs is not None and args.jobs < 1:
+        raise InputError(f"--jobs must be >= 1, got {args.jobs}")
+    if args.scheduler is not None and args.engine != "dask":
+        raise InputError("--scheduler needs --engine dask")
+    docs = None if args.horizon is not None else args.docs
+    if docs is not None:
+        _check_docs(S.D.check, docs)
+    if args.engine == "dask":
+        from .studies.sweep import SweepError
+        from .studies.sweep.dask import require
+
+        try:
+            require()
+        except SweepError as exc:
+            raise InputError(str(exc)) from None
+    n = len(S.tasks(horizon=args.horizon))
+    print(f"fadi-mj arms: {n} runs, then {len(S.SCENARIOS)} scenarios on both plants"
+          + (f" -> {docs}" if docs else ""), flush=True)
+    prog = SweepProgress(not args.no_progress, "")
+    try:
+        with interrupting():
+            res = S.run_study(args.jobs, args.engine, args.scheduler, prog, args.horizon)
+    finally:
+        prog.close()
+    if res["interrupted"]:
+        print(f"fadi-mj arms: interrupted; {docs or 'nothing'} not rewritten", file=sys.stderr)
+        return exit_status()
+    return _study_written(S, res, docs)
+
+
 def _tuned(prog: Progress, call: Any, stopped: str) -> Any:
     """``call()`` with its bar closed after; a TuneError is bad input; an interrupt prints
     ``stopped`` (``{}``: the signal) and gives None (the studies keep their trials)."""
@@ -1434,7 +1490,7 @@ def _num(v: Any) -> str:
 
 COMMANDS = {"bench": cmd_bench, "benchmark": cmd_benchmark, "compare": cmd_compare,
             "report": cmd_report, "sampled": cmd_sampled, "run": cmd_run, "sweep": cmd_sweep,
-            "tune": cmd_tune, "tuning": cmd_tuning,
+            "tune": cmd_tune, "tuning": cmd_tuning, "arms": cmd_arms,
             "list": cmd_list,
             "validate": cmd_validate, "show": cmd_show, "keys": cmd_keys}
 

@@ -19,7 +19,9 @@ def test_bench_prints_the_documented_json(cli):
                 "run_overhead_ratio", "python_over_compiled", "user_system_over_builtin",
                 "two_link_closed_loop_over_mj_step", "native_mj_step_us",
                 "closed_loop_over_native_mj_step", "writing_over_npsave",
-                "new_expression_start_s", "new_expression_inlined_start_s"):
+                "new_expression_start_s", "new_expression_inlined_start_s",
+                "six_joint_closed_loop_over_mj_step", "six_joint_twin_step_us",
+                "six_joint_twin_step_over_native_mj_step"):
         assert r[key] > 0, key
     assert r["closed_loop_over_native_mj_step"] == pytest.approx(
         r["mujoco_closed_loop_step_us"] / r["native_mj_step_us"])
@@ -28,6 +30,10 @@ def test_bench_prints_the_documented_json(cli):
     assert 0 < r["deflate_over_stored_size"] < 1  # deflate never grows these arrays
     assert r["run_overhead_over_floor"] == pytest.approx(
         r["run_overhead_ratio"] - r["run_floor_ratio"])
+    assert r["six_joint_closed_loop_over_mj_step"] == pytest.approx(
+        r["six_joint_closed_loop_step_us"] / r["six_joint_bare_mj_step_us"])
+    assert r["six_joint_twin_step_over_native_mj_step"] == pytest.approx(
+        r["six_joint_twin_step_us"] / r["six_joint_native_mj_step_us"])
     assert r["closed_loop_over_mj_step"] == pytest.approx(
         r["mujoco_closed_loop_step_us"] / r["bare_mj_step_us"])
     assert r["recording_overhead_ratio"] == pytest.approx(

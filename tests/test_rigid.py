@@ -80,13 +80,72 @@ def test_the_inverse_dynamics_inverts_the_forward():
     ('<body name="a"><joint name="h1"/><geom size="0.1" mass="1"/>'
      '<body name="b"><joint name="h2"/><geom size="0.1" mass="1"/></body></body>'
      '<body name="c"><joint name="h3"/><geom size="0.1" mass="1"/></body>',
-     "body 'c': its parent is body 'world', not the body before it: a branch"),
+     "body 'c': it turns on body 'world', not on the link before it ('b'): a branch"),
 ])
 def test_what_is_not_a_serial_chain_of_hinges_is_named(body, words):
     m = mujoco.MjModel.from_xml_string(f"<mujoco><worldbody>{body}</worldbody></mujoco>")
     with pytest.raises(ModelError, match=None) as err:
         tree_of(m)
     assert words in str(err.value)
+
+
+#: A menagerie-style arm: a static base welded to the world, a body welded between two links
+#: (a flange), a tool body welded to the last link, holding a site.
+WELDED = """
+<mujoco model="welded">
+  <option gravity="0 0 -9.81"/>
+  <worldbody>
+    <body name="base" pos="0 0 0.1" quat="0 0 0 1">
+      <inertial pos="0 0 0" mass="4" diaginertia="0.01 0.01 0.01"/>
+      <body name="l1" pos="0 0 0.2">
+        <joint name="j1" axis="0 0 1" armature="0.1" damping="0.5"/>
+        <inertial pos="0 0.02 0.05" mass="3" diaginertia="0.02 0.03 0.01"/>
+        <body name="flange" pos="0 0.1 0.1" euler="0.4 0 0.2">
+          <inertial pos="0.01 0 0" mass="0.5" fullinertia="0.002 0.003 0.002 0.0001 0 0"/>
+          <body name="l2" pos="0 0 0.05" euler="0 0.3 0">
+            <joint name="j2" axis="0 1 0" pos="0 0 0.01" armature="0.05"/>
+            <inertial pos="0.2 0 0" mass="2" diaginertia="0.01 0.04 0.04"/>
+            <body name="tool" pos="0.4 0 0" euler="0 1.2 0">
+              <inertial pos="0 0 0.05" mass="0.8" diaginertia="0.001 0.001 0.0005"/>
+              <site name="tip" pos="0 0 0.1"/>
+            </body>
+          </body>
+        </body>
+      </body>
+    </body>
+  </worldbody>
+</mujoco>"""
+
+
+def test_welded_bodies_fold_into_their_link():
+    # the flange into link 1, the tool into link 2 (parallel axes), the base is static: the
+    # twin's M, bias and accelerations are MuJoCo's (tolerances as above), and the tip's
+    # point in link 2 is where MuJoCo puts the site
+    from fadi_mj.plants.mujoco_tree import point_in_link
+
+    m = mujoco.MjModel.from_xml_string(WELDED)
+    d = mujoco.MjData(m)
+    tree = tree_of(m)
+    assert tree.n == 2 and tree.mass.tolist() == [3.5, 2.8]
+    rng = np.random.default_rng(5)
+    M = np.zeros((2, 2))
+    for _ in range(50):
+        q, qd, tau = rng.uniform(-3, 3, 2), rng.uniform(-5, 5, 2), rng.uniform(-3, 3, 2)
+        d.qpos[:], d.qvel[:], d.qfrc_applied[:] = q, qd, tau
+        mujoco.mj_forward(m, d)
+        mujoco.mj_fullM(m, d, M)
+        np.testing.assert_allclose(rigid.mass_matrix(tree, q), M, rtol=0,
+                                   atol=1e-12 * np.max(np.abs(M)))
+        np.testing.assert_allclose(rigid.bias(tree, q, qd), d.qfrc_bias, rtol=0,
+                                   atol=1e-12 * np.max(np.abs(d.qfrc_bias)))
+        np.testing.assert_allclose(rigid.forward(tree, q, qd, tau), d.qacc, rtol=0,
+                                   atol=1e-11 * np.max(np.abs(d.qacc)))
+    sid = m.site("tip").id
+    link, point = point_in_link(m, int(m.site_bodyid[sid]), m.site_pos[sid])
+    l2 = m.body("l2").id
+    assert link == 1
+    np.testing.assert_allclose(d.xmat[l2].reshape(3, 3) @ point + d.xpos[l2],
+                               d.site_xpos[sid], atol=1e-12)
 
 
 @pytest.mark.extras

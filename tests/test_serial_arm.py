@@ -188,3 +188,119 @@ def test_the_twin_follows_mujoco_under_the_same_voltages():
         mj, tw = _plants(x0, dist)
         assert _drive(mj, tw, 20000) < 1e-12
         assert abs(mj.state()[3] - 0.3) > 0.05  # it moved
+
+
+USER_ARM = """
+<mujoco model="my_arm">
+  <compiler angle="radian"/>
+  <option timestep="1e-4" integrator="RK4"/>
+  <worldbody>
+    <body name="base" pos="0 0 0.05">
+      <inertial pos="0 0 0" mass="2" diaginertia="0.01 0.01 0.01"/>
+      <geom name="base_geom" type="cylinder" size="0.05 0.05"/>
+      <body name="upper" pos="0 0 0.1">
+        <joint name="shoulder" axis="0 1 0" armature="0.018" damping="0.05" range="-2 2"/>
+        <inertial pos="0 0 0.15" mass="1.2" diaginertia="0.01 0.01 0.001"/>
+        <geom name="upper_geom" type="capsule" fromto="0 0 0 0 0 0.3" size="0.03"/>
+        <body name="fore" pos="0 0 0.3">
+          <joint name="elbow" axis="0 1 0" armature="0.0072"/>
+          <inertial pos="0 0 0.12" mass="0.6" diaginertia="0.004 0.004 0.0005"/>
+          <geom name="fore_geom" type="capsule" fromto="0 0 0 0 0 0.25" size="0.025"/>
+          <body name="flange" pos="0 0 0.25" euler="0 0.5 0">
+            <inertial pos="0 0 0.02" mass="0.2" diaginertia="0.0002 0.0002 0.0001"/>
+            <site name="tool" pos="0 0 0.05"/>
+          </body>
+        </body>
+      </body>
+    </body>
+  </worldbody>
+  <actuator>
+    <position name="servo" joint="shoulder" kp="100"/>
+  </actuator>
+</mujoco>
+"""
+
+USER_MOTORS = """
+[[motor]]
+joint = "shoulder"
+R = 1.5
+L = 1e-3
+K_t = 0.05
+K_b = 0.05
+N = 30.0
+J_m = 2e-5
+B_m = 1e-5
+T_c = 2e-3
+M = 24.0
+
+[[motor]]
+joint = "elbow"
+R = 2.0
+L = 1e-3
+K_t = 0.04
+K_b = 0.04
+N = 20.0
+J_m = 1.8e-5
+M = 24.0
+"""
+
+USER_SCENARIO = """
+description = "my arm"
+horizon = 0.02
+[system]
+kind = "serial_arm"
+[plant]
+kind = "mujoco"
+dt = 1e-4
+model = "arm/my_arm.xml"
+motors = "arm/motors.toml"
+payload = 0.5
+[reference]
+y = ["0.3*sin(t)", "0.2*sin(2*t)"]
+[disturbance]
+d = ["0", "0", "0", "0", "0", "0"]
+[initial]
+x = [0.1, 0, 0, -0.2, 0, 0]
+u = 0.0
+[controller]
+kind = "fadi"
+k = [5.0, 10.0, 20.0, 5.0, 10.0, 20.0]
+eps = 0.03333333333333333
+eps1 = 0.1
+discretization = "implicit"
+[observer]
+L = [30.0, 30.0, 30.0, 30.0, 30.0, 30.0]
+c = [[20.0, 10.0, 5.0, 3.0], [10.0, 1.0, 1.0], [10.0, 0.5],
+     [20.0, 10.0, 5.0, 3.0], [10.0, 1.0, 1.0], [10.0, 0.5]]
+"""
+
+
+def test_a_users_mjcf_and_motor_table_run_with_no_code(tmp_path, capsys):
+    # A menagerie-style arm (a static base, a welded flange holding the tool site, its own
+    # position actuator, a joint range) and its motor table, named by a scenario relative to
+    # its own folder: `fadi-mj run` runs it on both plants (uncompiled: a short check), the
+    # actuator removed and the range off, the twin following MuJoCo to round-off, the tool
+    # stream where MuJoCo puts the site (the twin's own kinematics: 1e-12 m).
+    from fadi_mj import cli, load_result
+
+    (tmp_path / "arm").mkdir()
+    (tmp_path / "arm" / "my_arm.xml").write_text(USER_ARM)
+    (tmp_path / "arm" / "motors.toml").write_text(USER_MOTORS)
+    scen = tmp_path / "my_arm.toml"
+    scen.write_text(USER_SCENARIO)
+    res = {}
+    for plant in ("mujoco", "analytic"):
+        out = tmp_path / plant
+        assert cli.main(["run", str(scen), "--plant", plant, "--set", "output.kernel=python",
+                         "--no-record", "--no-progress", "--out", str(out)]) == 0
+        res[plant] = load_result(out)
+    capsys.readouterr()
+    a, b = res["mujoco"], res["analytic"]
+    assert a.meta["status"] == "ok" and a.x.shape == (201, 6)
+    assert np.max(np.abs(a.x - b.x)) < 1e-12
+    assert np.max(np.abs(a.extras["pose"] - b.extras["pose"])) < 1e-12
+    assert np.ptp(a.x[:, 0]) > 1e-4  # it moved
+    sc = load(str(scen))
+    # the flange folded into the forearm; the payload on the plant's only
+    np.testing.assert_allclose(sc.true.params.tree.mass, [1.2, 0.6 + 0.2 + 0.5], rtol=1e-15)
+    np.testing.assert_allclose(sc.nominal.params.tree.mass, [1.2, 0.8], rtol=1e-15)

@@ -373,3 +373,12 @@ def tree_rk4_step(p, q, qd, tau, dt, K, S):
         q[i] += h6 * (S.kq[0, i] + 2.0 * S.kq[1, i] + 2.0 * S.kq[2, i] + S.kq[3, i])
         qd[i] += h6 * (S.kv[0, i] + 2.0 * S.kv[1, i] + 2.0 * S.kv[2, i] + S.kv[3, i])
     return 0
+
+
+@kernel
+def tree_rk4_steps(p, q, qd, tau, dt, K, S, steps):
+    """``steps`` steps of :func:`tree_rk4_step` (the twin's mechanics alone, for the
+    benchmark against MuJoCo's own C loop)."""
+    for _ in range(steps):
+        tree_rk4_step(p, q, qd, tau, dt, K, S)
+    return 0

@@ -196,13 +196,34 @@ def _new_expression_start(folder: Path, seed: int) -> tuple[float, float]:
     return fast, _process_time(folder / "e", folder, ("horizon=1e-4", _new_expression(seed)))
 
 
+def _twin_step_time(sc: Any, steps: int) -> float:
+    """Wall time per step [s] of the serial arm's twin mechanics alone (RK4 of the project's
+    recursive dynamics under held torques, a compiled loop of ``steps``), from rest at the
+    scenario's initial state."""
+    import numpy as np
+
+    from ..core.rigid_kernels import step_scratch, tree_rk4_steps, tree_scratch
+    from ..domains.serial_arm.model import arm_constants
+
+    arm = sc.true.params
+    n = arm.tree.n
+    p = arm_constants(arm.tree, arm.motors, np.ones(n))
+    x = np.asarray(sc.initial.x, dtype=float)
+    args = (p, x[0::3].copy(), x[1::3].copy(), np.zeros(n), sc.dt, tree_scratch(n),
+            step_scratch(n))
+    tree_rk4_steps(*args, 10)  # compiled (or loaded) before the clock
+    t0 = time.perf_counter()
+    tree_rk4_steps(*args, steps)
+    return (time.perf_counter() - t0) / steps
+
+
 def run_bench(steps: int = 20_000, repeats: int = 3, python_steps: int = 2_000,
               record_horizon: float = 20.0,
               progress: Callable[[str, int, int], None] | None = None) -> dict[str, Any]:
     """Measure every case; returns the figures (seconds converted to microseconds).
 
     ``progress(label, done, total)`` is called before each case of each repeat (and before
-    the warm-ups), ``total`` being ``4 + 18 * repeats`` (the film of a whole run last, where
+    the warm-ups), ``total`` being ``4 + 23 * repeats`` (the film of a whole run last, where
     this machine can film).
 
     ``analytic_step_us`` and ``analytic_arm_step_us`` time the first ``steps`` steps (the
@@ -231,6 +252,10 @@ def run_bench(steps: int = 20_000, repeats: int = 3, python_steps: int = 2_000,
     whole = load("arm_as_printed", [f"horizon={record_horizon:g}"])
     whole_video = load("arm_as_printed", [f"horizon={record_horizon:g}", "output.video=true"])
     two = load("two_link_track", [f"horizon={steps * 1e-4:g}"])
+    six = load("puma_track", [f"horizon={steps * 1e-4:g}"])
+    from ..domains.serial_arm.mujoco_plant import compile_arm
+
+    six_model = compile_arm(six.true.params.path, six.true.params.motors, 1e-4, "rk4")
     num_whole, arm_whole = load("numerical"), load("arm_as_printed")
     from ..domains.arm.mujoco_plant import compile_model as arm_compile
 
@@ -260,11 +285,18 @@ def run_bench(steps: int = 20_000, repeats: int = 3, python_steps: int = 2_000,
         ("bare2", "bare mj_step, two-link",
          lambda: timed(two_link_model(None, 1e-4, "rk4", two.true.params), steps) / steps),
         ("two_link", "MuJoCo closed loop, two-link", lambda: _kernel_time(two, "mujoco")),
+        ("bare6", "bare mj_step, PUMA 560", lambda: timed(six_model, steps) / steps),
+        ("native6", "MuJoCo's own C loop, PUMA 560",
+         lambda: native_step_time(six_model, steps) / steps),
+        ("six_joint", "MuJoCo closed loop, PUMA 560", lambda: _kernel_time(six, "mujoco")),
+        ("six_twin", "analytic twin closed loop, PUMA 560",
+         lambda: _kernel_time(six, "analytic")),
+        ("twin6", "twin mechanics step, PUMA 560", lambda: _twin_step_time(six, steps)),
     ]
     total = 4 + len(cases) * repeats
     say("loading the compiled loops", 0, total)
     for sc, plant in ((arm, "mujoco"), (arm, "analytic"), (num, None), (user, None),
-                      (two, "mujoco")):
+                      (two, "mujoco"), (six, "mujoco"), (six, "analytic")):
         _kernel_time(load(sc.name, ["horizon=0.01"]), plant)
     samples: dict[str, list[float]] = {k: [] for k, _, _ in cases}
     with tempfile.TemporaryDirectory() as tmp:
@@ -347,6 +379,13 @@ def run_bench(steps: int = 20_000, repeats: int = 3, python_steps: int = 2_000,
         "two_link_bare_mj_step_us": med["bare2"],
         "two_link_closed_loop_step_us": med["two_link"],
         "two_link_closed_loop_over_mj_step": med["two_link"] / med["bare2"],
+        "six_joint_bare_mj_step_us": med["bare6"],
+        "six_joint_native_mj_step_us": med["native6"],
+        "six_joint_closed_loop_step_us": med["six_joint"],
+        "six_joint_closed_loop_over_mj_step": med["six_joint"] / med["bare6"],
+        "six_joint_twin_closed_loop_step_us": med["six_twin"],
+        "six_joint_twin_step_us": med["twin6"],
+        "six_joint_twin_step_over_native_mj_step": med["twin6"] / med["native6"],
         "min_max_us": {k: (min(v), max(v)) for k, v in us.items()},
         "steps": steps,
         "whole_horizons_s": [num_whole.horizon, arm_whole.horizon],
@@ -355,7 +394,8 @@ def run_bench(steps: int = 20_000, repeats: int = 3, python_steps: int = 2_000,
         "repeats": repeats,
         "scenario": "arm_as_printed (FADI, RK4, dt = 1e-4 s, kinematic mount); numerical "
                     "(FADI, dt = 1e-5 s); arm_expressions (the same arm as expressions); "
-                    "two_link_track (coupled FADI, two inputs, dt = 1e-4 s)",
+                    "two_link_track (coupled FADI, two inputs, dt = 1e-4 s); puma_track "
+                    "(coupled FADI, six inputs, dt = 1e-4 s)",
         "machine": f"{platform.machine()}, {os.cpu_count()} cores, "
                    f"{platform.python_implementation()} {platform.python_version()}",
     }
@@ -368,6 +408,7 @@ TARGETS = {"closed_loop_over_mj_step": 1.2, "analytic_step_us": 0.3,
            "analytic_arm_step_us": 0.3, "user_system_over_builtin": 1.5,
            "run_overhead_over_floor": 0.25, "recording_overhead_ratio": 1.10,
            "two_link_closed_loop_over_mj_step": 1.5, "writing_over_npsave": 1.5,
+           "six_joint_closed_loop_over_mj_step": 2.0,
            "new_expression_start_s": 1.5}
 
 
@@ -399,6 +440,16 @@ def format_table(r: dict[str, Any]) -> str:
         lines.append(f"  {name:<46} {us:9.3f} {us / bare:10.3f}")
     for name, us in two:  # against the two-link model's own mj_step
         lines.append(f"  {name:<46} {us:9.3f} {us / r['two_link_bare_mj_step_us']:10.3f}")
+    six = [("bare mj_step, PUMA 560 (Python loop)", r["six_joint_bare_mj_step_us"]),
+           ("MuJoCo closed loop, PUMA 560 (coupled FADI)", r["six_joint_closed_loop_step_us"]),
+           ("analytic twin closed loop, PUMA 560", r["six_joint_twin_closed_loop_step_us"])]
+    for name, us in six:  # against the PUMA's own mj_step
+        lines.append(f"  {name:<46} {us:9.3f} {us / r['six_joint_bare_mj_step_us']:10.3f}")
+    lines.append(f"  the PUMA's twin mechanics step (RK4 of RNEA/CRBA, compiled loop) "
+                 f"{r['six_joint_twin_step_us']:.3f} us against MuJoCo's own C loop "
+                 f"{r['six_joint_native_mj_step_us']:.3f} us: "
+                 f"six_joint_twin_step_over_native_mj_step "
+                 f"{r['six_joint_twin_step_over_native_mj_step']:.3f}")
     lines.append(f"  whole default run (fadi-mj run --no-record): {r['run_process_s']:.2f} s = "
                  f"{r['run_start_s']:.2f} s of a one-step run (imports, loading the loop, "
                  f"the plant, the files) + its loop {r['run_loop_s']:.2f} s + "

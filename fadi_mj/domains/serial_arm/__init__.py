@@ -210,9 +210,11 @@ def _trace_body(meta: Mapping[str, Any]) -> str:
 
 def configure(scene: Any, res: Any, rows: Any) -> Any:
     """The arm's configuration at ``rows`` of a result: joint j (the chain's order) at q_j."""
+    from ...plants.mujoco_tree import chain_bodies  # lazy: imports mujoco
+
     c = scene.configuration(len(rows))
     m = scene.model
-    for j, b in enumerate(range(1, m.nbody)):
+    for j, b in enumerate(chain_bodies(m)):
         c.qpos[:, int(m.jnt_qposadr[m.body_jntadr[b]])] = res.x[rows, 3 * j]
     return c
 

@@ -22,7 +22,7 @@ import numpy as np
 from ...plants.mujoco_common import INTEGRATORS, ModelError, compile_spec, entry_points, load_spec
 from ...plants.mujoco_common import instability as mj_instability
 from ...plants.mujoco_common import warnings as mj_warnings
-from ...plants.mujoco_tree import check_chain, tree_of
+from ...plants.mujoco_tree import chain_bodies, check_chain, point_in_link, tree_of
 from .loop import (
     MujocoSerialData,
     serial_mujoco_extras,
@@ -44,10 +44,10 @@ class Payload:
 
 
 def joint_names(model: Any) -> tuple[str, ...]:
-    """The chain's joints, in its order (joint i turns body i + 1)."""
+    """The chain's joints, in its order (joint k turns link k)."""
     return tuple(mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_JOINT,
-                                   int(model.body_jntadr[b])) or f"#{b - 1}"
-                 for b in range(1, model.nbody))
+                                   int(model.body_jntadr[b])) or f"#{int(model.body_jntadr[b])}"
+                 for b in chain_bodies(model))
 
 
 def _quat_of(R: np.ndarray) -> np.ndarray:
@@ -105,7 +105,7 @@ check_motors`); then the payload, the table's B_m N^2 added to each joint's damp
     check_chain(first)
     names = joint_names(first)
     check_motors(motors, names, first.dof_armature[first.jnt_dofadr[
-        [int(first.body_jntadr[b]) for b in range(1, first.nbody)]]], "plant.motors")
+        [int(first.body_jntadr[b]) for b in chain_bodies(first)]]], "plant.motors")
     if payload is not None and payload.mass > 0:
         _add_payload(spec, first, payload, path)
     for name, m in zip(names, motors, strict=True):
@@ -208,7 +208,7 @@ class MujocoSerialPlant:
         self._data = MujocoSerialData(
             mp=m._address, dp=d._address, fn_step=step, fn_kin=kin, qpos=d.qpos, qvel=d.qvel,
             qfrc=d.qfrc_applied, site_xpos=d.site_xpos, xpos=d.xpos, qadr=qadr, dadr=dadr,
-            tool=np.array([sid, m.nbody - 1], dtype=np.int64), p=p, aux=np.zeros(n),
+            tool=np.array([sid, chain_bodies(m)[-1]], dtype=np.int64), p=p, aux=np.zeros(n),
             tau=np.zeros(n), q=np.zeros(n), K=tree_scratch(n), H=np.zeros((n, n)),
             decay=decay, mean=mean, xp=np.zeros(3 * n), dp2=np.zeros(3 * n))
         self._standalone: Any = None
@@ -267,18 +267,20 @@ class MujocoSerialPlant:
 
 
 def tool_of(model: Any, site: str) -> tuple[int, tuple[float, float, float]]:
-    """(body, point) of the tool: the site's body (0-based in the chain) and position in it,
-    or the last body's origin where the model has no such site."""
+    """(link, point) of the tool: the link (0-based in the chain) that carries the site and
+    the site's position in the link's frame, or the last link's origin where the model has
+    no such site."""
     sid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, site)
     if sid < 0:
-        return model.nbody - 2, (0.0, 0.0, 0.0)
-    return int(model.site_bodyid[sid]) - 1, tuple(float(v) for v in model.site_pos[sid])
+        return len(chain_bodies(model)) - 1, (0.0, 0.0, 0.0)
+    link, point = point_in_link(model, int(model.site_bodyid[sid]), model.site_pos[sid])
+    return link, (float(point[0]), float(point[1]), float(point[2]))
 
 
 def body_of_site(path: Path | str, site: str) -> str:
-    """The name of the body that holds ``site`` in the MJCF ``path`` (the last body where
+    """The name of the body that holds ``site`` in the MJCF ``path`` (the last link where
     there is no such site)."""
     model = mujoco.MjModel.from_xml_path(str(path))
     sid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, site)
-    b = int(model.site_bodyid[sid]) if sid >= 0 else model.nbody - 1
+    b = int(model.site_bodyid[sid]) if sid >= 0 else chain_bodies(model)[-1]
     return mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, b) or ""
