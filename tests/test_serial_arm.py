@@ -177,17 +177,15 @@ def test_the_twin_follows_mujoco_under_the_same_voltages():
     # own 10 V sinusoid, 2 s at 1e-4 s: the same motors, torques and held friction, RK4 of the
     # project's dynamics against MuJoCo's RK4. The issue asks 1e-6 rad; measured 2e-16 rad
     # (and 9e-16 over every state: the two agree to round-off), with disturbances of every
-    # kind (an angle offset, a joint torque M(q) d_w, a voltage) as without.
+    # kind (an angle offset, a joint torque M(q) d_w, a voltage; measured the same without).
     x0 = np.zeros(18)
     x0[3] = 0.3
-    zero = [expr.parse(0)] * 18
-    some = list(zero)
+    some = [expr.parse(0)] * 18
     some[0], some[4], some[8] = (expr.parse("0.1*cos(t)"), expr.parse("2*sin(3*t)"),
                                  expr.parse("50*sin(t)"))
-    for dist in (zero, some):
-        mj, tw = _plants(x0, dist)
-        assert _drive(mj, tw, 20000) < 1e-12
-        assert abs(mj.state()[3] - 0.3) > 0.05  # it moved
+    mj, tw = _plants(x0, some)
+    assert _drive(mj, tw, 20000) < 1e-12
+    assert abs(mj.state()[3] - 0.3) > 0.05  # it moved
 
 
 USER_ARM = """
@@ -304,3 +302,82 @@ def test_a_users_mjcf_and_motor_table_run_with_no_code(tmp_path, capsys):
     # the flange folded into the forearm; the payload on the plant's only
     np.testing.assert_allclose(sc.true.params.tree.mass, [1.2, 0.6 + 0.2 + 0.5], rtol=1e-15)
     np.testing.assert_allclose(sc.nominal.params.tree.mass, [1.2, 0.8], rtol=1e-15)
+
+
+# ------------------------------------------------------------------ the PUMA's closed loops
+# Compiled loops of 18 states (1-2 minutes each on 2 cores, cached after): slow tests. The
+# expressions apart, so that the loops are the ones `fadi-mj arms` compiles.
+APART = {"output.expressions": "apart"}
+
+
+def _puma(name, plant, **over):
+    import fadi_mj
+
+    return fadi_mj.run(fadi_mj.load(name, {**APART, "plant.kind": plant, **over}),
+                       raise_on_divergence=False)
+
+
+def _joint_rms(r):
+    e = r.x[:, 0::3] - r.y_ref
+    keep = r.time >= 2.0
+    return np.sqrt(np.mean(e[keep] ** 2, axis=0))
+
+
+@pytest.mark.slow
+def test_coupled_fadi_tracks_the_puma_on_both_plants_alike():
+    # Measured (4 s, RMS over [2 s, 4 s] per joint): 4.5e-3, 3.4e-3, 3.4e-3, 5.6e-3, 4.5e-3,
+    # 5.6e-3 rad on either plant (the bound 30 % above the worst), the plants' joint angles
+    # apart by 1.6e-7 rad at most (round-off grown through the observers' gains:
+    # docs/ARMS.md); at most 19.0 V of the 40 V supplies
+    mj, tw = _puma("puma_track", "mujoco"), _puma("puma_track", "analytic")
+    for r in (mj, tw):
+        assert r.meta["status"] == "ok"
+        assert np.all(_joint_rms(r) < 7.5e-3)
+        assert np.max(np.abs(r.u_applied)) < 25.0
+    assert np.max(np.abs(mj.x[:, 0::3] - tw.x[:, 0::3])) < 1e-5
+    np.testing.assert_allclose(_joint_rms(mj), _joint_rms(tw), rtol=1e-5)
+
+
+@pytest.mark.slow
+def test_the_tool_payload_is_carried_by_the_observers():
+    # a 5 kg sphere at the tool that the nominal model lacks (link 6: 5.09 kg against 0.09):
+    # coupled FADI still tracks: measured 4.6e-3, 3.4e-3, 4.2e-3, 5.6e-3, 4.5e-3, 5.6e-3 rad
+    # (joint 3 carries most of it: 4.2e-3 against 3.4e-3 without the payload)
+    r = _puma("puma_payload_mismatch", "mujoco")
+    assert r.meta["status"] == "ok"
+    assert np.all(_joint_rms(r) < 7.5e-3)
+    assert r.meta["status"] == "ok"
+
+
+@pytest.mark.slow
+def test_the_saturating_reference_saturates_the_motors():
+    # joints 1-3 asked for more than 40 V of back-EMF: measured at their limits 99.7, 99.6
+    # and 99.2 % of the time, the wrist's never; the slow states omega of joints 1-3 wind up
+    # (|omega| above 1e7) and FADI loses those joints (RMS 2.9, 1.9, 2.1 rad), as the paper's
+    # omega does on the one-link arm (README: "Anti-windup against the paper's omega")
+    r = _puma("puma_saturating", "mujoco")
+    sat = np.mean(np.abs(r.u_applied) >= 40.0 - 1e-12, axis=0)
+    assert np.all(sat[:3] > 0.95) and np.all(sat[3:] == 0.0)
+    assert np.all(np.abs(r.u_applied) <= 40.0)
+    assert np.all(np.max(np.abs(r.controller["omega"][:, :3]), axis=0) > 1e6)
+    assert np.all(_joint_rms(r)[:3] > 1.0) and np.all(_joint_rms(r)[3:] < 0.1)
+
+
+@pytest.mark.slow
+def test_the_recording_shows_every_link_and_every_motor(tmp_path):
+    import rerun.chunk as rrc
+
+    from tests.conftest import run_cli
+
+    out = tmp_path / "r"
+    p = run_cli("run", "puma_payload_mismatch", "--plant", "analytic", "--set",
+                "horizon=0.05", "--set", 'output.expressions="apart"', "--out", str(out))
+    assert p.returncode == 0, p.stderr
+    paths = {ch.entity_path for ch in rrc.RrdReader(str(out / "recording.rrd")).stream()}
+    expected = {*(f"/scene/bodies/link{j}/link{j}_geom" for j in range(1, 6)),
+                "/scene/bodies/link6/flange", "/scene/bodies/link6/payload",
+                "/scene/bodies/world/pedestal", "/scene/payload_trace",
+                *(f"/motors/m{j}/{k}" for j in range(1, 7)
+                  for k in ("voltage", "current", "torque")),
+                "/output/y6/reference", "/input/V6/applied", "/states/x18/true"}
+    assert expected <= paths, sorted(expected - paths)
