@@ -364,13 +364,16 @@ def test_the_saturating_reference_saturates_the_motors():
 
 
 @pytest.mark.slow
-def test_the_recording_shows_every_link_and_every_motor(tmp_path):
+@pytest.mark.parametrize("plant", ["mujoco", "analytic"])
+def test_the_recording_shows_every_link_and_every_motor(tmp_path, plant):
+    # the 3D scene is the plant's MJCF (the payload's sphere added) on either plant, posed
+    # from the run's joint angles; the tool's trail, each motor's three streams
     import rerun.chunk as rrc
 
     from tests.conftest import run_cli
 
     out = tmp_path / "r"
-    p = run_cli("run", "puma_payload_mismatch", "--plant", "analytic", "--set",
+    p = run_cli("run", "puma_payload_mismatch", "--plant", plant, "--set",
                 "horizon=0.05", "--set", 'output.expressions="apart"', "--out", str(out))
     assert p.returncode == 0, p.stderr
     paths = {ch.entity_path for ch in rrc.RrdReader(str(out / "recording.rrd")).stream()}

@@ -119,18 +119,22 @@ check_motors`); then the payload, the table's B_m N^2 added to each joint's damp
     return compile_spec(spec, path, dt, integrator)
 
 
-def read_tree(path: Path | str, motors: tuple[Motor, ...], payload: Payload | None = None
-              ) -> tuple[Any, tuple[str, ...], Any]:
-    """(tree, joint names, compiled model) of the arm as :func:`compile_arm` makes it. The
-    tree's damping is MuJoCo's (the MJCF's and the table's); the kernels add the table's
-    once more (:func:`~fadi_mj.domains.serial_arm.model.arm_constants`), so it is taken out
-    here."""
-    model = compile_arm(path, motors, payload=payload)
-    tree = tree_of(model)
-    own = np.array(tree.damping) - np.array([m.viscous for m in motors])
+def arm_tree(model: Any, motors: tuple[Motor, ...]) -> Any:
+    """The tree of a model :func:`compile_arm` made, its damping the MJCF's own: the kernels
+    add the table's B_m N^2 (:func:`~fadi_mj.domains.serial_arm.model.arm_constants`),
+    which MuJoCo's joint damping holds too, so it is taken out here."""
     from dataclasses import replace
 
-    return replace(tree, damping=own), joint_names(model), model
+    tree = tree_of(model)
+    return replace(tree, damping=np.array(tree.damping) - [m.viscous for m in motors])
+
+
+def read_tree(path: Path | str, motors: tuple[Motor, ...], payload: Payload | None = None
+              ) -> tuple[Any, tuple[str, ...], Any]:
+    """(tree, joint names, compiled model) of the arm as :func:`compile_arm` makes it
+    (:func:`arm_tree`)."""
+    model = compile_arm(path, motors, payload=payload)
+    return arm_tree(model, motors), joint_names(model), model
 
 
 def same_kinematics(a: Any, b: Any, names: tuple[str, ...], where: str) -> None:
@@ -189,7 +193,7 @@ class MujocoSerialPlant:
         self.model = compile_arm(path, motors, dt, integrator, payload)
         self.data = mujoco.MjData(self.model)
         m, d = self.model, self.data
-        tree, names, _ = read_tree(path, motors, payload)
+        tree, names = arm_tree(m, motors), joint_names(m)
         n = tree.n
         self.m = n
         self.dt = dt
