@@ -252,15 +252,7 @@ def _parser() -> argparse.ArgumentParser:
                     "measure FADI's observer noise amplification and rewrite the generated "
                     "blocks of --docs (tables, verdicts, figures, numbers); parallel on the "
                     "sweep engines. Needs matplotlib for the figures.")
-    sa.add_argument("--docs", type=Path, default=Path("docs/SAMPLED.md"), metavar="FILE",
-                    help="the document to rewrite (default: %(default)s)")
-    sa.add_argument("--horizon", type=float,
-                    help="every run's horizon [s] (a short check: prints, writes nothing)")
-    sa.add_argument("--jobs", type=int, help="worker processes (default: every core)")
-    sa.add_argument("--engine", choices=("local", "dask"), default="local",
-                    help="where the runs go (default: %(default)s)")
-    sa.add_argument("--scheduler", help="dask: a running scheduler's address")
-    sa.add_argument("--no-progress", action="store_true", help="no progress bar")
+    _study_arguments(sa, "docs/SAMPLED.md")
 
     ar = sub.add_parser(
         "arms", help="the serial-arm study: the PUMA 560 under FADI, ABB and the baselines, "
@@ -273,15 +265,7 @@ def _parser() -> argparse.ArgumentParser:
                     "(verdicts, tables, figure, numbers); parallel on the sweep engines. "
                     "Every loop of six joints compiles once (about 1-2 minutes each, cached "
                     "after). Needs matplotlib for the figure.")
-    ar.add_argument("--docs", type=Path, default=Path("docs/ARMS.md"), metavar="FILE",
-                    help="the document to rewrite (default: %(default)s)")
-    ar.add_argument("--horizon", type=float,
-                    help="every run's horizon [s] (a short check: prints, writes nothing)")
-    ar.add_argument("--jobs", type=int, help="worker processes (default: every core)")
-    ar.add_argument("--engine", choices=("local", "dask"), default="local",
-                    help="where the runs go (default: %(default)s)")
-    ar.add_argument("--scheduler", help="dask: a running scheduler's address")
-    ar.add_argument("--no-progress", action="store_true", help="no progress bar")
+    _study_arguments(ar, "docs/ARMS.md")
 
     tu = sub.add_parser(
         "tune", help="tune a controller's gains with Optuna: a stored study that resumes, "
@@ -957,6 +941,19 @@ def cmd_sampled(args: argparse.Namespace) -> int:
             raise InputError(str(exc)) from None
     return _sampled_run(docs, args.jobs, args.engine, args.scheduler, not args.no_progress,
                         args.horizon)
+
+
+def _study_arguments(p: argparse.ArgumentParser, doc: str) -> None:
+    """The options every study that rewrites a document takes (``sampled``, ``arms``)."""
+    p.add_argument("--docs", type=Path, default=Path(doc), metavar="FILE",
+                   help="the document to rewrite (default: %(default)s)")
+    p.add_argument("--horizon", type=float,
+                   help="every run's horizon [s] (a short check: prints, writes nothing)")
+    p.add_argument("--jobs", type=int, help="worker processes (default: every core)")
+    p.add_argument("--engine", choices=("local", "dask"), default="local",
+                   help="where the runs go (default: %(default)s)")
+    p.add_argument("--scheduler", help="dask: a running scheduler's address")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
 def cmd_arms(args: argparse.Namespace) -> int:

@@ -59,3 +59,27 @@ def test_the_committed_numbers_are_what_the_study_measures(committed):
                           {k: t["rms"] for k, t in committed["twin"].items()}, rel=1e-6)
     assert not diffs, diffs[:10]
     assert all(t["max_dq"] < 1e-5 for t in fresh["twin"].values())
+
+
+@pytest.mark.parametrize("args,words", [
+    (["--jobs", "0"], "--jobs must be >= 1, got 0"),
+    (["--horizon", "-1"], "--horizon: must be > 0 s, got -1"),
+    (["--scheduler", "tcp://h:1"], "--scheduler needs --engine dask"),
+])
+def test_bad_arms_input_is_one_line_before_any_run(args, words, capsys, tmp_path):
+    from fadi_mj import cli
+
+    assert cli.main(["arms", *args, "--docs", str(tmp_path / "A.md")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert words in err and err.count("\n") == 0
+    assert not (tmp_path / "A.md").exists()
+
+
+def test_a_document_without_the_blocks_is_refused(capsys, tmp_path):
+    from fadi_mj import cli
+
+    doc = tmp_path / "A.md"
+    doc.write_text("# mine\n")
+    assert cli.main(["arms", "--docs", str(doc)]) == 2
+    assert "<!-- arms:claims -->" in capsys.readouterr().err
+    assert doc.read_text() == "# mine\n"

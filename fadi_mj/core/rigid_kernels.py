@@ -315,7 +315,16 @@ def tree_forward(p, q, qd, tau, K, H, acc):
     for i in range(n):
         K.rhs[i] = tau[i] - acc[i] - p[HEAD + BODY * i + O_DAMP] * qd[i]
     tree_crba(p, q, K, H)
-    for j in range(n):  # H = L L^T, L in the lower triangle
+    cholesky(H, n)
+    cholesky_solve(H, n, K.rhs, acc)
+    return 0
+
+
+@kernel
+def cholesky(H, n):
+    """H = L L^T in place (L in the lower triangle of ``H``; its upper triangle left as it
+    was), for a symmetric positive definite ``H`` (n x n)."""
+    for j in range(n):
         d = H[j, j]
         for k in range(j):
             d -= H[j, k] * H[j, k]
@@ -326,16 +335,23 @@ def tree_forward(p, q, qd, tau, K, H, acc):
             for k in range(j):
                 s -= H[i, k] * H[j, k]
             H[i, j] = s / d
-    for i in range(n):  # L y = rhs
-        s = K.rhs[i]
+    return 0
+
+
+@kernel
+def cholesky_solve(H, n, b, out):
+    """``out`` = (L L^T)^-1 ``b`` with L in the lower triangle of ``H`` (:func:`cholesky`):
+    L y = b, then L^T out = y (``out`` may not be ``b``)."""
+    for i in range(n):
+        s = b[i]
         for k in range(i):
-            s -= H[i, k] * acc[k]
-        acc[i] = s / H[i, i]
-    for i in range(n - 1, -1, -1):  # L^T acc = y
-        s = acc[i]
+            s -= H[i, k] * out[k]
+        out[i] = s / H[i, i]
+    for i in range(n - 1, -1, -1):
+        s = out[i]
         for k in range(i + 1, n):
-            s -= H[k, i] * acc[k]
-        acc[i] = s / H[i, i]
+            s -= H[k, i] * out[k]
+        out[i] = s / H[i, i]
     return 0
 
 

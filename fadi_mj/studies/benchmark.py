@@ -127,6 +127,33 @@ def tasks(families: Sequence[Family] = FAMILIES, controllers: Sequence[str] = CO
     return out
 
 
+def run_labelled(todo: Sequence[dict[str, Any]], keep: Sequence[str], jobs: int | None,
+                 engine: str, scheduler: str | None,
+                 progress: Callable[[int, int, dict[str, Any]], None] | None
+                 ) -> tuple[list[dict[str, Any]], Any]:
+    """A study's sweep tasks run on an engine (local workers, or Dask) in
+    :func:`compile_order`: (rows, the engine's run), each row its task's ``labels``, its
+    point and the ``keep`` fields of :func:`fadi_mj.studies.sweep.run_point`'s row, in the
+    tasks' order."""
+    from .sweep import default_jobs
+    from .sweep.local import run_local
+    from .sweep.result import EngineRun
+
+    run = EngineRun([], 0)
+    order = compile_order(todo)
+    if engine == "dask":
+        from .sweep.dask import run_dask
+
+        run_dask(order, jobs, scheduler, progress, into=run)
+    else:
+        run_local(order, jobs or default_jobs(), progress, into=run)
+    labels = {t["point"]: t["labels"] for t in todo}
+    rows = sorted(({**labels[r["point"]], "point": r["point"],
+                    **{k: r.get(k) for k in keep}} for r in run.rows),
+                  key=lambda r: r["point"])
+    return rows, run
+
+
 def compile_order(todo: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
     """The tasks in the order they are given to the workers: the first task of every loop
     (system, plant, controller kind: what compiles one) before any second, so that the

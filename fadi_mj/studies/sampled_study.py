@@ -111,25 +111,11 @@ def run_study(jobs: int | None = None, engine: str = "local", scheduler: str | N
               controllers: Sequence[str] = CONTROLLERS) -> dict[str, Any]:
     """Run the study: ``rows`` (one per case, axis, value and controller), ``amplification``
     (:func:`amplification`), ``wall_time_s``, ``interrupted``."""
-    from .benchmark import compile_order
-    from .sweep import default_jobs
-    from .sweep.local import run_local
-    from .sweep.result import EngineRun
+    from .benchmark import run_labelled
 
     todo = tasks(cases, controllers, horizon)
     t0 = time.perf_counter()
-    run = EngineRun([], 0)
-    order = compile_order(todo)
-    if engine == "dask":
-        from .sweep.dask import run_dask
-
-        run_dask(order, jobs, scheduler, progress, into=run)
-    else:
-        run_local(order, jobs or default_jobs(), progress, into=run)
-    labels = {t["point"]: t["labels"] for t in todo}
-    rows = sorted(({**labels[r["point"]], "point": r["point"],
-                    **{k: r.get(k) for k in KEEP}} for r in run.rows),
-                  key=lambda r: r["point"])
+    rows, run = run_labelled(todo, KEEP, jobs, engine, scheduler, progress)
     amp = amplification(horizon) if not run.interrupted and any(
         c.name == "arm" for c in cases) and "fadi" in controllers else None
     return {"rows": rows, "amplification": amp, "wall_time_s": time.perf_counter() - t0,

@@ -135,6 +135,9 @@ def _model(arm: SerialArm, nominal: str) -> Model:
             units[f"{col}_{j + 1}"] = unit
         used[f"mass_{j + 1}"] = float(arm.tree.mass[j])
         units[f"mass_{j + 1}"] = "kg"
+    if arm.payload is not None:  # the plant's side: the sphere folded into mass_j above
+        used["payload"], units["payload"] = arm.payload.mass, "kg"
+        used["payload_radius"], units["payload_radius"] = arm.payload.radius, "m"
     return Model(serial_arm_system(arm.tree, arm.motors, nominal), arm, used, units)
 
 

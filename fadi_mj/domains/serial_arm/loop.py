@@ -64,6 +64,19 @@ def serial_motors(p, x, v, dv, decay, mean, aux, tau):
 
 
 @kernel
+def motor_extras(p, aux, v, dv, out, j, col):
+    """Each motor's terminal voltage V + L d_i [V], current [A] and joint torque N K_t i
+    [N m] into row ``j`` of ``out`` from column ``col`` (the ``motor`` stream)."""
+    a0 = HEAD + BODY * int(p[0])
+    for m in range(aux.shape[0]):
+        a = a0 + MJ * m
+        out[j, col + 3 * m] = v[m] + p[a + A_L] * dv[3 * m + 2]
+        out[j, col + 3 * m + 1] = aux[m]
+        out[j, col + 3 * m + 2] = p[a + A_K] * aux[m]
+    return 0
+
+
+@kernel
 def serial_disturbance_torques(p, q, dv, K, H, tau):
     """``tau += M(q) d_w`` (d_w = dv[3j+1]: the rate-level disturbances), which adds exactly
     d_w to each joint's acceleration; nothing computed where every d_w is zero."""
@@ -143,12 +156,7 @@ def serial_twin_extras(PL, out, j, col, t, x, v, dv):
     """Motors (terminal voltage V + L d, current, joint torque N K_t i, each joint) and the
     tool point's world position [m]."""
     n = PL.q.shape[0]
-    a0 = HEAD + BODY * n
-    for m in range(n):
-        a = a0 + MJ * m
-        out[j, col + 3 * m] = v[m] + PL.p[a + A_L] * dv[3 * m + 2]
-        out[j, col + 3 * m + 1] = PL.aux[m]
-        out[j, col + 3 * m + 2] = PL.p[a + A_K] * PL.aux[m]
+    motor_extras(PL.p, PL.aux, v, dv, out, j, col)
     tree_point(PL.p, PL.q, PL.K, PL.tb[0], PL.tool, PL.pt)
     for r in range(3):
         out[j, col + 3 * n + r] = PL.pt[r]
@@ -193,12 +201,7 @@ def serial_mujoco_extras(PL, out, j, col, t, x, v, dv):
     """Motors (as :func:`serial_twin_extras`) and the tool point's world position [m] from
     MjData (the tool site's, else the last body's origin)."""
     n = PL.aux.shape[0]
-    a0 = HEAD + BODY * n
-    for m in range(n):
-        a = a0 + MJ * m
-        out[j, col + 3 * m] = v[m] + PL.p[a + A_L] * dv[3 * m + 2]
-        out[j, col + 3 * m + 1] = PL.aux[m]
-        out[j, col + 3 * m + 2] = PL.p[a + A_K] * PL.aux[m]
+    motor_extras(PL.p, PL.aux, v, dv, out, j, col)
     for r in range(3):
         if PL.tool[0] >= 0:
             out[j, col + 3 * n + r] = PL.site_xpos[PL.tool[0], r]

@@ -40,6 +40,8 @@ from ...core.rigid_kernels import (
     HEAD,
     O_DAMP,
     TreeScratch,
+    cholesky,
+    cholesky_solve,
     tree_constants,
     tree_crba,
     tree_rnea,
@@ -252,29 +254,12 @@ def serial_refresh(x, p):
         bias[j] += (p[HEAD + BODY * j + O_DAMP] * qdv[j]
                     + p[a + MJ * j + A_TC] * math.tanh(qdv[j] / ws))
     tree_crba(p, qv, K, H)
-    for j in range(n):  # H = L L^T, L in the lower triangle
-        d = H[j, j]
-        for k in range(j):
-            d -= H[j, k] * H[j, k]
-        d = math.sqrt(d)
-        H[j, j] = d
-        for i in range(j + 1, n):
-            s = H[i, j]
-            for k in range(j):
-                s -= H[i, k] * H[j, k]
-            H[i, j] = s / d
+    cholesky(H, n)
     mi = m + 2 * n
-    for c in range(n):  # column c of M^-1: L L^T y = e_c (y in K.rhs)
+    for c in range(n):  # column c of M^-1: L L^T y = e_c
         for i in range(n):
-            s = 1.0 if i == c else 0.0
-            for k in range(i):
-                s -= H[i, k] * K.rhs[k]
-            K.rhs[i] = s / H[i, i]
-        for i in range(n - 1, -1, -1):
-            s = K.rhs[i]
-            for k in range(i + 1, n):
-                s -= H[k, i] * K.rhs[k]
-            K.rhs[i] = s / H[i, i]
+            qdv[i] = 1.0 if i == c else 0.0  # the rates are read: free as scratch now
+        cholesky_solve(H, n, qdv, K.rhs)
         for i in range(n):
             p[mi + i * n + c] = K.rhs[i]
     h = mi + n * n
