@@ -1,6 +1,6 @@
 <!--
   Unimation PUMA 560, all six joints (issue 32: the serial arm's flagship; the serial_arm
-  domain that drives it with a DC motor per joint is not built yet).
+  domain drives it with a DC motor per joint from models/puma560_motors.toml; docs/ARMS.md).
 
   Source of every number: P. Corke and B. Armstrong-Helouvry, "A search for consensus among
   model parameters reported for the PUMA 560 robot", Proc. IEEE ICRA 1994, pp. 1608-1613, as

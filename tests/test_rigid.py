@@ -149,26 +149,32 @@ def test_welded_bodies_fold_into_their_link():
 
 
 @pytest.mark.extras
-def test_the_twin_agrees_with_pinocchio(tmp_path):
+@pytest.mark.parametrize("which", ["chain", "puma560"])
+def test_the_twin_agrees_with_pinocchio(tmp_path, which):
     # Pinocchio's own algorithms over the same MJCF (its parser; the [pinocchio] extra): the
     # issue's 1e-9 relative at 100 random states (measured: 1e-15). Pinocchio's parser
     # leaves MuJoCo's <option gravity> out: it is set from the compiled model.
     pin = pytest.importorskip("pinocchio", reason='pip install "fadi-mj[pinocchio]"')
+    from fadi_mj.data import model as shipped
+
     path = tmp_path / "chain.xml"
     path.write_text(CHAIN)
+    if which == "puma560":  # the flagship too (measured 9e-16 relative)
+        path = shipped("puma560.xml")
     model = pin.buildModelFromMJCF(str(path))
-    m = mujoco.MjModel.from_xml_string(CHAIN)
+    m = mujoco.MjModel.from_xml_path(str(path))
     model.gravity.linear = np.array(m.opt.gravity)
     data = model.createData()
     tree = tree_of(m)
     rng = np.random.default_rng(2)
     for _ in range(100):
-        q, qd, tau = (rng.uniform(-3, 3, 4), rng.uniform(-5, 5, 4), rng.uniform(-3, 3, 4))
+        q, qd, tau = (rng.uniform(-3, 3, m.nv), rng.uniform(-5, 5, m.nv),
+                      rng.uniform(-3, 3, m.nv))
         M = pin.crba(model, data, q)
         M = np.triu(M) + np.triu(M, 1).T  # Pinocchio fills the upper triangle
         for mine, theirs in ((rigid.mass_matrix(tree, q), M),
                              (rigid.bias(tree, q, qd), pin.rnea(model, data, q, qd,
-                                                                np.zeros(4))),
+                                                                np.zeros(m.nv))),
                              # Pinocchio's ABA has no joint damping: its torque given
                              (rigid.forward(tree, q, qd, tau),
                               pin.aba(model, data, q, qd, tau - tree.damping * qd))):

@@ -121,7 +121,7 @@ def test_the_coupled_model_is_the_recursive_dynamics():
     K = np.array([m.torque_gain for m in arm.motors])
     Tc = np.array([m.coulomb for m in arm.motors])
     rng = np.random.default_rng(4)
-    for _ in range(10):
+    for trial in range(10):
         x, s = rng.uniform(-2, 2, 18), rng.uniform(-2, 2, 18)
         q, w, i = x[0::3], x[1::3], s[1::3]
         want = rigid.forward(tree, q, w, K * i - Tc * np.tanh(w / 0.01))
@@ -138,6 +138,13 @@ def test_the_coupled_model_is_the_recursive_dynamics():
                 assert dfdsj(3 * j + 1, 3 * L + 1, x, s, p) == pytest.approx(
                     Minv[j, L] * K[L], rel=1e-10, abs=1e-12 * abs(Minv[j, j] * K[j]))
         assert np.array_equal(got, [f(3 * j + 1, x, s, p) for j in range(6)])  # memo hit
+        for k in range(18 if trial == 0 else 0):  # one coordinate moved: a fresh array's
+            y = x.copy()
+            y[k] += 1e-3
+            for j in range(6):
+                assert f(3 * j + 1, y, s, p) == f(3 * j + 1, y, s, np.array(kern.params))
+                assert dfdsj(3 * j + 1, 4, y, s, p) == dfdsj(3 * j + 1, 4, y, s,
+                                                            np.array(kern.params))
 
 
 def _plants(x0, dist, payload=2.0):
@@ -343,10 +350,16 @@ def test_the_tool_payload_is_carried_by_the_observers():
     # a 5 kg sphere at the tool that the nominal model lacks (link 6: 5.09 kg against 0.09):
     # coupled FADI still tracks: measured 4.6e-3, 3.4e-3, 4.2e-3, 5.6e-3, 4.5e-3, 5.6e-3 rad
     # (joint 3 carries most of it: 4.2e-3 against 3.4e-3 without the payload)
+    import fadi_mj
+
+    sc = fadi_mj.load("puma_payload_mismatch")
+    assert sc.true.params.tree.mass[5] == pytest.approx(5.09, rel=1e-12)
+    assert sc.nominal.params.tree.mass[5] == 0.09
     r = _puma("puma_payload_mismatch", "mujoco")
     assert r.meta["status"] == "ok"
-    assert np.all(_joint_rms(r) < 7.5e-3)
-    assert r.meta["status"] == "ok"
+    rms = _joint_rms(r)
+    assert np.all(rms < 7.5e-3)
+    assert rms[2] > 3.9e-3  # joint 3 feels it (3.4e-3 on puma_track)
 
 
 @pytest.mark.slow
@@ -384,3 +397,88 @@ def test_the_recording_shows_every_link_and_every_motor(tmp_path, plant):
                   for k in ("voltage", "current", "torque")),
                 "/output/y6/reference", "/input/V6/applied", "/states/x18/true"}
     assert expected <= paths, sorted(expected - paths)
+
+
+@pytest.mark.parametrize("old,new,keys,words", [
+    ('<option timestep="1e-4" integrator="RK4" gravity="0 0 -9.81">',
+     '<option timestep="1e-4" integrator="RK4" gravity="0 0 -9.81" density="1.2">', {},
+     "plant.model: {path}: <option density/viscosity/wind>: fluid forces"),
+    ('<flag contact="disable"/>', '<flag contact="disable" gravity="disable"/>', {},
+     'plant.model: {path}: <option><flag gravity="disable">'),
+    ('<joint name="j2" armature="2.324814845"/>', '<joint armature="2.324814845"/>', {},
+     "plant.model: {path}: the hinge of body 'link2' has no name: name it"),
+    ('<site name="tool" pos="0 0 0"/>', '<site name="tool" pos="0 0 0"/>',
+     {"plant.payload_site": "base_site"}, "plant.payload_site: {path}: no site 'base_site'"),
+])
+def test_what_the_twin_cannot_follow_is_refused(tmp_path, old, new, keys, words):
+    path = _edited_model(tmp_path, old, new)
+    over = {"plant.model": str(path), "plant.motors": str(MOTORS), "plant.payload": 1.0,
+            **keys}
+    with pytest.raises(ValueError) as err:
+        _load(**over)
+    assert words.format(path=path) in str(err.value) and "\n" not in str(err.value)
+
+
+def test_the_nominal_models_faults_name_system_model(tmp_path):
+    # a nominal MJCF of five joints: its key is named, not the motor table's
+    five = _edited_model(tmp_path, '<joint name="j6" armature="0.194064505668"/>', "")
+    with pytest.raises(ValueError, match=re.escape(
+            "system.model: its chain has 5 joints (j1, j2, j3, j4, j5), the motor table "
+            "(plant.motors) 6: its tree differs from the plant's")):
+        _load(**{"system.model": str(five)})
+    (tmp_path / "b").mkdir()
+    arm = _edited_model(tmp_path / "b", '<joint name="j3" armature="0.576873331938"/>',
+                        '<joint name="j3" armature="0.6"/>')
+    with pytest.raises(ValueError, match=re.escape(
+            "system.model: joint 'j3': armature 0.6 kg m^2 in the MJCF")):
+        _load(**{"system.model": str(arm)})
+    with pytest.raises(ValueError, match=re.escape(
+            f"system.model: no such MJCF file {str(tmp_path / 'puma560.xml')!r}")):
+        _load(**{"system.model": str(tmp_path / "puma560.xml")})  # no shipped fallback
+
+
+def test_a_motor_without_its_required_columns_is_refused(tmp_path):
+    import tomllib
+
+    rows = tomllib.loads(MOTORS.read_text())["motor"]
+    del rows[1]["K_t"]
+    f = tmp_path / "m.toml"
+    f.write_text("".join("[[motor]]\n" + "".join(f"{k} = {v!r}\n".replace("'", '"')
+                                                for k, v in r.items()) + "\n" for r in rows))
+    with pytest.raises(ValueError, match=re.escape(
+            "plant.motors: motor 2 (joint 'j2'): needs K_t")):
+        _load(**{"plant.motors": str(f)})
+
+
+def test_a_payload_joins_an_inertial_of_any_form(tmp_path):
+    # the site's body given by its full tensor, or oriented by euler angles: the compiled
+    # body is its own inertial plus the sphere's, by parallel axes (round-off: 1e-15)
+    import mujoco
+
+    from fadi_mj.domains.serial_arm.model import Motor
+    from fadi_mj.domains.serial_arm.mujoco_plant import Payload, compile_arm
+
+    def about_origin(m):
+        R = np.zeros(9)
+        mujoco.mju_quat2Mat(R, m.body_iquat[1])
+        R = R.reshape(3, 3)
+        c, M = m.body_ipos[1], m.body_mass[1]
+        return M, M * c, R @ np.diag(m.body_inertia[1]) @ R.T + M * (
+            c @ c * np.eye(3) - np.outer(c, c))
+
+    for inertial in ('fullinertia="0.02 0.03 0.04 0.001 0 0"',
+                     'euler="0.3 0.2 0.1" diaginertia="0.01 0.02 0.025"'):
+        xml = (f'<mujoco><worldbody><body name="a"><joint name="j" axis="0 1 0"/><inertial '
+               f'pos="0.1 0 0.05" mass="1" {inertial}/><site name="tool" pos="0.3 0.1 0"/>'
+               f'</body></worldbody></mujoco>')
+        f = tmp_path / "a.xml"
+        f.write_text(xml)
+        before = about_origin(mujoco.MjModel.from_xml_string(xml))
+        after = about_origin(compile_arm(f, (Motor(joint="j", N=1.0),),
+                                         payload=Payload(2.0, 0.05, "tool")))
+        c2 = np.array([0.3, 0.1, 0.0])
+        sphere = 0.4 * 2.0 * 0.05**2 * np.eye(3) + 2.0 * (c2 @ c2 * np.eye(3)
+                                                           - np.outer(c2, c2))
+        assert after[0] == pytest.approx(before[0] + 2.0, rel=1e-15)
+        np.testing.assert_allclose(after[1], before[1] + 2.0 * c2, atol=1e-15)
+        np.testing.assert_allclose(after[2], before[2] + sphere, atol=1e-14)

@@ -59,8 +59,9 @@ def check_chain(model: Any) -> None:
     """A :class:`ModelError` naming the element unless ``model`` is a serial chain of hinge
     joints: every body turns about one hinge or none (welded to the body above it), each
     link's nearest turning ancestor is the link before it (no branch), and the model has no
-    tendon, no joint spring, frictionloss or nonlinear damping and no gravity compensation
-    (what the twin of :func:`tree_of` does not model)."""
+    tendon, no joint spring, frictionloss or nonlinear damping, no gravity compensation, no
+    fluid forces and no gravity, damper or spring disabled (what the twin of :func:`tree_of`
+    does not model)."""
     body, joint = mujoco.mjtObj.mjOBJ_BODY, mujoco.mjtObj.mjOBJ_JOINT
     if model.ntendon:
         raise ModelError(f"tendon {_name(model, mujoco.mjtObj.mjOBJ_TENDON, 0)}: a serial "
@@ -79,6 +80,17 @@ def check_chain(model: Any) -> None:
             raise ModelError(f"joint {_name(model, joint, j)}: has nonlinear damping or "
                              f"frictionloss, which the analytic twin does not model (give "
                              f"the Coulomb friction in the motor table: T_c)")
+    opt = model.opt
+    for flag, what in ((mujoco.mjtDisableBit.mjDSBL_GRAVITY, "gravity"),
+                       (mujoco.mjtDisableBit.mjDSBL_DAMPER, "damper"),
+                       (mujoco.mjtDisableBit.mjDSBL_SPRING, "spring")):
+        if opt.disableflags & int(flag):
+            raise ModelError(f"<option><flag {what}=\"disable\">: the analytic twin steps "
+                             f"{what} forces as the model gives them: remove the flag")
+    if opt.density != 0.0 or opt.viscosity != 0.0 or np.any(np.asarray(opt.wind) != 0.0):
+        raise ModelError(f"<option density/viscosity/wind>: fluid forces (density "
+                         f"{opt.density:g}, viscosity {opt.viscosity:g}), which the analytic "
+                         f"twin does not model: remove them")
     links = chain_bodies(model)
     if not links:
         raise ModelError("the model has no hinge joint: a serial chain needs one at least")
@@ -129,11 +141,12 @@ def _link_inertial(model: Any, link: int) -> tuple[float, np.ndarray, np.ndarray
 
 def point_in_link(model: Any, body: int, point: np.ndarray) -> tuple[int, np.ndarray]:
     """(link index in the chain, position in the link's frame) of ``point`` of ``body``
-    (a link, or a body welded to one); the first link's own origin for a static body."""
+    (a link, or a body welded to one); a ModelError for a body welded to the world."""
     links = chain_bodies(model)
     link = body if model.body_jntnum[body] > 0 else moving_ancestor(model, body)
     if link == 0:
-        return 0, np.zeros(3)
+        raise ModelError(f"body {_name(model, mujoco.mjtObj.mjOBJ_BODY, body)}: does not "
+                         f"move (welded to the world): no point of the chain is on it")
     R, p = pose_in(model, body, link)
     return links.index(link), R @ np.asarray(point, dtype=float) + p
 

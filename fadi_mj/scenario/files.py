@@ -76,11 +76,16 @@ def _paths_of_file(raw: dict[str, Any], folder: Path) -> None:
     """A file's own relative paths (``plant.model``, ``plant.motors``, ``system.model``) made
     absolute against its folder, so that a file another one extends keeps meaning its own
     neighbours."""
+    from .. import data
+
     for section, key in (("plant", "model"), ("plant", "motors"), ("system", "model")):
         table = raw.get(section)
         if isinstance(table, dict) and isinstance(table.get(key), str) and table[key]:
-            if not Path(table[key]).is_absolute():
-                table[key] = str(folder / table[key])
+            v = table[key]
+            shipped = Path(v).name == v and not (folder / v).exists() \
+                and data.model(v).is_file()  # a shipped model's bare name stays a name
+            if not Path(v).is_absolute() and not shipped:
+                table[key] = str(folder / v)
 
 
 def read_text(path: Path, what: str = "scenario file") -> str:

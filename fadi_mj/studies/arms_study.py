@@ -176,25 +176,27 @@ def _fmt(v: Any, unit: str = "") -> str:
 
 def table_block(n: dict[str, Any]) -> str:
     """Per scenario: every controller's RMS error over [2 s, end], its largest and its final
-    |e|, the saturated fraction and the verdict."""
+    |e|, its largest applied input (ABB applies u unsaturated, by its design), the saturated
+    fraction and the verdict."""
     by = {(r["scenario"], r["controller"]): r for r in n["rows"]}
     out = []
     for name in SCENARIOS:
         out += [f"**{name}** ({SHORT[name]}): MuJoCo plant, plant.dt = 1e-4 s, "
                 f"{_horizon(n, name)}; errors over the six joints, the largest joint's", "",
-                "| controller | RMS error [2 s, end] | max abs e | abs e at end | saturated "
-                "fraction | verdict |", "|---|---|---|---|---|---|"]
+                "| controller | RMS error [2 s, end] | max abs e | abs e at end | max abs u "
+                "applied | saturated fraction | verdict |", "|---|---|---|---|---|---|---|"]
         for c in CONTROLLERS:
             r = by.get((name, c))
             if r is None:
                 continue
             if r["status"] != "ok":
-                out.append(f"| {NAMES[c]} | {r['status']} | - | - | - | "
+                out.append(f"| {NAMES[c]} | {r['status']} | - | - | - | - | "
                            f"{_verdict(r)} |")
                 continue
             out.append(f"| {NAMES[c]} | {_fmt(r['rms_error'], 'rad')} | "
                        f"{_fmt(r['max_abs_error'], 'rad')} | {_fmt(r['abs_error_end'], 'rad')}"
-                       f" | {_fmt(r['saturated_fraction'])} | {_verdict(r)} |")
+                       f" | {_fmt(r['max_abs_u_applied'], 'V')} | "
+                       f"{_fmt(r['saturated_fraction'])} | {_verdict(r)} |")
         out.append("")
     return "\n".join(out).rstrip()
 

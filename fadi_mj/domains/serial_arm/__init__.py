@@ -66,7 +66,8 @@ class SerialArmPlantKeys:
                                 applies="serial_arm")
     payload_site: str = key("str", "tool", "-",
                             "Site of the MJCF that holds the payload, and whose path the "
-                            "recording traces and the pose stream gives.",
+                            "recording traces and the pose stream gives (where the MJCF has "
+                            "no such site and there is no payload: the last link's origin).",
                             applies="serial_arm")
 
     def __post_init__(self) -> None:
@@ -77,16 +78,17 @@ class SerialArmPlantKeys:
 
 
 def resolve(value: str, default: str, where: str, what: str) -> Path:
-    """The file a path key names: the path, or a shipped model of that name, or the default
-    where the key is empty; a ValueError naming the key where there is none."""
+    """The file a path key names: the path, or a shipped model where the value is a bare
+    name (``puma560.xml``: a scenario file keeps a bare name that names no file beside it),
+    or the default where the key is empty; a ValueError naming the key where there is
+    none."""
     if not value:
         return data.model(default)
     p = Path(value)
     if p.is_file():
         return p
-    shipped = data.model(p.name)
-    if shipped.is_file() and not p.parent.joinpath(p.name).is_file():
-        return shipped
+    if p.name == value and data.model(value).is_file():
+        return data.model(value)
     raise ValueError(f"{where}: no such {what} {value!r}")
 
 
@@ -113,13 +115,15 @@ def _side(spec: Any, nominal: bool) -> SerialArm:
     motors = read_motors(resolve(pk.motors, DEFAULT_MOTORS, "plant.motors", "motor table"),
                          "plant.motors")
     payload = Payload(pk.payload, pk.payload_radius, pk.payload_site)
+    where = "plant.model"
     if nominal:
         path = resolve(spec.system.model, "", "system.model", "MJCF file") \
             if spec.system.model else plant_path
         payload = None
+        where = "system.model" if spec.system.model else where
     else:
         path = plant_path
-    tree, joints, model = read_tree(path, motors, payload)
+    tree, joints, model = read_tree(path, motors, payload, where)
     return SerialArm(path, motors, tree, joints, tool_of(model, pk.payload_site), payload)
 
 
@@ -152,9 +156,11 @@ class SerialArmDomain(Domain):
     plant_keys = SerialArmPlantKeys
 
     def models(self, spec: Any, source: str) -> tuple[Model, Model]:
-        if spec.system.constants or spec.plant.constants:
-            raise ValueError("system.constants: the serial arm's constants are its MJCF's and "
-                             "its motor table's (plant.model, plant.motors, system.model)")
+        for where, given in (("system.constants", spec.system.constants),
+                             ("plant.constants", spec.plant.constants)):
+            if given:
+                raise ValueError(f"{where}: the serial arm's constants are its MJCF's and its "
+                                 f"motor table's (plant.model, plant.motors, system.model)")
         from .mujoco_plant import same_kinematics  # lazy: imports mujoco
 
         true = _side(spec, nominal=False)

@@ -78,8 +78,9 @@ def motor_extras(p, aux, v, dv, out, j, col):
 
 @kernel
 def serial_disturbance_torques(p, q, dv, K, H, tau):
-    """``tau += M(q) d_w`` (d_w = dv[3j+1]: the rate-level disturbances), which adds exactly
-    d_w to each joint's acceleration; nothing computed where every d_w is zero."""
+    """``tau += M(q) d_w`` (d_w = dv[3j+1]: the rate-level disturbances), which adds d_w to
+    each joint's acceleration at the step's start (M(q) there, held over the step like every
+    torque, in both plants); nothing computed where every d_w is zero."""
     n = q.shape[0]
     some = False
     for j in range(n):

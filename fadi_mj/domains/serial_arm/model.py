@@ -109,6 +109,8 @@ class Motor:
 
 #: The numeric columns of the table, in :class:`Motor`'s order.
 MOTOR_COLUMNS = tuple(f.name for f in fields(Motor) if f.name != "joint")
+#: Columns every motor must give (no default stands in for a forgotten one).
+REQUIRED = ("R", "L", "K_t", "K_b", "N", "J_m", "M")
 #: Columns that must be > 0, and those that must be >= 0.
 POSITIVE = ("R", "L", "K_t", "K_b", "N", "w_s", "M")
 NONNEGATIVE = ("J_m", "B_m", "T_c")
@@ -116,7 +118,8 @@ NONNEGATIVE = ("J_m", "B_m", "T_c")
 
 def read_motors(path: Path, where: str) -> tuple[Motor, ...]:
     """The motor table of a TOML file: one ``[[motor]]`` per joint with ``joint`` (the MJCF
-    joint it drives) and the columns of :class:`Motor` (a missing one takes its default).
+    joint it drives) and the columns of :class:`Motor` (:data:`REQUIRED` ones; the friction
+    columns B_m, T_c default to 0, w_s to 0.01 rad/s).
     Every fault a ValueError of one line naming ``where`` (the scenario key), the motor and
     the column."""
     try:
@@ -142,6 +145,10 @@ def read_motors(path: Path, where: str) -> tuple[Motor, ...]:
                                  f"{', '.join(MOTOR_COLUMNS)})")
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
                 raise ValueError(f"{where}: {label}: {col} must be a finite number, got {v!r}")
+        missing = [c for c in REQUIRED if c not in row]
+        if missing:
+            raise ValueError(f"{where}: {label}: needs {', '.join(missing)} (the table's "
+                             f"columns: {', '.join(MOTOR_COLUMNS)})")
         m = Motor(joint=name, **{c: float(v) for c, v in row.items() if c != "joint"})
         for col in POSITIVE:
             if not getattr(m, col) > 0:
@@ -156,23 +163,33 @@ def read_motors(path: Path, where: str) -> tuple[Motor, ...]:
 
 
 def check_motors(motors: tuple[Motor, ...], joints: tuple[str, ...],
-                 armature: np.ndarray, where: str) -> None:
+                 armature: np.ndarray, where: str = "plant.model") -> None:
     """A ValueError naming the element unless the table has one motor per joint of the
-    chain, in its order, and each joint's armature is its rotor's J_m N^2 (relative 1e-9: a
-    file's printed digits)."""
+    chain of the model ``where`` names (``plant.model``, ``system.model``), in its order,
+    and each joint's armature is its rotor's J_m N^2 (relative 1e-9: a file's printed
+    digits)."""
+    mine = where == "plant.model"
     if len(motors) != len(joints):
-        raise ValueError(f"{where}: the table has {len(motors)} motors, the chain "
-                         f"{len(joints)} joints ({', '.join(joints)})")
+        if mine:
+            raise ValueError(f"plant.motors: the table has {len(motors)} motors, the chain "
+                             f"{len(joints)} joints ({', '.join(joints)})")
+        raise ValueError(f"{where}: its chain has {len(joints)} joints "
+                         f"({', '.join(joints)}), the motor table (plant.motors) "
+                         f"{len(motors)}: its tree differs from the plant's")
     for j, (m, name) in enumerate(zip(motors, joints, strict=True)):
         if m.joint != name:
-            raise ValueError(f"{where}: motor {j + 1} drives joint {m.joint!r}, but joint "
-                             f"{j + 1} of the chain is {name!r} (one motor per joint, in the "
-                             f"chain's order)")
+            if mine:
+                raise ValueError(f"plant.motors: motor {j + 1} drives joint {m.joint!r}, but "
+                                 f"joint {j + 1} of the chain is {name!r} (one motor per "
+                                 f"joint, in the chain's order)")
+            raise ValueError(f"{where}: joint {j + 1} of its chain is {name!r}, the plant's "
+                             f"{m.joint!r}: its tree differs from the plant's")
         want = m.armature
         if abs(float(armature[j]) - want) > 1e-9 * max(abs(want), 1e-12):
-            raise ValueError(f"joint {name!r}: armature {float(armature[j]):.12g} kg m^2 in "
-                             f"the MJCF, but the motor table's J_m N^2 = {want:.12g} kg m^2 "
-                             f"(J_m {m.J_m:g} kg m^2, N {m.N:g}): make them agree")
+            raise ValueError(f"{where}: joint {name!r}: armature {float(armature[j]):.12g} "
+                             f"kg m^2 in the MJCF, but the motor table's J_m N^2 = "
+                             f"{want:.12g} kg m^2 (J_m {m.J_m:g} kg m^2, N {m.N:g}): make "
+                             f"them agree")
 
 
 # ------------------------------------------------------------------ the packed constants

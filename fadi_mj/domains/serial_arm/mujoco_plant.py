@@ -44,10 +44,17 @@ class Payload:
 
 
 def joint_names(model: Any) -> tuple[str, ...]:
-    """The chain's joints, in its order (joint k turns link k)."""
-    return tuple(mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_JOINT,
-                                   int(model.body_jntadr[b])) or f"#{int(model.body_jntadr[b])}"
-                 for b in chain_bodies(model))
+    """The chain's joints, in its order (joint k turns link k); a ModelError for one without
+    a name (the motor table names each joint it drives)."""
+    out = []
+    for b in chain_bodies(model):
+        name = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_JOINT, int(model.body_jntadr[b]))
+        if not name:
+            body = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, b) or f"#{b}"
+            raise ModelError(f"the hinge of body {body!r} has no name: name it (the motor "
+                             f"table names the joint each motor drives)")
+        out.append(name)
+    return tuple(out)
 
 
 def _quat_of(R: np.ndarray) -> np.ndarray:
@@ -58,12 +65,21 @@ def _quat_of(R: np.ndarray) -> np.ndarray:
 
 def _add_payload(spec: Any, model: Any, payload: Payload, path: Any) -> None:
     """The payload's mass and inertia combined into the inertial of the body that holds the
-    site (parallel axes), and a sphere drawn there (no mass of its own)."""
+    site (parallel axes; written as the full tensor, whatever form the file gave), and a
+    sphere drawn there (no mass of its own)."""
     sid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, payload.site)
     if sid < 0:
         raise ModelError(f"plant.payload_site: {path}: no site {payload.site!r} to hold the "
                          f"payload")
+    if spec.compiler.inertiafromgeom == mujoco.mjtInertiaFromGeom.mjINERTIAFROMGEOM_TRUE:
+        raise ModelError(f"plant.payload: {path}: <compiler inertiafromgeom=\"true\"> takes "
+                         f"every inertia from the geoms, which would drop the payload: use "
+                         f"explicit inertials")
     b = int(model.site_bodyid[sid])
+    name = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, b)
+    if not name:
+        raise ModelError(f"plant.payload_site: {path}: the body holding site "
+                         f"{payload.site!r} has no name: name it")
     m1, c1 = float(model.body_mass[b]), np.array(model.body_ipos[b])
     R = np.zeros(9)
     mujoco.mju_quat2Mat(R, model.body_iquat[b])
@@ -78,14 +94,13 @@ def _add_payload(spec: Any, model: Any, payload: Payload, path: Any) -> None:
         return mass * (float(d @ d) * np.eye(3) - np.outer(d, d))
 
     I = I1 + shift(m1, c1 - c) + I2 + shift(m2, c2 - c)
-    w, V = np.linalg.eigh(I)
-    if np.linalg.det(V) < 0:
-        V[:, 0] = -V[:, 0]
-    body = spec.body(mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, b))
+    body = spec.body(name)
     body.mass = m
     body.ipos = c
-    body.iquat = _quat_of(V)
-    body.inertia = w
+    body.iquat = [1.0, 0.0, 0.0, 0.0]
+    body.ialt.type = mujoco.mjtOrientation.mjORIENTATION_QUAT
+    body.inertia = [0.0, 0.0, 0.0]
+    body.fullinertia = [I[0, 0], I[1, 1], I[2, 2], I[0, 1], I[0, 2], I[1, 2]]
     body.explicitinertial = True
     body.add_geom(name="payload", type=mujoco.mjtGeom.mjGEOM_SPHERE,
                   size=[payload.radius, 0, 0], pos=c2, rgba=[0.9, 0.45, 0.1, 1.0],
@@ -93,19 +108,24 @@ def _add_payload(spec: Any, model: Any, payload: Payload, path: Any) -> None:
 
 
 def compile_arm(path: Path | str, motors: tuple[Motor, ...], dt: float = 1e-4,
-                integrator: str = "rk4", payload: Payload | None = None) -> Any:
+                integrator: str = "rk4", payload: Payload | None = None,
+                where: str = "plant.model") -> Any:
     """The MuJoCo model of the arm in ``path`` driven by ``motors``: a serial chain of hinges
     (:func:`~fadi_mj.plants.mujoco_tree.check_chain`), one motor per joint in the chain's
     order, each joint's armature J_m N^2 (:func:`~fadi_mj.domains.serial_arm.model.\
 check_motors`); then the payload, the table's B_m N^2 added to each joint's damping, the
     actuators removed and the constraints off. Every fault a one-line ModelError or
-    ValueError naming the element."""
+    ValueError naming the element, after the key ``where`` that names the file
+    (``plant.model``, ``system.model``)."""
     spec = load_spec(path)
     first = compile_spec(spec, path, dt, integrator)
-    check_chain(first)
-    names = joint_names(first)
+    try:
+        check_chain(first)
+        names = joint_names(first)
+    except ModelError as exc:
+        raise ModelError(f"{where}: {path}: {exc}") from None
     check_motors(motors, names, first.dof_armature[first.jnt_dofadr[
-        [int(first.body_jntadr[b]) for b in chain_bodies(first)]]], "plant.motors")
+        [int(first.body_jntadr[b]) for b in chain_bodies(first)]]], where)
     if payload is not None and payload.mass > 0:
         _add_payload(spec, first, payload, path)
     for name, m in zip(names, motors, strict=True):
@@ -129,11 +149,11 @@ def arm_tree(model: Any, motors: tuple[Motor, ...]) -> Any:
     return replace(tree, damping=np.array(tree.damping) - [m.viscous for m in motors])
 
 
-def read_tree(path: Path | str, motors: tuple[Motor, ...], payload: Payload | None = None
-              ) -> tuple[Any, tuple[str, ...], Any]:
+def read_tree(path: Path | str, motors: tuple[Motor, ...], payload: Payload | None = None,
+              where: str = "plant.model") -> tuple[Any, tuple[str, ...], Any]:
     """(tree, joint names, compiled model) of the arm as :func:`compile_arm` makes it
     (:func:`arm_tree`)."""
-    model = compile_arm(path, motors, payload=payload)
+    model = compile_arm(path, motors, payload=payload, where=where)
     return arm_tree(model, motors), joint_names(model), model
 
 
@@ -277,7 +297,10 @@ def tool_of(model: Any, site: str) -> tuple[int, tuple[float, float, float]]:
     sid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, site)
     if sid < 0:
         return len(chain_bodies(model)) - 1, (0.0, 0.0, 0.0)
-    link, point = point_in_link(model, int(model.site_bodyid[sid]), model.site_pos[sid])
+    try:
+        link, point = point_in_link(model, int(model.site_bodyid[sid]), model.site_pos[sid])
+    except ModelError as exc:
+        raise ModelError(f"plant.payload_site: site {site!r}: {exc}") from None
     return link, (float(point[0]), float(point[1]), float(point[2]))
 
 
