@@ -36,14 +36,15 @@ def test_the_document_covers_the_whole_study(committed):
 
 
 def test_the_twin_is_mujoco_in_closed_loop_too(committed):
-    # Open loop, the plants agree to 2e-16 rad over 2 s (tests/test_serial_arm.py, the
-    # issue's 1e-6 rad check). Closed loop, the observers' high gains amplify that round-off
-    # (measured: 1e-20 rad at 1 ms, 4e-14 at 0.1 s, 3e-7 at 2 s, 2.9e-6 at 4 s on the
-    # payload run): round-off at 10 ms, below 1e-5 rad over every whole run, and each
+    # Open loop, the plants agree to round-off over 2 s (tests/test_serial_arm.py, the
+    # issue's 1e-6 rad check). Closed loop, the observers' high gains amplify that round-off:
+    # round-off still at 10 ms, then growing (on the payload run, measured in two versions
+    # whose models differed by round-off only: 4e-14 and 1e-12 rad at 0.1 s, 2.9e-6 and
+    # 8.6e-6 rad at 4 s), so the bound is the amplification's order, 1e-4 rad, and each
     # plant's RMS error the other's to 1e-5 relative.
     for name, t in committed["twin"].items():
         assert t["status"] == {"mujoco": "ok", "analytic": "ok"}, name
-        assert t["growth"]["0.01"] < 1e-15 and t["max_dq"] < 1e-5, name
+        assert t["growth"]["0.01"] < 1e-15 and t["max_dq"] < 1e-4, name
         assert list(t["growth"].values()) == sorted(t["growth"].values()), name
         assert t["rms"]["mujoco"] == pytest.approx(t["rms"]["analytic"], rel=1e-5), name
 
@@ -58,7 +59,7 @@ def test_the_committed_numbers_are_what_the_study_measures(committed):
     diffs += close_enough({k: t["rms"] for k, t in fresh["twin"].items()},
                           {k: t["rms"] for k, t in committed["twin"].items()}, rel=1e-6)
     assert not diffs, diffs[:10]
-    assert all(t["max_dq"] < 1e-5 for t in fresh["twin"].values())
+    assert all(t["max_dq"] < 1e-4 for t in fresh["twin"].values())
 
 
 @pytest.mark.parametrize("args,words", [

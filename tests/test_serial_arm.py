@@ -341,7 +341,7 @@ def test_coupled_fadi_tracks_the_puma_on_both_plants_alike():
         assert r.meta["status"] == "ok"
         assert np.all(_joint_rms(r) < 7.5e-3)
         assert np.max(np.abs(r.u_applied)) < 25.0
-    assert np.max(np.abs(mj.x[:, 0::3] - tw.x[:, 0::3])) < 1e-5
+    assert np.max(np.abs(mj.x[:, 0::3] - tw.x[:, 0::3])) < 1e-4  # docs/ARMS.md: its order
     np.testing.assert_allclose(_joint_rms(mj), _joint_rms(tw), rtol=1e-5)
 
 
@@ -482,3 +482,23 @@ def test_a_payload_joins_an_inertial_of_any_form(tmp_path):
         assert after[0] == pytest.approx(before[0] + 2.0, rel=1e-15)
         np.testing.assert_allclose(after[1], before[1] + 2.0 * c2, atol=1e-15)
         np.testing.assert_allclose(after[2], before[2] + sphere, atol=1e-14)
+
+
+def test_every_model_is_checked_against_mujocos_own_dynamics():
+    # built into every scenario's load: the twin's M, bias and accelerations at random
+    # states against mj_fullM, qfrc_bias and qacc (1e-9 relative), so that an MJCF element
+    # the twin does not model is named before a run; a tree that is not the model's fails it
+    from dataclasses import replace
+
+    from fadi_mj.domains.serial_arm.model import read_motors
+    from fadi_mj.domains.serial_arm.mujoco_plant import check_against_mujoco, compile_arm
+    from fadi_mj.plants.mujoco_common import ModelError
+    from fadi_mj.plants.mujoco_tree import tree_of
+
+    model = compile_arm(MODEL, read_motors(MOTORS, "plant.motors"))
+    tree = tree_of(model)
+    check_against_mujoco(model, tree, "plant.model")
+    heavier = replace(tree, mass=tree.mass * [1, 1, 1.001, 1, 1, 1])
+    with pytest.raises(ModelError, match=re.escape(
+            "plant.model: the analytic twin's mass matrix is not MuJoCo's on this model")):
+        check_against_mujoco(model, heavier, "plant.model")

@@ -137,7 +137,8 @@ def claims(n: dict[str, Any]) -> list[tuple[str, str, str]]:
                     + "; the largest so far at " + ", ".join(
                         f"{s:g} s: {grow[f'{s:g}']:.0e}" for s in GROWTH_AT if f"{s:g}" in grow),
                     (f"yes, to {worst:.1e} rad: under the same voltages the plants agree to "
-                     "round-off (2e-16 rad over 2 s, tests/test_serial_arm.py); in closed loop "
+                     "round-off (below 1e-12 rad over 2 s, tests/test_serial_arm.py); in closed "
+                     "loop "
                      f"the observers' high gains amplify that round-off to {worst:.0e} rad by "
                      "the end, and each plant's RMS error is the other's"
                      if worst < 1e-4 else

@@ -149,11 +149,44 @@ def arm_tree(model: Any, motors: tuple[Motor, ...]) -> Any:
     return replace(tree, damping=np.array(tree.damping) - [m.viscous for m in motors])
 
 
+def check_against_mujoco(model: Any, tree: Any, where: str, states: int = 8) -> None:
+    """A ModelError unless the twin's mass matrix, bias and forward dynamics of ``tree`` are
+    MuJoCo's own on ``model`` (``mj_fullM``, ``qfrc_bias``, ``qacc`` at ``states`` seeded
+    random states; 1e-9 relative): whatever the MJCF holds that the twin would miss (an
+    element the checks above do not know) shows here, before any run."""
+    from ...core import rigid
+
+    links = chain_bodies(model)
+    d = mujoco.MjData(model)
+    qadr = [int(model.jnt_qposadr[model.body_jntadr[b]]) for b in links]
+    dadr = [int(model.jnt_dofadr[model.body_jntadr[b]]) for b in links]
+    rng = np.random.default_rng(0)
+    M = np.zeros((model.nv, model.nv))
+    for _ in range(states):
+        q, qd, tau = (rng.uniform(-3, 3, tree.n), rng.uniform(-3, 3, tree.n),
+                      rng.uniform(-1, 1, tree.n))
+        mujoco.mj_resetData(model, d)
+        d.qpos[qadr], d.qvel[dadr], d.qfrc_applied[dadr] = q, qd, tau
+        mujoco.mj_forward(model, d)
+        mujoco.mj_fullM(model, d, M)
+        for what, mine, theirs in (
+                ("mass matrix", rigid.mass_matrix(tree, q), M[np.ix_(dadr, dadr)]),
+                ("bias (Coriolis, gravity)", rigid.bias(tree, q, qd), d.qfrc_bias[dadr]),
+                ("accelerations", rigid.forward(tree, q, qd, tau), d.qacc[dadr])):
+            scale = max(float(np.max(np.abs(theirs))), 1e-12)
+            err = float(np.max(np.abs(mine - theirs))) / scale
+            if not err <= 1e-9:
+                raise ModelError(f"{where}: the analytic twin's {what} is not MuJoCo's on "
+                                 f"this model ({err:.1e} relative at a random state): it "
+                                 f"holds something the twin does not model")
+
+
 def read_tree(path: Path | str, motors: tuple[Motor, ...], payload: Payload | None = None,
               where: str = "plant.model") -> tuple[Any, tuple[str, ...], Any]:
     """(tree, joint names, compiled model) of the arm as :func:`compile_arm` makes it
-    (:func:`arm_tree`)."""
+    (:func:`arm_tree`), its dynamics checked against MuJoCo's (:func:`check_against_mujoco`)."""
     model = compile_arm(path, motors, payload=payload, where=where)
+    check_against_mujoco(model, tree_of(model), f"{where}: {path}")
     return arm_tree(model, motors), joint_names(model), model
 
 
