@@ -76,8 +76,8 @@ def _open_loop(plant, steps):
     return np.array(xs)
 
 
-@pytest.mark.parametrize("with_disturbances", [
-    False, pytest.param(True, marks=pytest.mark.slow)])  # each 10 s stepped from Python
+@pytest.mark.slow  # each 10 s stepped from Python, 17 s on 2 cores: the quick run's budget
+@pytest.mark.parametrize("with_disturbances", [False, True])
 def test_open_loop_mujoco_matches_the_analytic_model(with_disturbances):
     # Same voltage into both plants for 2 s. Measured max differences: 5.8e-5 rad, 1.5e-4 rad/s,
     # 4.7e-5 A without disturbances; 3.0e-4, 2.8e-4, 1.4e-4 with them (theta grows to 27 rad then,

@@ -12,6 +12,7 @@ SYS = numerical_system()
 X = [0.7, -0.4]  # frozen measured state
 
 
+@pytest.mark.slow  # stepped from Python: 8-10 s on 2 cores (the quick run's budget)
 def test_virtual_reading_alpha_and_u_converge_to_the_roots_of_Q():
     # eps = 0.01, dt = 1e-4 (dt/eps = 0.01): with x frozen, alpha_1 obeys eps dalpha = -Q_1(alpha)
     # and settles at the root h_1 of Q_1 (eq. 16); then u settles at the root of Q_2 with
@@ -59,6 +60,7 @@ def _fadi_frozen(x, steps=100000, dt=1e-5):
     return ctrl, S, reconstructed_state(x, S), history
 
 
+@pytest.mark.slow  # stepped from Python: 8-10 s on 2 cores (the quick run's budget)
 def test_fadi_u_settles_at_the_root_when_the_input_can_do_the_job():
     # x_2 = -2: df_2/du = x_2^2 + sech^2 u >= 4, so the inversion needs |u| < M; u converges to
     # the root of Q_2 and omega (which only sees fh(sat u) - fh(u) = 0) stays at 0.
