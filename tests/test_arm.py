@@ -92,6 +92,7 @@ def test_open_loop_mujoco_matches_the_analytic_model(with_disturbances):
     assert mj.warnings() == {}
 
 
+@pytest.mark.slow  # 8-11 s on 2 cores: the quick run's 6-minute budget
 def test_python_motor_matches_mujocos_dcmotor():
     # MuJoCo's <dcmotor> with inductance integrates the same L_a dI/dt + H I + K_m w = V (current
     # as its activation). Measured over 2 s: 3.0e-5 rad, 2.2e-4 rad/s, 3.5e-3 A apart; the

@@ -72,6 +72,7 @@ def test_fadi_u_settles_at_the_root_when_the_input_can_do_the_job():
     assert 3.0 * e2 + fh(SYS, 1, x, ctrl.u, S) == pytest.approx(0.0, abs=1e-8)
 
 
+@pytest.mark.slow  # 8-11 s on 2 cores: the quick run's 6-minute budget
 def test_fadi_raw_u_winds_up_when_the_input_cannot():
     # x_2 = -0.4: df_2/du ~ 0.16, and the root of Q_2 lies near u = -25, beyond M = 10.
     # Q_2 = 0 and Q_w = 0 together ask for k e_2 + fh_2(sat u) - dalpha_1 = 0, which sat(u)

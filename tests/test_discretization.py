@@ -131,6 +131,7 @@ def test_the_updated_input_is_checked_before_the_plant_holds_it():
     assert "input u" in r.meta["message"]
 
 
+@pytest.mark.slow  # 8-11 s on 2 cores: the quick run's 6-minute budget
 def test_the_python_controller_gives_its_observers_the_updated_input():
     # ADIController.advance with applied = "updated": the observers' known input is sat(u)
     # after the fast step; with "sampled" the one before it. Same start, one step apart.

@@ -134,6 +134,7 @@ def test_a_small_grid_gives_one_row_per_point_with_its_parameters():
     assert res.rows[0]["max_abs_u"] != res.rows[2]["max_abs_u"]  # eps did change the run
 
 
+@pytest.mark.slow  # 8-11 s on 2 cores: the quick run's 6-minute budget
 def test_parallel_rows_equal_serial_rows():
     sw = Sweep("numerical", [], [parse_range("initial.u=-2:2")], samples=4, seed=5,
                sets=list(SHORT))
@@ -448,6 +449,7 @@ def test_the_sweep_module_and_the_cli_import_without_dask():
     assert p.returncode == 0 and p.stdout.strip() == "[]", p.stderr
 
 
+@pytest.mark.slow  # 8-11 s on 2 cores: the quick run's 6-minute budget
 def test_kept_trajectories_are_the_points_runs(tmp_path):
     # --keep-trajectories: points/<point>/trajectory.npz and summary.json, as fadi-mj run
     # writes them; the rows are those of a sweep that keeps nothing
