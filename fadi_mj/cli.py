@@ -886,14 +886,39 @@ def _check_docs(check: Any, doc: Path) -> None:
 def _sampled_checks(docs: Path | None, jobs: int | None, engine: str,
                     scheduler: str | None) -> None:
     """The sampled study's arguments, checked before anything runs."""
+    from .studies.sampled_study import _doc
+
+    _study_checks(_doc().check, docs, jobs, engine, scheduler)
+
+
+def _study_checks(check: Any, docs: Path | None, jobs: int | None, engine: str,
+                  scheduler: str | None) -> None:
+    """A study's arguments (its document's blocks by ``check``), checked before anything
+    runs."""
     if jobs is not None and jobs < 1:
         raise InputError(f"--jobs must be >= 1, got {jobs}")
     if scheduler is not None and engine != "dask":
         raise InputError("--scheduler needs --engine dask")
     if docs is not None:
-        from .studies.sampled_study import _doc
+        _check_docs(check, docs)
 
-        _check_docs(_doc().check, docs)
+
+def _study_options(args: argparse.Namespace, check: Any) -> Path | None:
+    """The document a study's command writes (None for a short ``--horizon`` check), its
+    options checked (:func:`_study_checks`, Dask there where asked for)."""
+    if args.horizon is not None and not args.horizon > 0:
+        raise InputError(f"--horizon: must be > 0 s, got {args.horizon:g}")
+    docs = None if args.horizon is not None else args.docs
+    _study_checks(check, docs, args.jobs, args.engine, args.scheduler)
+    if args.engine == "dask":
+        from .studies.sweep import SweepError
+        from .studies.sweep.dask import require
+
+        try:
+            require()
+        except SweepError as exc:
+            raise InputError(str(exc)) from None
+    return docs
 
 
 def _sampled_run(docs: Path | None, jobs: int | None, engine: str, scheduler: str | None,
@@ -927,18 +952,9 @@ def _study_written(S: Any, res: dict[str, Any], docs: Path | None) -> int:
 
 
 def cmd_sampled(args: argparse.Namespace) -> int:
-    if args.horizon is not None and not args.horizon > 0:
-        raise InputError(f"--horizon: must be > 0 s, got {args.horizon:g}")
-    docs = None if args.horizon is not None else args.docs
-    _sampled_checks(docs, args.jobs, args.engine, args.scheduler)
-    if args.engine == "dask":
-        from .studies.sweep import SweepError
-        from .studies.sweep.dask import require
+    from .studies.sampled_study import _doc
 
-        try:
-            require()
-        except SweepError as exc:
-            raise InputError(str(exc)) from None
+    docs = _study_options(args, _doc().check)
     return _sampled_run(docs, args.jobs, args.engine, args.scheduler, not args.no_progress,
                         args.horizon)
 
@@ -959,23 +975,7 @@ def _study_arguments(p: argparse.ArgumentParser, doc: str) -> None:
 def cmd_arms(args: argparse.Namespace) -> int:
     from .studies import arms_study as S
 
-    if args.horizon is not None and not args.horizon > 0:
-        raise InputError(f"--horizon: must be > 0 s, got {args.horizon:g}")
-    if args.jobs is not None and args.jobs < 1:
-        raise InputError(f"--jobs must be >= 1, got {args.jobs}")
-    if args.scheduler is not None and args.engine != "dask":
-        raise InputError("--scheduler needs --engine dask")
-    docs = None if args.horizon is not None else args.docs
-    if docs is not None:
-        _check_docs(S.D.check, docs)
-    if args.engine == "dask":
-        from .studies.sweep import SweepError
-        from .studies.sweep.dask import require
-
-        try:
-            require()
-        except SweepError as exc:
-            raise InputError(str(exc)) from None
+    docs = _study_options(args, S.D.check)
     n = len(S.tasks(horizon=args.horizon))
     print(f"fadi-mj arms: {n} runs, then {len(S.SCENARIOS)} scenarios on both plants"
           + (f" -> {docs}" if docs else ""), flush=True)
