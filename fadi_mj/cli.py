@@ -358,11 +358,7 @@ def _parser() -> argparse.ArgumentParser:
                          "runs/tuning-N-trials)")
     tg.add_argument("--trials", type=int,
                     help="trials per study (a short check: prints, writes no document)")
-    tg.add_argument("--jobs", type=int, help="worker processes (default: every core)")
-    tg.add_argument("--engine", choices=("local", "dask"), default="local",
-                    help="where the runs go (default: %(default)s)")
-    tg.add_argument("--scheduler", help="dask: a running scheduler's address")
-    tg.add_argument("--no-progress", action="store_true", help="no progress bar")
+    _engine_arguments(tg)
 
     sw = sub.add_parser(
         "sweep", help="run a grid or Monte Carlo sweep of a scenario in parallel processes "
@@ -965,6 +961,12 @@ def _study_arguments(p: argparse.ArgumentParser, doc: str) -> None:
                    help="the document to rewrite (default: %(default)s)")
     p.add_argument("--horizon", type=float,
                    help="every run's horizon [s] (a short check: prints, writes nothing)")
+    _engine_arguments(p)
+
+
+def _engine_arguments(p: argparse.ArgumentParser) -> None:
+    """Where a study's runs go: ``--jobs``, ``--engine``, ``--scheduler``, and
+    ``--no-progress``."""
     p.add_argument("--jobs", type=int, help="worker processes (default: every core)")
     p.add_argument("--engine", choices=("local", "dask"), default="local",
                    help="where the runs go (default: %(default)s)")

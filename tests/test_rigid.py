@@ -39,26 +39,32 @@ CHAIN = """
 </mujoco>"""
 
 
-def test_the_twin_has_mujocos_mass_matrix_bias_and_accelerations():
-    m = mujoco.MjModel.from_xml_string(CHAIN)
+def _assert_mujocos(m, tree, states, seed, qd_range=5.0):
+    """The twin's M, bias and accelerations of ``tree`` against MuJoCo's on ``m`` at
+    ``states`` random states; returns the MjData at the last one. Two algorithms over the
+    same numbers: round-off of a few operations per body, 1e-12 relative (1e-11 for the
+    accelerations; measured: 2e-15 for M and the bias, 3e-14 for the accelerations)."""
     d = mujoco.MjData(m)
-    tree = tree_of(m)
-    rng = np.random.default_rng(0)
+    rng = np.random.default_rng(seed)
     M = np.zeros((m.nv, m.nv))
-    for _ in range(100):
-        q, qd, tau = (rng.uniform(-3, 3, m.nq), rng.uniform(-5, 5, m.nv),
+    for _ in range(states):
+        q, qd, tau = (rng.uniform(-3, 3, m.nq), rng.uniform(-qd_range, qd_range, m.nv),
                       rng.uniform(-3, 3, m.nv))
         d.qpos[:], d.qvel[:], d.qfrc_applied[:] = q, qd, tau
         mujoco.mj_forward(m, d)
         mujoco.mj_fullM(m, d, M)
-        # two algorithms over the same numbers: round-off of a few operations per body,
-        # 1e-12 relative (measured: 2e-15 for M and the bias, 3e-14 for the accelerations)
         np.testing.assert_allclose(rigid.mass_matrix(tree, q), M, rtol=0,
                                    atol=1e-12 * np.max(np.abs(M)))
         np.testing.assert_allclose(rigid.bias(tree, q, qd), d.qfrc_bias, rtol=0,
                                    atol=1e-12 * np.max(np.abs(d.qfrc_bias)))
         np.testing.assert_allclose(rigid.forward(tree, q, qd, tau), d.qacc, rtol=0,
                                    atol=1e-11 * np.max(np.abs(d.qacc)))
+    return d
+
+
+def test_the_twin_has_mujocos_mass_matrix_bias_and_accelerations():
+    m = mujoco.MjModel.from_xml_string(CHAIN)
+    _assert_mujocos(m, tree_of(m), 100, 0)
 
 
 def test_the_inverse_dynamics_inverts_the_forward():
@@ -124,22 +130,9 @@ def test_welded_bodies_fold_into_their_link():
     from fadi_mj.plants.mujoco_tree import point_in_link
 
     m = mujoco.MjModel.from_xml_string(WELDED)
-    d = mujoco.MjData(m)
     tree = tree_of(m)
     assert tree.n == 2 and tree.mass.tolist() == [3.5, 2.8]
-    rng = np.random.default_rng(5)
-    M = np.zeros((2, 2))
-    for _ in range(50):
-        q, qd, tau = rng.uniform(-3, 3, 2), rng.uniform(-5, 5, 2), rng.uniform(-3, 3, 2)
-        d.qpos[:], d.qvel[:], d.qfrc_applied[:] = q, qd, tau
-        mujoco.mj_forward(m, d)
-        mujoco.mj_fullM(m, d, M)
-        np.testing.assert_allclose(rigid.mass_matrix(tree, q), M, rtol=0,
-                                   atol=1e-12 * np.max(np.abs(M)))
-        np.testing.assert_allclose(rigid.bias(tree, q, qd), d.qfrc_bias, rtol=0,
-                                   atol=1e-12 * np.max(np.abs(d.qfrc_bias)))
-        np.testing.assert_allclose(rigid.forward(tree, q, qd, tau), d.qacc, rtol=0,
-                                   atol=1e-11 * np.max(np.abs(d.qacc)))
+    d = _assert_mujocos(m, tree, 50, 5)
     sid = m.site("tip").id
     link, point = point_in_link(m, int(m.site_bodyid[sid]), m.site_pos[sid])
     l2 = m.body("l2").id
